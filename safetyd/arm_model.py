@@ -1,0 +1,223 @@
+"""Kinematic model of the arm, read from the same URDF the simulator loads.
+
+The daemon never asks the simulator where the arm is: it computes link poses
+from joint encoder readings with this model, and builds FCL shapes from the
+URDF's capsule collision elements (see safetyd.proximity).
+
+Supported URDF subset: one serial chain of revolute and fixed joints, joint
+origins with xyz/rpy, capsule/cylinder/sphere collision geometry.  That is
+what a manipulator's URDF is; anything else is refused with a clear error.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from safetyd import geometry
+from safetyd.types import FloatArray, LinkState
+
+MARK_LINKS = ("mark0", "mark1", "mark2", "mark3", "mark4")
+# colours of the mark's points, BGR uint8 as they appear in frames
+MARK_COLOURS_BGR = {"mark0": (0, 255, 0), "mark1": (255, 0, 255), "mark2": (255, 255, 0),
+                    "mark3": (0, 255, 255), "mark4": (255, 0, 0)}
+
+
+@dataclass(frozen=True)
+class Capsule:
+    """A capsule in its link's frame: segment a-b along the link, radius."""
+    link: str
+    a_L: FloatArray
+    b_L: FloatArray
+    radius: float
+
+
+@dataclass(frozen=True)
+class _Joint:
+    name: str
+    kind: str               # "revolute" | "fixed"
+    parent: str
+    child: str
+    X_PJ: FloatArray        # joint origin in the parent link
+    axis: FloatArray        # unit, joint frame
+    lower: float
+    upper: float
+    max_velocity: float
+
+
+def urdf_path(model: str) -> Path:
+    """Path of a known model's URDF (e.g. "pa10") or a given .urdf path."""
+    if model.endswith(".urdf"):
+        return Path(model)
+    return Path(str(resources.files("safetyd") / "models" / f"{model}.urdf"))
+
+
+class ArmModel:
+    """Forward kinematics, capsules and Jacobians of a serial arm.
+
+    ``q`` is (n,) joint positions of the revolute joints in chain order.
+    """
+
+    def __init__(self, joints: list[_Joint], capsules: list[Capsule], root: str, path: str):
+        self._joints = joints
+        self.capsules = capsules
+        self.root = root
+        self.path = path
+        self.revolute = [j for j in joints if j.kind == "revolute"]
+        self.joint_names = [j.name for j in self.revolute]
+        self.n = len(self.revolute)
+        self.lower = np.array([j.lower for j in self.revolute])
+        self.upper = np.array([j.upper for j in self.revolute])
+        self.max_velocity = np.array([j.max_velocity for j in self.revolute])
+        self.link_names = [root] + [j.child for j in joints]
+
+    # ------------------------------------------------------------------
+    @staticmethod
+    def load(model: str = "pa10") -> "ArmModel":
+        path = urdf_path(model)
+        root_el = ET.parse(path).getroot()
+        links = {l.get("name"): l for l in root_el.findall("link")}
+        joints_by_parent: dict[str, _Joint] = {}
+        children = set()
+        for j in root_el.findall("joint"):
+            kind = j.get("type")
+            if kind not in ("revolute", "fixed"):
+                raise ValueError(f"{path}: joint {j.get('name')}: type {kind!r} is not supported")
+            o = j.find("origin")
+            xyz = [float(v) for v in (o.get("xyz", "0 0 0") if o is not None else "0 0 0").split()]
+            rpy = [float(v) for v in (o.get("rpy", "0 0 0") if o is not None else "0 0 0").split()]
+            ax = j.find("axis")
+            axis = np.array([float(v) for v in (ax.get("xyz") if ax is not None else "0 0 1").split()])
+            lim = j.find("limit")
+            lo, hi, vmax = (float(lim.get("lower", 0)), float(lim.get("upper", 0)),
+                            float(lim.get("velocity", 0))) if lim is not None else (0.0, 0.0, 0.0)
+            parent, child = j.find("parent").get("link"), j.find("child").get("link")
+            if parent in joints_by_parent and kind == "revolute":
+                raise ValueError(f"{path}: link {parent} has two moving children; only serial chains are supported")
+            jt = _Joint(j.get("name"), kind, parent, child, geometry.pose_rpy(xyz, rpy),
+                        axis / np.linalg.norm(axis), lo, hi, vmax)
+            joints_by_parent.setdefault(parent, jt)
+            if kind == "fixed" and joints_by_parent[parent] is not jt:
+                # side branches (the mark's points) hang off a link: keep them all
+                joints_by_parent[parent + "#" + jt.child] = jt
+            children.add(child)
+        roots = [n for n in links if n not in children]
+        if len(roots) != 1:
+            raise ValueError(f"{path}: expected one root link, found {roots}")
+        # chain order: walk from the root along the (single) moving branch, then the fixed side branches
+        order: list[_Joint] = []
+        pending = [roots[0]]
+        while pending:
+            link = pending.pop(0)
+            for key, jt in joints_by_parent.items():
+                if key == link or key.startswith(link + "#"):
+                    if jt not in order:
+                        order.append(jt)
+                        pending.append(jt.child)
+        capsules = []
+        for name, l in links.items():
+            for c in l.findall("collision"):
+                g = c.find("geometry")
+                o = c.find("origin")
+                xyz = np.array([float(v) for v in (o.get("xyz", "0 0 0") if o is not None else "0 0 0").split()])
+                rpy = [float(v) for v in (o.get("rpy", "0 0 0") if o is not None else "0 0 0").split()]
+                R = geometry.rot_rpy(*rpy)
+                shape = g.find("capsule") if g.find("capsule") is not None else g.find("cylinder")
+                if shape is not None:
+                    half = 0.5 * float(shape.get("length"))
+                    ax = R[:, 2]
+                    capsules.append(Capsule(name, xyz - half * ax, xyz + half * ax, float(shape.get("radius"))))
+                elif g.find("sphere") is not None:
+                    capsules.append(Capsule(name, xyz, xyz, float(g.find("sphere").get("radius"))))
+        return ArmModel(order, capsules, roots[0], str(path))
+
+    # ------------------------------------------------------------------
+    def link_poses(self, q) -> dict[str, FloatArray]:
+        """{link name: X_BL (4, 4)} for joint positions q (n,)."""
+        q = np.asarray(q, dtype=float)
+        poses = {self.root: np.eye(4)}
+        k = 0
+        qi = {j.name: 0.0 for j in self.revolute}
+        for i, j in enumerate(self.revolute):
+            qi[j.name] = q[i]
+        for j in self._joints:
+            X = poses[j.parent] @ j.X_PJ
+            if j.kind == "revolute":
+                from scipy.spatial.transform import Rotation
+                X = X @ geometry.pose(Rotation.from_rotvec(j.axis * qi[j.name]).as_matrix(), np.zeros(3))
+                k += 1
+            poses[j.child] = X
+        return poses
+
+    def joint_frames(self, q) -> list[tuple[FloatArray, FloatArray]]:
+        """[(origin (3,), axis (3,))] of each revolute joint in the base frame."""
+        q = np.asarray(q, dtype=float)
+        poses = self.link_poses(q)
+        out = []
+        for j in self.revolute:
+            X = poses[j.child]          # child frame coincides with the joint frame
+            out.append((X[:3, 3].copy(), X[:3, :3] @ j.axis))
+        return out
+
+    def _chain_of(self, link: str) -> set[str]:
+        """Names of the revolute joints that move ``link``."""
+        parent_of = {j.child: j for j in self._joints}
+        moving = set()
+        cur = link
+        while cur in parent_of:
+            j = parent_of[cur]
+            if j.kind == "revolute":
+                moving.add(j.name)
+            cur = j.parent
+        return moving
+
+    def jacobian(self, q, link: str, p_L=(0.0, 0.0, 0.0)) -> FloatArray:
+        """(6, n) geometric Jacobian of point p_L on ``link``: rows (v, w) in
+        the base frame, so that [v; w] = J @ qdot."""
+        poses = self.link_poses(q)
+        p_B = geometry.transform_points(poses[link], np.asarray(p_L, dtype=float))
+        moving = self._chain_of(link)
+        J = np.zeros((6, self.n))
+        for i, (j, (o, z)) in enumerate(zip(self.revolute, self.joint_frames(q))):
+            if j.name in moving:
+                J[:3, i] = np.cross(z, p_B - o)
+                J[3:, i] = z
+        return J
+
+    def tool_pose(self, q) -> FloatArray:
+        return self.link_poses(q)["tool"]
+
+    def mark_points(self, q) -> dict[str, FloatArray]:
+        """{mark point name: (3,) position in the base frame}."""
+        poses = self.link_poses(q)
+        return {n: poses[n][:3, 3].copy() for n in MARK_LINKS if n in poses}
+
+    def mark_points_tool(self) -> dict[str, FloatArray]:
+        """The mark's points in the tool frame (fixed)."""
+        poses = self.link_poses(np.zeros(self.n))
+        X_TB = geometry.invert(poses["tool"])
+        return {n: geometry.transform_points(X_TB, poses[n][:3, 3]) for n in MARK_LINKS if n in poses}
+
+    def link_states(self, q, qdot_nominal) -> list[LinkState]:
+        """Every collision capsule in the base frame, with the velocity of its
+        end points for joint velocities ``qdot_nominal`` (n,)."""
+        poses = self.link_poses(q)
+        qd = np.asarray(qdot_nominal, dtype=float)
+        out = []
+        for c in self.capsules:
+            if c.link == self.root:
+                continue            # the mobile base does not move relative to the base frame
+            X = poses[c.link]
+            a = geometry.transform_points(X, c.a_L)
+            b = geometry.transform_points(X, c.b_L)
+            Ja = self.jacobian(q, c.link, c.a_L)[:3]
+            Jb = self.jacobian(q, c.link, c.b_L)[:3]
+            out.append(LinkState(c.link, a, b, c.radius, Ja @ qd, Jb @ qd))
+        return out
+
+    def clip(self, q) -> FloatArray:
+        return np.clip(np.asarray(q, dtype=float), self.lower, self.upper)

@@ -1,0 +1,1 @@
+"""One module per ``safetyd`` subcommand: ``add_parser(sub)`` and ``run(args)``."""

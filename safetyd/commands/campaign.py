@@ -1,0 +1,16 @@
+"""``safetyd campaign``: not yet available in this build."""
+
+from __future__ import annotations
+
+import sys
+
+
+def add_parser(sub):
+    p = sub.add_parser("campaign", help="(not yet available)")
+    p.add_argument("rest", nargs="*")
+    return p
+
+
+def run(args) -> int:
+    print("safetyd: 'campaign' is not available in this build yet", file=sys.stderr)
+    return 2

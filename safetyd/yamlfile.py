@@ -1,0 +1,143 @@
+"""YAML loading that keeps line numbers and refuses duplicate keys.
+
+PyYAML silently keeps the last of two duplicate keys, so a protective zone
+written twice would quietly become the second one.  ruamel.yaml raises on
+duplicates; we load with it, then turn the tree into plain Python objects
+plus a table of where each key path sits in the file, so that validation
+errors can name ``file:line:col``.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any
+
+from ruamel.yaml import YAML
+from ruamel.yaml.comments import CommentedMap, CommentedSeq
+from ruamel.yaml.constructor import DuplicateKeyError
+from ruamel.yaml.error import MarkedYAMLError
+
+from safetyd.errors import ConfigError, ConfigIssue
+
+Path_ = tuple[Any, ...]
+
+
+class LocatedDocument:
+    """A loaded YAML document: ``data`` as plain dicts/lists/scalars and
+    ``where(path)`` giving the (line, col) of a key path (1-based)."""
+
+    def __init__(self, file: str, data: Any, locations: dict[Path_, tuple[int, int]]):
+        self.file = file
+        self.data = data
+        self._loc = locations
+
+    def where(self, path: Path_) -> tuple[int, int]:
+        path = tuple(path)
+        while path:
+            if path in self._loc:
+                return self._loc[path]
+            path = path[:-1]
+        return self._loc.get((), (1, 1))
+
+    def issue(self, path: Path_, message: str) -> ConfigIssue:
+        line, col = self.where(path)
+        return ConfigIssue(self.file, line, col, dotted(path), message)
+
+
+def dotted(path: Path_) -> str:
+    out = ""
+    for p in path:
+        if isinstance(p, int):
+            out += f"[{p}]"
+        else:
+            out += ("." if out else "") + str(p)
+    return out or "(document)"
+
+
+def _plain(node: Any, path: Path_, loc: dict) -> Any:
+    if isinstance(node, CommentedMap):
+        out = {}
+        for k, v in node.items():
+            line, col = node.lc.key(k)
+            loc[path + (k,)] = (line + 1, col + 1)
+            out[k] = _plain(v, path + (k,), loc)
+        return out
+    if isinstance(node, CommentedSeq):
+        out = []
+        for i, v in enumerate(node):
+            try:
+                line, col = node.lc.item(i)
+                loc[path + (i,)] = (line + 1, col + 1)
+            except (KeyError, AttributeError, TypeError):
+                pass
+            out.append(_plain(v, path + (i,), loc))
+        return out
+    # ruamel scalar subclasses (ScalarFloat, ...) to builtins
+    if isinstance(node, bool):
+        return bool(node)
+    if isinstance(node, int):
+        return int(node)
+    if isinstance(node, float):
+        return float(node)
+    if isinstance(node, str):
+        return str(node)
+    return node
+
+
+def load_yaml(file: str | Path) -> LocatedDocument:
+    """Load one YAML file; raise ConfigError naming file:line:col on any
+    syntax error, duplicate key, or unreadable file."""
+    name = str(file)
+    try:
+        text = Path(file).read_text(encoding="utf-8")
+    except OSError as e:
+        raise ConfigError([ConfigIssue(name, 1, 1, "(file)", f"cannot read: {e.strerror or e}")]) from None
+    yaml = YAML(typ="rt")
+    yaml.allow_duplicate_keys = False
+    try:
+        root = yaml.load(text)
+    except DuplicateKeyError as e:
+        mark = e.problem_mark
+        key = str(e.problem).split('"')[1] if '"' in str(e.problem) else "(key)"
+        raise ConfigError([ConfigIssue(name, mark.line + 1, mark.column + 1, key,
+                                       "duplicate key (each key may appear once)")]) from None
+    except MarkedYAMLError as e:
+        mark = e.problem_mark or e.context_mark
+        line, col = (mark.line + 1, mark.column + 1) if mark else (1, 1)
+        raise ConfigError([ConfigIssue(name, line, col, "(syntax)", f"YAML: {e.problem or e.context}")]) from None
+    except Exception as e:  # any other parser failure is still a bad file
+        raise ConfigError([ConfigIssue(name, 1, 1, "(syntax)", f"YAML: {e}")]) from None
+    loc: dict = {(): (1, 1)}
+    data = _plain(root, (), loc)
+    if data is None:
+        raise ConfigError([ConfigIssue(name, 1, 1, "(document)", "file is empty")])
+    return LocatedDocument(name, data, loc)
+
+
+def validate(doc: LocatedDocument, model: type):
+    """Validate ``doc.data`` against a pydantic model; raise ConfigError with
+    every problem located in the file."""
+    from pydantic import ValidationError
+
+    try:
+        return model.model_validate(doc.data, context={"doc": doc})
+    except ValidationError as e:
+        issues = []
+        for err in e.errors(include_url=False):
+            path = tuple(err["loc"])
+            msg = err["msg"]
+            if err["type"] == "extra_forbidden":
+                msg = "unknown key"
+            elif err["type"] == "missing":
+                msg = "required key is missing"
+            if msg.startswith("Value error, "):
+                msg = msg[len("Value error, "):]
+            # validators may name a sub-path: "cameras[1]: message" or "cameras[1].name: message"
+            m = re.match(r"^([A-Za-z_]+)\[(\d+)\](?:\.([A-Za-z_]+))?(?: \([^)]*\))?: (.*)$", msg)
+            if m:
+                sub = (m.group(1), int(m.group(2))) + ((m.group(3),) if m.group(3) else ())
+                path = (path[:-1] if path and path[-1] == m.group(1) else path) + sub
+                msg = m.group(4)
+            issues.append(doc.issue(path, msg))
+        raise ConfigError(issues) from None
