@@ -115,6 +115,24 @@ def load_yaml(file: str | Path) -> LocatedDocument:
     return LocatedDocument(name, data, loc)
 
 
+def _document_path(data: Any, loc: Path_) -> Path_:
+    """Drop the parts of a pydantic error location that are not in the
+    document (tagged-union tags such as ``cylinder``), keeping a final
+    missing or unknown key."""
+    out: list = []
+    for i, p in enumerate(loc):
+        if isinstance(data, dict) and p in data:
+            data = data[p]
+            out.append(p)
+        elif isinstance(data, list) and isinstance(p, int) and 0 <= p < len(data):
+            data = data[p]
+            out.append(p)
+        elif i == len(loc) - 1 or not isinstance(data, (dict, list)):
+            out.append(p)
+            data = None
+    return tuple(out)
+
+
 def validate(doc: LocatedDocument, model: type):
     """Validate ``doc.data`` against a pydantic model; raise ConfigError with
     every problem located in the file."""
@@ -125,7 +143,7 @@ def validate(doc: LocatedDocument, model: type):
     except ValidationError as e:
         issues = []
         for err in e.errors(include_url=False):
-            path = tuple(err["loc"])
+            path = _document_path(doc.data, tuple(err["loc"]))
             msg = err["msg"]
             if err["type"] == "extra_forbidden":
                 msg = "unknown key"

@@ -1,0 +1,91 @@
+"""Zone files: strict validation with file:line:col errors, duplicate keys refused."""
+
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from safetyd.config import load_zones
+from safetyd.errors import ConfigError
+
+GOOD = textwrap.dedent("""\
+    version: 1
+    cameras:
+      - name: left
+        position_m: [-0.35, 0.0, 0.45]
+    zones:
+      - {name: cell, kind: protective, shape: cylinder, center_m: [0, 0], radius_m: 0.5}
+    """)
+
+
+def _write(tmp_path, text, name="z.yaml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def _issues(tmp_path, text):
+    with pytest.raises(ConfigError) as e:
+        load_zones(_write(tmp_path, text))
+    return [str(i) for i in e.value.issues]
+
+
+@pytest.mark.parametrize("f", ["zones/lab.yaml", "zones/one_camera.yaml", "zones/four_cameras.yaml"])
+def test_example_zone_files_are_valid(f):
+    cfg = load_zones(f)
+    assert cfg.cameras and all(c.fov_deg == 185 for c in cfg.cameras)
+
+
+def test_lab_is_the_papers_two_camera_setup():
+    cfg = load_zones("zones/lab.yaml")
+    assert [c.name for c in cfg.cameras] == ["left", "right"]
+    assert [c.image_size for c in cfg.cameras] == [[640, 480], [640, 480]]
+    xs = sorted(c.position_m[0] for c in cfg.cameras)
+    assert xs[0] < 0 < xs[1]            # one on each side of the arm
+
+
+def test_duplicate_key_is_an_error_with_its_line(tmp_path):
+    text = GOOD.replace("radius_m: 0.5}", "radius_m: 0.5, radius_m: 5.0}")
+    issues = _issues(tmp_path, text)
+    assert len(issues) == 1 and ":6:" in issues[0] and "duplicate key" in issues[0]
+
+
+def test_unknown_key_wrong_type_and_negative_radius_are_located(tmp_path):
+    text = GOOD + "ssm:\n  human_speed_mps: yes\n  bogus: 1\n"
+    text = text.replace("radius_m: 0.5", "radius_m: -0.5")
+    issues = _issues(tmp_path, text)
+    assert any(":8:3: ssm.human_speed_mps: expected a number, got 'yes'" in i for i in issues)
+    assert any(":9:3: ssm.bogus: unknown key" in i for i in issues)
+    assert any("zones[0].radius_m" in i and ":6:" in i for i in issues)
+
+
+@pytest.mark.parametrize("fov, ok", [(185, True), (360, True), (361, False), (0, False), (-10, False)])
+def test_fov_must_be_in_0_360(tmp_path, fov, ok):
+    text = GOOD.replace("position_m: [-0.35, 0.0, 0.45]", f"position_m: [-0.35, 0.0, 0.45]\n    fov_deg: {fov}")
+    if ok:
+        assert load_zones(_write(tmp_path, text)).cameras[0].fov_deg == fov
+    else:
+        assert any("cameras[0].fov_deg" in i for i in _issues(tmp_path, text))
+
+
+def test_camera_names_must_be_unique(tmp_path):
+    text = GOOD.replace("zones:", "  - name: left\n    position_m: [0.35, 0.0, 0.45]\nzones:")
+    issues = _issues(tmp_path, text)
+    assert any(":5:5: cameras[1].name: camera name 'left' is used twice" in i for i in issues), issues
+
+
+def test_camera_outside_the_room_is_refused(tmp_path):
+    issues = _issues(tmp_path, GOOD.replace("[-0.35, 0.0, 0.45]", "[-7.0, 0.0, 0.45]"))
+    assert any("outside the room" in i for i in issues)
+
+
+def test_check_command_exit_codes_and_one_line_per_error(tmp_path):
+    good = _write(tmp_path, GOOD, "good.yaml")
+    bad = _write(tmp_path, GOOD.replace("version: 1", "version: 1\nversion: 2"), "bad.yaml")
+    r = subprocess.run([sys.executable, "-m", "safetyd.cli", "check", str(good)], capture_output=True, text=True)
+    assert r.returncode == 0
+    r = subprocess.run([sys.executable, "-m", "safetyd.cli", "check", str(bad)], capture_output=True, text=True)
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr
+    assert r.stderr.strip().startswith(f"{bad}:2:1: version: duplicate key")
