@@ -1,0 +1,35 @@
+"""The visual servoing control law.
+
+    e = s - s*             (theta entries wrapped to (-pi, pi])
+    V = -lambda J^+ e      (J^+ the Moore-Penrose pseudo-inverse of the valid rows)
+
+With s_dot = J V this gives e_dot = -lambda e where J has full row rank, and
+the least-squares best exponential decrease otherwise.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from safetyd.geometry import wrap_angle
+from safetyd.types import FloatArray
+
+
+def feature_error(s: FloatArray, s_star: FloatArray, is_angle: np.ndarray | None = None) -> FloatArray:
+    """(M,) e = s - s*, angle entries wrapped to (-pi, pi]."""
+    e = np.asarray(s, dtype=float) - np.asarray(s_star, dtype=float)
+    if is_angle is not None and np.any(is_angle):
+        e = e.copy()
+        e[is_angle] = wrap_angle(e[is_angle])
+    return e
+
+
+def control_law(J: FloatArray, e: FloatArray, lam: float, valid: np.ndarray | None = None,
+                rcond: float = 1e-10) -> FloatArray:
+    """(6,) V = -lambda J^+ e over the valid rows of J (M, 6) and e (M,)."""
+    if valid is not None:
+        J, e = J[valid], e[valid]
+    if J.shape[0] == 0:
+        return np.zeros(J.shape[1])
+    # V = -lambda J^+ e
+    return -lam * (np.linalg.pinv(J, rcond=rcond) @ e)
