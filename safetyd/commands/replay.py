@@ -1,16 +1,89 @@
-"""``safetyd replay``: not yet available in this build."""
+"""``safetyd replay SCENARIO... [--zones Z] [--out DIR] [--fidelity F] [--seed N] [--record FILE.mcap]``
+
+Runs scenarios in the simulator, closed loop, faster than real time, and
+writes ``OUT/result.json`` (one scenario) or ``OUT/<name>/result.json``.
+A ``.mcap`` recording instead of a scenario is a regression replay: the
+daemon runs on the recorded inputs and must reproduce the recorded
+decisions exactly.  Exit 0 when every expectation holds, 1 when some fail,
+2 for bad input.
+"""
 
 from __future__ import annotations
 
 import sys
+from pathlib import Path
+
+from safetyd.errors import ConfigError, ConfigIssue
 
 
 def add_parser(sub):
-    p = sub.add_parser("replay", help="(not yet available)")
-    p.add_argument("rest", nargs="*")
+    p = sub.add_parser("replay", help="run scenarios in the simulator and check their expectations (exit 0/1/2)")
+    p.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario YAML files, or .mcap recordings")
+    p.add_argument("--zones", help="zone file to use instead of the one each scenario names")
+    p.add_argument("--out", default="safetyd-out", help="output folder (default: ./safetyd-out)")
+    p.add_argument("--fidelity", choices=["pixels", "detections"], help="override the scenarios' fidelity")
+    p.add_argument("--seed", type=int, help="override the scenarios' seed")
+    p.add_argument("--record", metavar="FILE.mcap", help="record inputs and decisions (one scenario only)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
 
 def run(args) -> int:
-    print("safetyd: 'replay' is not available in this build yet", file=sys.stderr)
-    return 2
+    from safetyd.progress import progress_bar
+    from safetyd.scenario import load_scenario
+    from safetyd import simulator
+
+    recordings = [s for s in args.scenarios if s.endswith(".mcap")]
+    files = [s for s in args.scenarios if not s.endswith(".mcap")]
+    if args.record and len(files) != 1:
+        raise ConfigError([ConfigIssue("(command line)", 1, 1, "--record", "record needs exactly one scenario")])
+    if args.seed is not None and args.seed < 0:
+        raise ConfigError([ConfigIssue("(command line)", 1, 1, "--seed", "seed must be >= 0")])
+    loaded = [load_scenario(f, args.zones) for f in files]      # all inputs validated before anything runs
+    for r in recordings:
+        if not Path(r).is_file():
+            raise ConfigError([ConfigIssue(r, 1, 1, "(file)", "cannot read: no such file")])
+    sim = simulator.load()
+    out_root = Path(args.out)
+    failed = 0
+    for ls in loaded:
+        out = out_root if len(loaded) + len(recordings) == 1 else out_root / ls.scenario.name
+        out.mkdir(parents=True, exist_ok=True)
+        recorder = None
+        if args.record:
+            from safetyd.recording import Recorder
+            recorder = Recorder(args.record, ls)
+        with progress_bar(f"{ls.scenario.name}", disable=args.quiet) as bar:
+            res = sim.run_scenario(ls, fidelity=args.fidelity, seed=args.seed, events_path=out / "events.jsonl",
+                                   progress=bar, recorder=recorder)
+        if recorder is not None:
+            recorder.close()
+        path = res.write(out)
+        failed += 0 if res.passed else 1
+        _print_result(res, path)
+    for r in recordings:
+        from safetyd.recording import regression_replay
+        ok, message = regression_replay(r)
+        print(("PASS " if ok else "FAIL ") + f"{r}: {message}")
+        failed += 0 if ok else 1
+    return 1 if failed else 0
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.3f}"
+    return str(v)
+
+
+def _print_result(res, path: Path) -> None:
+    m = res.metrics
+    word = "PASS" if res.passed else "FAIL"
+    print(f"{word} {res.scenario} (seed {res.seed}, {res.fidelity}): "
+          f"min separation while moving {_fmt(m.get('min_separation_while_moving_m'))} m, "
+          f"protective violations {_fmt(m.get('protective_violations'))}, false stops {_fmt(m.get('false_stops'))}, "
+          f"full-speed fraction {_fmt(m.get('full_speed_fraction'))} -> {path}")
+    for e in res.expectations:
+        if not e["passed"]:
+            print(f"  failed: {e['expect']} (value {_fmt(e['value'])})", file=sys.stderr)

@@ -1,0 +1,220 @@
+"""The daemon's cycle: the one place that wires the stages together.
+
+    frames -> perception (per camera) -> localisation -> tracking
+    encoders -> arm model -> link capsules -> proximity  (inside the supervisor)
+    mark in frames -> visual pose estimate -> pose cross-check
+    tracks + links + health -> supervisor -> events (fsync) -> command
+
+``safetyd run`` (real time, service) and ``safetyd replay`` (simulated time,
+faster than real time) both drive this same class; they differ only in the
+clock, the hardware and the event-log path they pass in (STYLE.md: the
+environment is passed in).  ``step()`` never raises: anything unexpected
+becomes a FAULT decision with a HOLD command.
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from safetyd.arm_model import ArmModel
+from safetyd.camera import FisheyeCamera
+from safetyd.config import ZoneConfig
+from safetyd.hardware import Clock, DetectionSource, Hardware
+from safetyd.types import (Blob, CameraHealth, Command, Event, Frame, JointState, PerceptionOutput, Reason,
+                           State, Track)
+
+
+@dataclass(frozen=True)
+class CycleResult:
+    """What one cycle saw and decided (for replay metrics, status and recordings)."""
+
+    now: float
+    state: State
+    reason: str
+    command: Command
+    tracks: tuple[Track, ...]
+    separation_m: float
+    protective_distance_m: float
+    warning_distance_m: float
+    speed_scale: float
+    latency_s: float
+    pose_error_m: float | None
+    compute_s: float                       # wall-clock time of the cycle (metrics only, never decisions)
+    events: tuple[Event, ...]
+    outputs: tuple[PerceptionOutput, ...] = ()
+    frames: tuple[Frame, ...] = ()
+    joints: JointState | None = None
+    terms: dict = field(default_factory=dict)
+
+
+class Daemon:
+    """One supervisor cycle per ``step()``.
+
+    cfg: validated zone file.  hardware: frames, joints in; commands out.
+    clock: the daemon's time.  event_log: an ``safetyd.eventlog.EventLog``
+    (append + fsync).  use_detections: take ready-made perception outputs
+    from the hardware (the simulator's ``detections`` fidelity) instead of
+    running pixel perception.
+    """
+
+    def __init__(self, cfg: ZoneConfig, hardware: Hardware, clock: Clock, event_log,
+                 *, use_detections: bool = False, keep_frames: bool = False,
+                 pose_check_every: int = 3):
+        self.hw = hardware
+        self.clock = clock
+        self.log = event_log
+        self.use_detections = use_detections
+        self.keep_frames = keep_frames
+        self.pose_check_every = pose_check_every
+        self._pending_cfg: ZoneConfig | None = None
+        self._reset_requested = False
+        self._cycle = 0
+        self._configure(cfg)
+        self.sup_state = self.supervisor.initial_state(clock.now())
+        self.last: CycleResult | None = None
+
+    # ------------------------------------------------------------------
+    def _configure(self, cfg: ZoneConfig) -> None:
+        from safetyd.localisation import Localiser
+        from safetyd.supervisor import Supervisor
+        from safetyd.tracking import Tracker
+
+        old = getattr(self, "cfg", None)
+        self.cfg = cfg
+        self.arm = ArmModel.load(cfg.robot.model)
+        self.cameras = [FisheyeCamera.from_config(c) for c in cfg.cameras]
+        self.camera_by_name = {c.name: c for c in self.cameras}
+        cameras_changed = old is None or [c.model_dump() for c in old.cameras] != [c.model_dump() for c in cfg.cameras] \
+            or old.perception != cfg.perception
+        if cameras_changed:
+            self.perception = {}
+            if not self.use_detections:
+                from safetyd.perception.pipeline import CameraPerception
+                self.perception = {c.name: CameraPerception(c, cfg.perception) for c in self.cameras}
+            self.camera_health: dict[str, CameraHealth | None] = {c.name: None for c in self.cameras}
+            self.camera_last_stamp: dict[str, float | None] = {c.name: None for c in self.cameras}
+            self.localiser = Localiser(self.cameras, cfg.tracking)
+        if old is None or old.tracking != cfg.tracking or cameras_changed:
+            self.tracker = Tracker(cfg.tracking, room_size_m=tuple(cfg.room_size_m))
+        self.supervisor = Supervisor(cfg, self.arm)
+        self._pose_estimator = None
+        self._mark_finder = None
+
+    def request_reload(self, cfg: ZoneConfig) -> None:
+        """Take a new, already validated configuration at the next cycle boundary."""
+        self._pending_cfg = cfg
+
+    def request_reset(self) -> None:
+        """Operator reset; the supervisor decides whether it is accepted."""
+        self._reset_requested = True
+
+    # ------------------------------------------------------------------
+    def step(self) -> CycleResult:
+        t_wall = time.perf_counter()
+        now = self.clock.now()
+        events: list[Event] = []
+        if self._pending_cfg is not None:
+            cfg, self._pending_cfg = self._pending_cfg, None
+            try:
+                self._configure(cfg)
+                events.append(Event(now, "config", self.sup_state.state.name, self.sup_state.state.name,
+                                    Reason.CONFIG_RELOADED.value))
+            except Exception as e:  # a reload that cannot be applied keeps the old wiring
+                events.append(Event(now, "config", self.sup_state.state.name, self.sup_state.state.name,
+                                    Reason.INTERNAL_ERROR.value, detail=f"reload failed: {e}"))
+        frames: list[Frame] = []
+        outputs: list[PerceptionOutput] = []
+        joints: JointState | None = None
+        tracks: tuple[Track, ...] = ()
+        pose_error = None
+        latency = 0.0
+        error: str | None = None
+        try:
+            frames = self.hw.read_frames()
+            joints = self.hw.read_joints()
+            q = joints.positions
+            qd_nom = joints.nominal_velocities if joints.nominal_velocities is not None else None
+            links_now = self.arm.link_states(q, joints.velocities)
+            outputs = self._perceive(frames, links_now)
+            newest = None
+            for out in outputs:
+                h = out.health
+                self.camera_health[h.camera] = h
+                prev = self.camera_last_stamp.get(h.camera)
+                self.camera_last_stamp[h.camera] = h.stamp if prev is None else max(prev, h.stamp)
+                newest = h.stamp if newest is None else max(newest, h.stamp)
+            blobs: list[Blob] = [b for out in outputs if out.health.ready for b in out.blobs]
+            if outputs:
+                self.tracker.update(self.localiser.locate(blobs))
+            tracks = self.tracker.tracks_at(now)
+            pose_error = self._pose_check(frames, outputs, q)
+            links = tuple(self.arm.link_states(q, qd_nom)) if qd_nom is not None else tuple(links_now)
+            stamps = [s for s in self.camera_last_stamp.values() if s is not None]
+            latency = max(0.0, self.clock.now() - max(stamps)) if stamps else 0.0
+        except Exception as e:
+            error = f"{type(e).__name__}: {e}"
+            links = ()
+            traceback.print_exc()
+        decision = self._decide(now, tracks, links, joints, pose_error, latency, error)
+        events.extend(decision.events)
+        for ev in events:          # written and fsync'ed before the command takes effect
+            self.log.append(ev)
+        self.hw.send(decision.command)
+        self.sup_state = decision.state
+        self._cycle += 1
+        compute = time.perf_counter() - t_wall
+        res = CycleResult(
+            now=now, state=decision.state.state, reason=decision.reason.value if hasattr(decision.reason, "value") else str(decision.reason),
+            command=decision.command, tracks=tracks, separation_m=decision.separation_m,
+            protective_distance_m=decision.protective_distance_m, warning_distance_m=decision.warning_distance_m,
+            speed_scale=decision.speed_scale, latency_s=latency, pose_error_m=pose_error, compute_s=compute,
+            events=tuple(events), outputs=tuple(outputs), frames=tuple(frames) if self.keep_frames else (),
+            joints=joints, terms=dict(decision.terms))
+        self.last = res
+        return res
+
+    def _decide(self, now, tracks, links, joints, pose_error, latency, error):
+        from safetyd.supervisor import SupervisorInputs
+
+        reset, self._reset_requested = self._reset_requested, False
+        inp = SupervisorInputs(
+            now=now, tracks=tracks, links=tuple(links), camera_health=dict(self.camera_health),
+            camera_last_stamp=dict(self.camera_last_stamp), joints=joints, pose_error_m=pose_error,
+            latency_s=latency, cycle_overrun=False, reset_requested=reset, internal_error=error)
+        return self.supervisor.step(self.sup_state, inp)
+
+    # ------------------------------------------------------------------
+    def _perceive(self, frames: list[Frame], links) -> list[PerceptionOutput]:
+        if self.use_detections:
+            assert isinstance(self.hw, DetectionSource)
+            return list(self.hw.read_perception())
+        outs = []
+        for f in frames:
+            p = self.perception.get(f.camera)
+            if p is not None:
+                outs.append(p.process(f, links))
+        return outs
+
+    def _pose_check(self, frames: list[Frame], outputs: list[PerceptionOutput], q) -> float | None:
+        """Distance (m) between the tool position from the encoders and from
+        the mark seen by the cameras, or None when no estimate this cycle."""
+        if self._cycle % self.pose_check_every:
+            return None
+        try:
+            from safetyd.servo.pose_check import PoseCheck
+        except ImportError:
+            return None
+        if self._pose_estimator is None:
+            self._pose_estimator = PoseCheck(self.cameras, self.arm)
+        return self._pose_estimator.error_m(frames, outputs, q)
+
+    def shutdown(self, reason: Reason = Reason.SHUTDOWN) -> None:
+        """Protective stop, logged and flushed, then the command (SIGTERM path)."""
+        now = self.clock.now()
+        st = self.sup_state.state.name
+        self.log.append(Event(now, "transition", st, State.STOP.name, reason.value))
+        self.hw.send(Command.hold(now))

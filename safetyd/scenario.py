@@ -1,0 +1,250 @@
+"""The scenario file (SPEC section 5): a typed, commented schema.
+
+A scenario says what happens in the simulated cell (people and their paths,
+lights, faults, commands, the arm's task) and what must hold (``expect``).
+It names its zone file, relative to itself; ``--zones`` overrides it.  Like
+zone files, it is validated strictly and errors name ``file:line:col``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Literal, Union
+
+from pydantic import Field, StrictInt, StrictStr, field_validator, model_validator
+
+from safetyd.config import Number, NonNeg, Pos, Strict, Vec2, Vec3, ZoneConfig, load_zones
+from safetyd.errors import ConfigError, ConfigIssue
+from safetyd.types import State
+from safetyd.yamlfile import load_yaml, validate
+
+# metrics of SPEC section 6 that expectations may name
+METRICS = (
+    "min_separation_m", "min_separation_while_moving_m", "protective_violations", "max_time_to_stop_s",
+    "false_stops", "blind_stops", "blind_stop_time_s", "fault_stops", "full_speed_fraction",
+    "reorient_error_deg", "track_recall", "id_switches", "position_rmse_m", "cycle_p50_ms", "cycle_p99_ms",
+    "stop_episodes", "slow_time_s", "reorient_episodes",
+)
+STATE_NAMES = tuple(s.name for s in State)
+
+
+class Waypoint(Strict):
+    t: NonNeg
+    xy: Vec2
+
+
+class Human(Strict):
+    id: StrictStr
+    height_m: Annotated[Number, Field(gt=0.3, le=2.5)] = 1.75
+    radius_m: Annotated[Number, Field(gt=0.05, le=0.6)] = 0.22
+    rgb: Annotated[list[Annotated[StrictInt, Field(ge=0, le=255)]], Field(min_length=3, max_length=3)] = [180, 40, 40]
+    path: Annotated[list[Waypoint], Field(min_length=1)]
+
+    @field_validator("path")
+    @classmethod
+    def _times_increase(cls, path: list[Waypoint]):
+        for i in range(1, len(path)):
+            if path[i].t <= path[i - 1].t:
+                raise ValueError(f"path[{i}].t: waypoint times must increase ({path[i].t} after {path[i - 1].t})")
+        return path
+
+
+class JointWaypoint(Strict):
+    t: NonNeg
+    joints_deg: Annotated[list[Number], Field(min_length=7, max_length=7)]
+
+
+class Arm(Strict):
+    task: Union[Literal["sweep", "idle", "pick_place"], Annotated[list[JointWaypoint], Field(min_length=1)]] = "sweep"
+
+
+class Room(Strict):
+    size_m: Vec3 = [10, 10, 3]
+
+
+class Light(Strict):
+    t: NonNeg
+    level: Annotated[Number, Field(ge=0, le=2)]
+    duration_s: NonNeg = 0.0
+
+
+class Fault(Strict):
+    t: NonNeg
+    kind: Literal["dropout", "freeze", "noise", "blackout", "encoder_bias"]
+    camera: StrictStr | None = None
+    duration_s: Pos | None = None          # None: until the end of the run
+    joint: Annotated[StrictInt, Field(ge=1, le=7)] | None = None
+    value_deg: Number | None = None
+
+    @model_validator(mode="after")
+    def _fields_for_kind(self):
+        if self.kind == "encoder_bias":
+            if self.joint is None or self.value_deg is None:
+                raise ValueError("encoder_bias needs joint and value_deg")
+            if self.camera is not None:
+                raise ValueError("encoder_bias takes no camera")
+        elif self.camera is None:
+            raise ValueError(f"{self.kind} needs a camera")
+        return self
+
+
+class Cmd(Strict):
+    t: NonNeg
+    command: Literal["reset"]
+
+
+class MetricExpect(Strict):
+    metric: StrictStr
+    ge: Number | None = None
+    gt: Number | None = None
+    le: Number | None = None
+    lt: Number | None = None
+    eq: Number | None = None
+
+    @model_validator(mode="after")
+    def _one_bound(self):
+        if self.metric not in METRICS:
+            raise ValueError(f"unknown metric {self.metric!r} (known: {', '.join(METRICS)})")
+        if all(getattr(self, k) is None for k in ("ge", "gt", "le", "lt", "eq")):
+            raise ValueError("give at least one of ge, gt, le, lt, eq")
+        return self
+
+    def describe(self) -> str:
+        ops = {"ge": ">=", "gt": ">", "le": "<=", "lt": "<", "eq": "=="}
+        return " and ".join(f"{self.metric} {ops[k]} {getattr(self, k):g}" for k in ops if getattr(self, k) is not None)
+
+    def holds(self, v: float | None) -> bool:
+        if v is None:
+            return False
+        checks = {"ge": v >= (self.ge or 0), "gt": v > (self.gt or 0), "le": v <= (self.le or 0),
+                  "lt": v < (self.lt or 0), "eq": v == self.eq}
+        return all(checks[k] for k in checks if getattr(self, k) is not None)
+
+
+class StateAtExpect(Strict):
+    state_at: NonNeg
+    in_: Annotated[list[StrictStr], Field(alias="in", min_length=1)]
+
+    @field_validator("in_")
+    @classmethod
+    def _states(cls, v):
+        for s in v:
+            if s not in STATE_NAMES:
+                raise ValueError(f"unknown state {s!r} (states: {', '.join(STATE_NAMES)})")
+        return v
+
+    def describe(self) -> str:
+        return f"state at {self.state_at:g} s in {self.in_}"
+
+
+class FinalStateExpect(Strict):
+    final_state: StrictStr
+
+    @field_validator("final_state")
+    @classmethod
+    def _state(cls, v):
+        if v not in STATE_NAMES:
+            raise ValueError(f"unknown state {v!r} (states: {', '.join(STATE_NAMES)})")
+        return v
+
+    def describe(self) -> str:
+        return f"final state {self.final_state}"
+
+
+class ReasonSeenExpect(Strict):
+    """A transition with this reason code happens (optionally into a state)."""
+    reason_seen: StrictStr
+    to: StrictStr | None = None
+
+    def describe(self) -> str:
+        return f"transition with reason {self.reason_seen}" + (f" to {self.to}" if self.to else "")
+
+
+class NeverStateExpect(Strict):
+    never_state: StrictStr
+
+    @field_validator("never_state")
+    @classmethod
+    def _state(cls, v):
+        if v not in STATE_NAMES:
+            raise ValueError(f"unknown state {v!r} (states: {', '.join(STATE_NAMES)})")
+        return v
+
+    def describe(self) -> str:
+        return f"never in {self.never_state}"
+
+
+Expectation = Union[MetricExpect, StateAtExpect, FinalStateExpect, ReasonSeenExpect, NeverStateExpect]
+
+
+class Scenario(Strict):
+    version: Literal[1]
+    name: StrictStr
+    zones: StrictStr
+    duration_s: Annotated[Number, Field(gt=0, le=3600)]
+    seed: Annotated[StrictInt, Field(ge=0)] = 0
+    fidelity: Literal["pixels", "detections"] = "detections"
+    description: StrictStr = ""
+    room: Room = Room()
+    arm: Arm = Arm()
+    humans: list[Human] = []
+    lighting: list[Light] = []
+    faults: list[Fault] = []
+    commands: list[Cmd] = []
+    expect: list[Expectation] = []
+
+    @field_validator("humans")
+    @classmethod
+    def _unique_ids(cls, humans):
+        seen = set()
+        for i, h in enumerate(humans):
+            if h.id in seen:
+                raise ValueError(f"humans[{i}].id: human id {h.id!r} is used twice")
+            seen.add(h.id)
+        return humans
+
+    @field_validator("expect", mode="before")
+    @classmethod
+    def _expect_kinds(cls, v):
+        kinds = {"metric", "state_at", "final_state", "reason_seen", "never_state"}
+        if isinstance(v, list):
+            for i, e in enumerate(v):
+                if isinstance(e, dict) and not (kinds & set(e)):
+                    raise ValueError(f"expect[{i}]: each expectation needs one of {', '.join(sorted(kinds))}")
+        return v
+
+
+class LoadedScenario:
+    """A validated scenario, its resolved zone file and that file's config."""
+
+    def __init__(self, path: str, scenario: Scenario, zones_path: str, zones: ZoneConfig):
+        self.path = path
+        self.scenario = scenario
+        self.zones_path = zones_path
+        self.zones = zones
+
+
+def load_scenario(path: str | Path, zones_override: str | Path | None = None) -> LoadedScenario:
+    """Load and validate a scenario and its zone file; cross-check them
+    (fault cameras exist, cameras inside the room).  Raises ConfigError."""
+    doc = load_yaml(path)
+    sc: Scenario = validate(doc, Scenario)
+    zpath = Path(zones_override) if zones_override else (Path(path).parent / sc.zones)
+    zones = load_zones(zpath)
+    issues: list[ConfigIssue] = []
+    names = {c.name for c in zones.cameras}
+    for i, f in enumerate(sc.faults):
+        if f.camera is not None and f.camera not in names:
+            issues.append(doc.issue(("faults", i, "camera"), f"no camera {f.camera!r} in {zpath} (cameras: {', '.join(sorted(names))})"))
+    sx, sy, sz = sc.room.size_m
+    for c in zones.cameras:
+        x, y, z = c.position_m
+        if not (abs(x) < sx / 2 and abs(y) < sy / 2 and 0 <= z < sz):
+            issues.append(doc.issue(("room", "size_m"), f"camera {c.name!r} at {c.position_m} is outside this room"))
+    for i, h in enumerate(sc.humans):
+        for j, w in enumerate(h.path):
+            if abs(w.xy[0]) > sx / 2 + 5 or abs(w.xy[1]) > sy / 2 + 5:
+                issues.append(doc.issue(("humans", i, "path", j, "xy"), f"waypoint {w.xy} is far outside the room"))
+    if issues:
+        raise ConfigError(issues)
+    return LoadedScenario(str(path), sc, str(zpath), zones)

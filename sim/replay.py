@@ -1,0 +1,258 @@
+"""Scenario replay: the daemon's own cycle in closed loop with the simulator.
+
+``run_scenario`` builds the world from a scenario and its zone file, runs
+``safetyd.daemon.Daemon`` (the same class ``safetyd run`` uses) against it in
+simulated time, faster than real time, records the ground truth of every
+cycle, and scores it (safetyd.scoring) against the scenario's expectations.
+
+Determinism: the world is seeded from the scenario, the daemon's clock is
+the simulated time, and nothing in a decision depends on the wall clock, so
+the same scenario and seed give the same decisions bit for bit.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from safetyd.daemon import CycleResult, Daemon
+from safetyd.scenario import FinalStateExpect, LoadedScenario, MetricExpect, NeverStateExpect, ReasonSeenExpect, StateAtExpect
+from safetyd.scoring import RECENT_EVENT_S, TruthSample, capsule_distance, score
+from safetyd.types import Command, Event
+from sim.spec import FaultSpec, HumanSpec, LightEvent, WorldSpec
+
+FIDELITIES = ("pixels", "detections")
+
+
+def world_spec(loaded: LoadedScenario, fidelity: str | None = None, seed: int | None = None) -> WorldSpec:
+    """WorldSpec of a validated scenario (file format -> plain simulator inputs)."""
+    sc = loaded.scenario
+    task = sc.arm.task
+    if not isinstance(task, str):
+        task = tuple((w.t, tuple(float(a) for a in w.joints_deg)) for w in task)
+    return WorldSpec(
+        zones=loaded.zones,
+        room_size_m=tuple(float(v) for v in sc.room.size_m),
+        humans=tuple(HumanSpec(id=h.id, height_m=h.height_m, radius_m=h.radius_m, rgb=tuple(h.rgb),
+                               path=tuple((w.t, float(w.xy[0]), float(w.xy[1])) for w in h.path)) for h in sc.humans),
+        lighting=tuple(LightEvent(t=l.t, level=l.level, duration_s=l.duration_s) for l in sc.lighting),
+        faults=tuple(FaultSpec(t=f.t, kind=f.kind, camera=f.camera, duration_s=f.duration_s, joint=f.joint,
+                               value_deg=f.value_deg if f.value_deg is not None else (40.0 if f.kind == "noise" else 0.0))
+                     for f in sc.faults),
+        arm_task=task,
+        seed=sc.seed if seed is None else seed,
+        frame_rate_hz=float(loaded.zones.perception.frame_rate_hz),
+        dead_man_s=float(loaded.zones.service.dead_man_s),
+    )
+
+
+class SimClock:
+    """The daemon's clock in replay: simulated seconds."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def now(self) -> float:
+        return self.t
+
+
+@dataclass
+class ReplayResult:
+    scenario: str
+    seed: int
+    fidelity: str
+    passed: bool
+    expectations: list[dict]
+    metrics: dict
+    transitions: list[dict]
+    samples: list[TruthSample] = field(default_factory=list)
+    cycles: list[CycleResult] = field(default_factory=list)
+    snapshots: dict = field(default_factory=dict)      # t -> {camera: (frame, foreground mask or None)}
+    events_path: str = ""
+
+    def to_json(self) -> dict:
+        return {"scenario": self.scenario, "seed": self.seed, "fidelity": self.fidelity, "passed": self.passed,
+                "expectations": self.expectations, "metrics": self.metrics, "transitions": self.transitions}
+
+    def write(self, out_dir: str | Path) -> Path:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        p = out / "result.json"
+        p.write_text(json.dumps(self.to_json(), indent=2, default=_json_default) + "\n")
+        return p
+
+
+def _json_default(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+# ----------------------------------------------------------------------
+def _disturbance_windows(spec: WorldSpec) -> list[tuple[float, float]]:
+    out = []
+    for f in spec.faults:
+        end = math.inf if f.duration_s is None else f.t + f.duration_s
+        out.append((f.t, end + RECENT_EVENT_S))
+    for l in spec.lighting:
+        out.append((l.t, l.t + l.duration_s + RECENT_EVENT_S))
+    return out
+
+
+def _sp_truth(cfg, arm_speed: float) -> tuple[float, float]:
+    """(S_p at the arm's current speed, warning distance) from ground truth:
+    no track uncertainty (Z_d = 0), the configured human speed, the arm's
+    true speed; braking time and distance scale with speed as in safetyd.ssm."""
+    from safetyd import ssm
+
+    full = ssm.protective_distance(cfg, v_h=cfg.ssm.human_speed_mps, v_r=cfg.robot.max_tcp_speed_mps, z_d=0.0,
+                                   latency_s=0.0, s=1.0)
+    s = min(1.0, arm_speed / cfg.robot.max_tcp_speed_mps)
+    now = ssm.protective_distance(cfg, v_h=cfg.ssm.human_speed_mps, v_r=arm_speed, z_d=0.0, latency_s=0.0, s=s)
+    return now, full + cfg.ssm.warning_margin_m
+
+
+def truth_sample(world, cfg, res: CycleResult, windows) -> TruthSample:
+    gt = world.ground_truth()
+    links = gt.arm_links
+    sep = math.inf
+    nearest_az = None
+    people_xy = {}
+    for p in gt.people:
+        if not p.in_room:
+            continue
+        people_xy[p.id] = np.asarray(p.xy, float)
+        d = min(capsule_distance(l.a, l.b, l.radius, p.base, p.top, p.radius) for l in links)
+        if d < sep:
+            sep = d
+            nearest_az = math.atan2(p.xy[1], p.xy[0])
+    speed = max((max(np.linalg.norm(l.va), np.linalg.norm(l.vb)) for l in links), default=0.0)
+    sp_now, warn = _sp_truth(cfg, speed)
+    tracks = {t.id: np.asarray(t.xy, float) for t in res.tracks if t.status.value != "tentative"}
+    return TruthSample(
+        t=res.now, state=res.state.name, reason=res.reason, speed_scale=res.speed_scale,
+        min_separation_m=sep, arm_speed_mps=float(speed), protective_distance_m=sp_now, warning_distance_m=warn,
+        recent_disturbance=any(a <= res.now < b for a, b in windows), compute_s=res.compute_s,
+        person_xy=people_xy, tracks_xy=tracks, nearest_person_azimuth=nearest_az,
+        arm_azimuth=gt.tool_azimuth)
+
+
+def evaluate(expectations, samples: list[TruthSample], metrics: dict, transitions: list[dict]) -> list[dict]:
+    out = []
+    for e in expectations:
+        if isinstance(e, MetricExpect):
+            v = metrics.get(e.metric)
+            ok = e.holds(v)
+        elif isinstance(e, StateAtExpect):
+            before = [s for s in samples if s.t <= e.state_at + 1e-9]
+            v = before[-1].state if before else None
+            ok = v in e.in_
+        elif isinstance(e, FinalStateExpect):
+            v = samples[-1].state if samples else None
+            ok = v == e.final_state
+        elif isinstance(e, ReasonSeenExpect):
+            hits = [tr for tr in transitions if tr["reason"] == e.reason_seen and (e.to is None or tr["to"] == e.to)]
+            v = hits[0]["t"] if hits else None
+            ok = bool(hits)
+        elif isinstance(e, NeverStateExpect):
+            hits = [s.t for s in samples if s.state == e.never_state]
+            v = hits[0] if hits else None
+            ok = not hits
+        else:  # pragma: no cover - the schema admits nothing else
+            v, ok = None, False
+        out.append({"expect": e.describe(), "passed": bool(ok), "value": v})
+    return out
+
+
+def run_scenario(loaded: LoadedScenario, *, fidelity: str | None = None, seed: int | None = None,
+                 events_path: str | Path | None = None, progress=None, snapshot_times=(),
+                 keep_cycles: bool = True, recorder=None) -> ReplayResult:
+    """Run one scenario in closed loop; returns the scored result.
+
+    progress: optional callable(fraction) for a progress bar.
+    snapshot_times: simulated times at which to keep the frames (and the
+        perception's foreground) of every camera, for reports.
+    recorder: optional safetyd.recording.Recorder receiving every cycle.
+    """
+    from safetyd.eventlog import EventLog
+    from sim.hardware import SimHardware
+    from sim.world import World
+
+    sc = loaded.scenario
+    fid = fidelity or sc.fidelity
+    if fid not in FIDELITIES:
+        raise ValueError(f"unknown fidelity {fid!r} (pixels or detections)")
+    spec = world_spec(loaded, fid, seed)
+    cfg = loaded.zones
+    world = World(spec)
+    hw = SimHardware(world, detections=(fid == "detections"))
+    clock = SimClock()
+    tmp = None
+    if events_path is None:
+        tmp = tempfile.TemporaryDirectory(prefix="safetyd-replay-")
+        events_path = Path(tmp.name) / "events.jsonl"
+    log = EventLog(events_path)
+    daemon = Daemon(cfg, hw, clock, log, use_detections=(fid == "detections"), keep_frames=bool(snapshot_times) or recorder is not None)
+    windows = _disturbance_windows(spec)
+    dt = 1.0 / cfg.service.cycle_hz
+    n = int(round(sc.duration_s / dt)) + 1
+    commands = sorted(sc.commands, key=lambda c: c.t)
+    snaps_due = sorted(snapshot_times)
+    samples: list[TruthSample] = []
+    cycles: list[CycleResult] = []
+    snapshots: dict = {}
+    ci = 0
+    for k in range(n):
+        t = k * dt
+        clock.t = t
+        world.step_to(t)
+        while ci < len(commands) and commands[ci].t <= t + 1e-9:
+            daemon.request_reset()
+            ci += 1
+        res = daemon.step()
+        samples.append(truth_sample(world, cfg, res, windows))
+        if recorder is not None:
+            recorder.cycle(res)
+        if snaps_due and t >= snaps_due[0] and res.frames:
+            snaps_due.pop(0)
+            snapshots[t] = {f.camera: (f, _foreground(daemon, f.camera)) for f in res.frames}
+        if keep_cycles:
+            cycles.append(_light(res))
+        if progress is not None and (k % 10 == 0 or k == n - 1):
+            progress((k + 1) / n)
+    daemon.shutdown()
+    log.close()
+    s_min = cfg.ssm.intrusion_distance_m + cfg.robot.position_uncertainty_m
+    metrics = score(samples, s_min)
+    transitions = [{"t": round(ev.t, 6), "from": ev.from_state, "to": ev.to_state, "reason": ev.reason}
+                   for c in cycles for ev in c.events if ev.kind == "transition"] if keep_cycles else []
+    exps = evaluate(sc.expect, samples, metrics, transitions)
+    result = ReplayResult(scenario=sc.name, seed=spec.seed, fidelity=fid, passed=all(e["passed"] for e in exps),
+                          expectations=exps, metrics=metrics, transitions=transitions, samples=samples,
+                          cycles=cycles, snapshots=snapshots, events_path=str(events_path))
+    world.close()
+    if tmp is not None:
+        tmp.cleanup()
+        result.events_path = ""
+    return result
+
+
+def _foreground(daemon: Daemon, camera: str):
+    p = daemon.perception.get(camera) if hasattr(daemon, "perception") else None
+    fg = getattr(p, "last_foreground", None)
+    return None if fg is None else np.array(fg, copy=True)
+
+
+def _light(res: CycleResult) -> CycleResult:
+    """The cycle without its frames (kept for plots and transitions)."""
+    if not res.frames:
+        return res
+    from dataclasses import replace
+    return replace(res, frames=())
