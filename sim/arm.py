@@ -1,0 +1,312 @@
+"""Arm control of the simulated cell: joint-space tasks and the daemon's
+command interface.
+
+Tasks are functions of their own phase s (seconds of task time), not of
+the clock: the controller advances ``s`` by ``s_eff * dt`` where ``s_eff`` is
+the effective speed scale, so scaling the speed slows the task along the
+same path and scale 0 holds it.
+
+Commands (``safetyd.types.Command``):
+- MOVE at ``speed_scale``: ``s_eff`` ramps toward the scale at 1/T_s per
+  second (full speed to rest in T_s = robot.stopping_time_s), the joints track
+  the task at ``s_eff`` times its velocity.
+- HOLD (protective stop): the same ramp toward 0, so the arm brakes along its
+  path with deceleration ~ v / T_s, then holds.
+- REORIENT: the task pauses (s_eff -> 0, the phase is kept) and joint 1 turns
+  so that the tool's azimuth faces ``reorient_azimuth``, capped by
+  ``max_joint_speed``, ``speed_scale`` x the joint's limit and the joint range;
+  the other joints hold.  Back in MOVE, the arm first rejoins the task's path
+  (at up to half its joint speed limits, times the scale), then the task resumes.
+- Dead-man: no command for longer than ``dead_man_s`` acts as HOLD.
+
+Every joint velocity sent to the motors is clipped to the URDF's limits and
+rate-limited to the braking deceleration (x 1.25 headroom), because pybullet
+itself ignores URDF velocity limits.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from safetyd.arm_model import ArmModel
+from safetyd.geometry import wrap_angle
+from safetyd.types import Command, CommandMode, FloatArray
+
+HOME_DEG = (0.0, 30.0, 0.0, 60.0, 0.0, 45.0, 0.0)
+SWEEP_AMPLITUDE_DEG = 90.0
+SWEEP_PERIOD_S = 12.0
+KP_TRACK = 5.0                 # 1/s, path tracking gain
+REJOIN_ENTER_RAD = math.radians(3.0)
+REJOIN_EXIT_RAD = math.radians(0.5)
+REJOIN_SPEED_FRACTION = 0.5
+ACCEL_HEADROOM = 1.25
+
+
+# --------------------------------------------------------------------------
+# tasks: q(s) and dq/ds
+# --------------------------------------------------------------------------
+class Task:
+    """A joint-space task: ``q(s)`` (n,) rad and ``qdot(s)`` = dq/ds (n,) rad/s."""
+
+    def q(self, s: float) -> FloatArray: ...
+
+    def qdot(self, s: float) -> FloatArray: ...
+
+
+class IdleTask(Task):
+    def __init__(self, home_rad: FloatArray):
+        self.home = np.asarray(home_rad, dtype=float)
+
+    def q(self, s):
+        return self.home.copy()
+
+    def qdot(self, s):
+        return np.zeros_like(self.home)
+
+
+class SweepTask(Task):
+    """Joint 1 sweeps +-A sinusoidally with the arm reaching out (~0.85 m);
+    the shoulder nods a little at twice the frequency.
+
+        q1(s) = A sin(w s),  q2(s) = q2_home + B sin(2 w s) (1 - cos(w s)) / 2
+    """
+
+    def __init__(self, home_rad: FloatArray, amplitude: float = math.radians(SWEEP_AMPLITUDE_DEG),
+                 period_s: float = SWEEP_PERIOD_S, nod: float = math.radians(8.0)):
+        self.home = np.asarray(home_rad, dtype=float)
+        self.A, self.w, self.B = amplitude, 2 * math.pi / period_s, nod
+
+    def q(self, s):
+        q = self.home.copy()
+        q[0] = self.A * math.sin(self.w * s)
+        q[1] += self.B * math.sin(2 * self.w * s) * (1 - math.cos(self.w * s)) / 2
+        return q
+
+    def qdot(self, s):
+        w, B = self.w, self.B
+        v = np.zeros_like(self.home)
+        v[0] = self.A * w * math.cos(w * s)
+        v[1] = B * (2 * w * math.cos(2 * w * s) * (1 - math.cos(w * s)) / 2
+                    + math.sin(2 * w * s) * w * math.sin(w * s) / 2)
+        return v
+
+
+class WaypointTask(Task):
+    """Waypoints [(t, q (n,))] interpolated in time: linear (``smooth=False``,
+    the velocity is each segment's slope) or with a cosine blend that stops at
+    every waypoint (``smooth=True``).  Held at the ends; ``cyclic`` repeats
+    the list with period = the last waypoint's time."""
+
+    def __init__(self, waypoints: list[tuple[float, FloatArray]], smooth: bool = False, cyclic: bool = False):
+        if not waypoints:
+            raise ValueError("a waypoint task needs at least one waypoint")
+        self.t = np.array([w[0] for w in waypoints], dtype=float)
+        if np.any(np.diff(self.t) <= 0):
+            raise ValueError("waypoint times must increase strictly")
+        self.Q = np.array([np.asarray(w[1], dtype=float) for w in waypoints])
+        self.smooth, self.cyclic = smooth, cyclic
+
+    def _locate(self, s: float) -> tuple[int, float] | None:
+        t = self.t
+        if self.cyclic and t[-1] > t[0]:
+            s = t[0] + (s - t[0]) % (t[-1] - t[0])
+        if s <= t[0] or len(t) == 1:
+            return None
+        if s >= t[-1]:
+            return None
+        i = int(np.searchsorted(t, s, side="right") - 1)
+        return i, (s - t[i]) / (t[i + 1] - t[i])
+
+    def _end(self, s: float) -> FloatArray:
+        if self.cyclic:
+            return self.Q[0].copy()
+        return self.Q[0].copy() if s <= self.t[0] else self.Q[-1].copy()
+
+    def q(self, s):
+        loc = self._locate(s)
+        if loc is None:
+            return self._end(s)
+        i, tau = loc
+        w = (1 - math.cos(math.pi * tau)) / 2 if self.smooth else tau
+        return self.Q[i] + w * (self.Q[i + 1] - self.Q[i])
+
+    def qdot(self, s):
+        loc = self._locate(s)
+        if loc is None:
+            return np.zeros(self.Q.shape[1])
+        i, tau = loc
+        T = self.t[i + 1] - self.t[i]
+        dw = math.pi / 2 * math.sin(math.pi * tau) / T if self.smooth else 1.0 / T
+        return dw * (self.Q[i + 1] - self.Q[i])
+
+
+def pick_place_task() -> WaypointTask:
+    """A cyclic pick-and-place between two table positions (period 11 s)."""
+    d = np.radians
+    A = d([-40, 48, 0, 72, 0, 55, 0])
+    A_up = d([-40, 30, 0, 60, 0, 45, 0])
+    B_up = d([40, 30, 0, 60, 0, 45, 0])
+    B = d([40, 48, 0, 72, 0, 55, 0])
+    seq = [(0.0, A), (0.5, A), (1.5, A_up), (4.0, B_up), (5.0, B), (5.5, B),
+           (6.5, B_up), (9.0, A_up), (10.0, A), (11.0, A)]
+    return WaypointTask(seq, smooth=True, cyclic=True)
+
+
+def make_task(task, n: int = 7) -> Task:
+    """``"idle" | "sweep" | "pick_place" | [(t, joints_deg (n,)), ...]``."""
+    home = np.radians(HOME_DEG[:n])
+    if isinstance(task, str):
+        if task == "idle":
+            return IdleTask(home)
+        if task == "sweep":
+            return SweepTask(home)
+        if task == "pick_place":
+            return pick_place_task()
+        raise ValueError(f"unknown arm task {task!r} (idle, sweep, pick_place or a waypoint list)")
+    wps = []
+    for item in task:
+        t, joints = (item["t"], item["joints_deg"]) if isinstance(item, dict) else item
+        if len(joints) != n:
+            raise ValueError(f"waypoint at t={t} has {len(joints)} joints, the arm has {n}")
+        wps.append((float(t), np.radians(np.asarray(joints, dtype=float))))
+    return WaypointTask(wps, smooth=False, cyclic=False)
+
+
+# --------------------------------------------------------------------------
+# geometry helpers shared with ground truth / metrics
+# --------------------------------------------------------------------------
+def tool_azimuth(model: ArmModel, q) -> float:
+    """Base-frame azimuth (rad) of the tool point: atan2(y, x)."""
+    p = model.tool_pose(q)[:3, 3]
+    return math.atan2(p[1], p[0])
+
+
+def reorient_target_q1(model: ArmModel, q, azimuth: float) -> float:
+    """Joint 1 angle that puts the tool's azimuth at ``azimuth`` with the
+    other joints as in q, within joint 1's range, nearest to the current q1."""
+    q = np.asarray(q, dtype=float)
+    offset = wrap_angle(tool_azimuth(model, q) - q[0])      # tool azimuth at q1 = 0
+    base = wrap_angle(azimuth - offset)
+    cands = np.array([base - 2 * math.pi, base, base + 2 * math.pi])
+    inside = cands[(cands >= model.lower[0]) & (cands <= model.upper[0])]
+    if len(inside) == 0:
+        return float(np.clip(base, model.lower[0], model.upper[0]))
+    return float(inside[np.argmin(np.abs(inside - q[0]))])
+
+
+# --------------------------------------------------------------------------
+# controller
+# --------------------------------------------------------------------------
+@dataclass
+class ControlOutput:
+    v_cmd: FloatArray            # (n,) rad/s sent to the motors
+    v_nominal: FloatArray        # (n,) rad/s the task would command at scale 1 now
+    q_ref: FloatArray            # (n,) the task's reference position
+
+
+class ArmController:
+    """Turns the latest command and the measured joint state into joint
+    velocity commands, once per physics step.  Pure numpy; deterministic."""
+
+    def __init__(self, model: ArmModel, task: Task, stopping_time_s: float, dead_man_s: float):
+        self.model = model
+        self.task = task
+        self.T_s = max(float(stopping_time_s), 1e-3)
+        self.dead_man_s = float(dead_man_s)
+        self.v_max = model.max_velocity.copy()                  # (n,) URDF limits
+        # a_j = v_max_j / T_s: full speed to rest in T_s
+        self.a_max = self.v_max / self.T_s
+        self.phase = 0.0
+        self.s_eff = 0.0
+        self.v_prev = np.zeros(model.n)
+        self.command: Command | None = None
+        self.command_time = -math.inf
+        self.rejoining = False
+        self._hold_q: FloatArray | None = None
+
+    def initial_q(self) -> FloatArray:
+        return self.model.clip(self.task.q(0.0))
+
+    def receive(self, command: Command, t: float) -> None:
+        """A command arrived at sim time t."""
+        self.command = command
+        self.command_time = t
+
+    def dead_man_tripped(self, t: float) -> bool:
+        return self.command is None or (t - self.command_time) > self.dead_man_s
+
+    def mode(self, t: float) -> CommandMode:
+        if self.dead_man_tripped(t):
+            return CommandMode.HOLD
+        return self.command.mode
+
+    # ------------------------------------------------------------------
+    @staticmethod
+    def _approach(err: FloatArray, cap: FloatArray, a: FloatArray, kp: float) -> FloatArray:
+        """Velocity toward a target error ``err`` that can stop in time:
+        v = sign(e) min(cap, sqrt(2 a |e|), kp |e|)."""
+        mag = np.minimum(np.minimum(cap, np.sqrt(2 * a * np.abs(err))), kp * np.abs(err))
+        return np.sign(err) * mag
+
+    def step(self, q: FloatArray, t: float, dt: float) -> ControlOutput:
+        q = np.asarray(q, dtype=float)
+        mode = self.mode(t)
+        cmd = self.command
+        n = self.model.n
+        if mode == CommandMode.REORIENT:
+            if self._hold_q is None:
+                self._hold_q = q.copy()
+            self.s_eff = 0.0
+            self.rejoining = True           # the task resumes only after rejoining its path
+            scale = float(np.clip(cmd.speed_scale, 0.0, 1.0))
+            cap = self.v_max * REJOIN_SPEED_FRACTION * scale
+            cap1 = min(self.v_max[0] * scale,
+                       cmd.max_joint_speed if cmd.max_joint_speed is not None else self.v_max[0])
+            cap[0] = cap1
+            target = self._hold_q.copy()
+            if cmd.reorient_azimuth is not None:
+                target[0] = reorient_target_q1(self.model, self._hold_q, cmd.reorient_azimuth)
+            v_des = self._approach(target - q, cap, self.a_max, KP_TRACK)
+            cap_nom = np.maximum(cap, 0.0)
+            cap_nom[0] = min(self.v_max[0], cmd.max_joint_speed if cmd.max_joint_speed is not None else self.v_max[0])
+            v_nom = self._approach(target - q, cap_nom, self.a_max, KP_TRACK)
+            q_ref = target
+        else:
+            self._hold_q = None
+            s_target = float(np.clip(cmd.speed_scale, 0.0, 1.0)) if mode == CommandMode.MOVE else 0.0
+            # s_eff ramps toward the commanded scale at 1/T_s per second
+            ds_max = dt / self.T_s
+            self.s_eff += float(np.clip(s_target - self.s_eff, -ds_max, ds_max))
+            q_ref = self.model.clip(self.task.q(self.phase))
+            err = q_ref - q
+            e_max = float(np.max(np.abs(err)))
+            if self.rejoining and e_max < REJOIN_EXIT_RAD:
+                self.rejoining = False
+            elif not self.rejoining and e_max > REJOIN_ENTER_RAD:
+                self.rejoining = True
+            if self.rejoining:
+                cap = self.v_max * REJOIN_SPEED_FRACTION
+                v_des = self._approach(err, cap * self.s_eff, self.a_max, KP_TRACK)
+                v_nom = self._approach(err, cap, self.a_max, KP_TRACK)
+            else:
+                qd = self.task.qdot(self.phase)
+                # v = s qdot_task(s) + Kp (q_ref - q), the correction capped by s v_max / 2
+                corr_cap = REJOIN_SPEED_FRACTION * self.v_max
+                corr = np.clip(KP_TRACK * err, -corr_cap, corr_cap)
+                v_des = self.s_eff * (qd + corr)
+                v_nom = qd + corr
+                # phase advance: ds = s_eff dt
+                self.phase += self.s_eff * dt
+        # per-joint caps (pybullet ignores URDF limits) and the deceleration limit
+        v_des = np.clip(v_des, -self.v_max, self.v_max)
+        dv = ACCEL_HEADROOM * self.a_max * dt
+        v_cmd = self.v_prev + np.clip(v_des - self.v_prev, -dv, dv)
+        v_cmd = np.clip(v_cmd, -self.v_max, self.v_max)
+        # joint ranges: never drive further out of the range
+        v_cmd = np.where((q >= self.model.upper) & (v_cmd > 0), 0.0, v_cmd)
+        v_cmd = np.where((q <= self.model.lower) & (v_cmd < 0), 0.0, v_cmd)
+        self.v_prev = v_cmd
+        return ControlOutput(v_cmd, np.clip(v_nom, -self.v_max, self.v_max), np.asarray(q_ref, dtype=float))

@@ -1,0 +1,104 @@
+"""Ground truth of the simulated world at one instant.
+
+People are upright capsules (segment a-b, radius) from the floor to the
+head top; arm links are the URDF's capsules at the *true* joint positions
+and velocities (``ArmModel.link_states``), with each link's speed: the
+largest end-point speed (a rigid segment's fastest point is an end point).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from safetyd.types import FloatArray, LinkState
+
+
+@dataclass(frozen=True)
+class PersonTruth:
+    """xy, v: (2,) m, m/s.  a, b: (3,) capsule segment (x, y, r) - (x, y, h - r).
+    base, top: (3,) floor point and head top.  in_room: rendered at all."""
+
+    id: str
+    xy: FloatArray
+    v: FloatArray
+    height_m: float
+    radius_m: float
+    a: FloatArray
+    b: FloatArray
+    base: FloatArray
+    top: FloatArray
+    in_room: bool
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    """q, qdot: (n,) true joint positions and velocities (no encoder faults).
+    links: true capsules with true end-point velocities; link_speeds: m/s per link."""
+
+    t: float
+    people: tuple[PersonTruth, ...]
+    q: FloatArray
+    qdot: FloatArray
+    links: tuple[LinkState, ...]
+    link_speeds: dict
+    tool_position: FloatArray
+    tool_azimuth: float
+    light_level: float
+
+    @property
+    def max_link_speed(self) -> float:
+        return max(self.link_speeds.values()) if self.link_speeds else 0.0
+
+
+def person_truth(pid: str, xy, v, height: float, radius: float, in_room: bool) -> PersonTruth:
+    x, y = float(xy[0]), float(xy[1])
+    return PersonTruth(pid, np.array([x, y]), np.asarray(v, dtype=float).copy(), float(height), float(radius),
+                       np.array([x, y, radius]), np.array([x, y, height - radius]),
+                       np.array([x, y, 0.0]), np.array([x, y, height]), bool(in_room))
+
+
+def link_speeds(links) -> dict:
+    out: dict[str, float] = {}
+    for l in links:
+        s = max(float(np.linalg.norm(l.va)), float(np.linalg.norm(l.vb)))
+        out[l.name] = max(out.get(l.name, 0.0), s)
+    return out
+
+
+def segment_distance(p0, p1, q0, q1) -> float:
+    """Minimum distance between segments p0-p1 and q0-q1 (3,)."""
+    d1, d2, r = p1 - p0, q1 - q0, p0 - q0
+    a, e, f = d1 @ d1, d2 @ d2, d2 @ r
+    if a <= 1e-12 and e <= 1e-12:
+        return float(np.linalg.norm(r))
+    if a <= 1e-12:
+        s, t = 0.0, np.clip(f / e, 0, 1)
+    else:
+        c = d1 @ r
+        if e <= 1e-12:
+            s, t = np.clip(-c / a, 0, 1), 0.0
+        else:
+            b = d1 @ d2
+            den = a * e - b * b
+            s = np.clip((b * f - c * e) / den, 0, 1) if den > 1e-12 else 0.0
+            t = (b * s + f) / e
+            if t < 0:
+                s, t = np.clip(-c / a, 0, 1), 0.0
+            elif t > 1:
+                s, t = np.clip((b - c) / a, 0, 1), 1.0
+    return float(np.linalg.norm(p0 + d1 * s - (q0 + d2 * t)))
+
+
+def min_separation(truth: GroundTruth) -> float:
+    """Smallest true surface distance between any person and any arm link (m);
+    inf without people in the room."""
+    best = np.inf
+    for person in truth.people:
+        if not person.in_room:
+            continue
+        for l in truth.links:
+            d = segment_distance(l.a, l.b, person.a, person.b) - l.radius - person.radius_m
+            best = min(best, max(d, 0.0))
+    return float(best)

@@ -1,0 +1,106 @@
+"""People: upright bodies moved kinematically along piecewise-linear paths.
+
+A person of height h and radius r is drawn as legs (a capsule in a darker
+shade of the clothing colour), a torso (a capsule in the clothing colour) and
+a head (a skin-coloured sphere), total height h.  The bodies are visual only
+(no collision with the arm).  A person outside the room is parked far away
+and not rendered.
+
+Ground truth uses one upright capsule per person: segment from
+(x, y, r) to (x, y, h - r), radius r, i.e. the body from floor to head top.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+
+from sim.spec import HumanSpec
+
+PARK_POSITION = (0.0, 0.0, -500.0)
+
+
+def path_state(path, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """Position (2,) and velocity (2,) on a piecewise-linear path
+    [(t, x, y), ...] at time t; clamped (velocity 0) outside its span."""
+    P = np.asarray(path, dtype=float).reshape(-1, 3)
+    ts, xy = P[:, 0], P[:, 1:]
+    if len(P) == 1 or t <= ts[0]:
+        return xy[0].copy(), np.zeros(2)
+    if t >= ts[-1]:
+        return xy[-1].copy(), np.zeros(2)
+    i = int(np.searchsorted(ts, t, side="right") - 1)
+    dt = ts[i + 1] - ts[i]
+    v = (xy[i + 1] - xy[i]) / dt
+    return xy[i] + v * (t - ts[i]), v
+
+
+@dataclass
+class PersonBody:
+    spec: HumanSpec
+    body_id: int
+    head_radius: float
+    xy: np.ndarray
+    v: np.ndarray
+    in_room: bool = True
+
+
+def _shade(rgb, k: float) -> list[float]:
+    return [min(1.0, c / 255.0 * k) for c in rgb] + [1.0]
+
+
+def create_person(client: int, spec: HumanSpec, index: int) -> PersonBody:
+    h, r = float(spec.height_m), float(spec.radius_m)
+    if not (h > 2 * r > 0):
+        raise ValueError(f"human {spec.id}: height_m {h} must exceed twice radius_m {r}")
+    r_head = min(0.115, 0.6 * r, h / 8)
+    neck = h - 2 * r_head
+    r_legs = 0.8 * r
+    z_split = 0.48 * h
+    # capsule visual: 'length' is the cylinder part, along the shape's z
+    legs_len = max(z_split - 2 * r_legs, 1e-3)
+    torso_len = max(neck - z_split + 0.05 - 2 * r, 1e-3)
+    skin = [(224, 172, 138), (198, 134, 96), (141, 85, 54), (236, 192, 160)][index % 4]
+    vis_legs = p.createVisualShape(p.GEOM_CAPSULE, radius=r_legs, length=legs_len,
+                                   visualFramePosition=[0, 0, r_legs + legs_len / 2],
+                                   rgbaColor=_shade(spec.rgb, 0.55), physicsClientId=client)
+    vis_torso = p.createVisualShape(p.GEOM_CAPSULE, radius=r, length=torso_len,
+                                    rgbaColor=_shade(spec.rgb, 1.0), physicsClientId=client)
+    vis_head = p.createVisualShape(p.GEOM_SPHERE, radius=r_head, rgbaColor=_shade(skin, 1.0),
+                                   physicsClientId=client)
+    torso_z = z_split - 0.05 + r + torso_len / 2
+    body = p.createMultiBody(
+        baseMass=0, baseVisualShapeIndex=vis_legs, basePosition=list(PARK_POSITION),
+        linkMasses=[0, 0], linkCollisionShapeIndices=[-1, -1], linkVisualShapeIndices=[vis_torso, vis_head],
+        linkPositions=[[0, 0, torso_z], [0, 0, h - r_head]], linkOrientations=[[0, 0, 0, 1]] * 2,
+        linkInertialFramePositions=[[0, 0, 0]] * 2, linkInertialFrameOrientations=[[0, 0, 0, 1]] * 2,
+        linkParentIndices=[0, 0], linkJointTypes=[p.JOINT_FIXED] * 2, linkJointAxis=[[0, 0, 1]] * 2,
+        physicsClientId=client)
+    return PersonBody(spec, body, r_head, np.zeros(2), np.zeros(2))
+
+
+class People:
+    """All people of a world; ``update(t)`` moves them to time t."""
+
+    def __init__(self, client: int, specs, room_size_m):
+        self.client = client
+        self.room = tuple(float(v) for v in room_size_m)
+        self.bodies = [create_person(client, s, i) for i, s in enumerate(specs)]
+        self.by_body = {b.body_id: b for b in self.bodies}
+
+    def inside_room(self, xy) -> bool:
+        sx, sy, _ = self.room
+        return abs(xy[0]) < sx / 2 and abs(xy[1]) < sy / 2
+
+    def update(self, t: float) -> None:
+        for b in self.bodies:
+            b.xy, b.v = path_state(b.spec.path, t) if b.spec.path else (np.zeros(2), np.zeros(2))
+            b.in_room = self.inside_room(b.xy)
+            # face the walking direction (cosmetic: bodies are rotationally symmetric but the head shading is not)
+            yaw = math.atan2(b.v[1], b.v[0]) if np.hypot(*b.v) > 1e-6 else 0.0
+            pos = [float(b.xy[0]), float(b.xy[1]), 0.0] if b.in_room else list(PARK_POSITION)
+            p.resetBasePositionAndOrientation(b.body_id, pos, p.getQuaternionFromEuler([0, 0, yaw]),
+                                              physicsClientId=self.client)

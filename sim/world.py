@@ -1,0 +1,225 @@
+"""The simulated cell: room, arm, people, lights, faults and fisheye cameras.
+
+    world = World(spec)
+    world.apply(command)            # the daemon's command (arrival time = world.t)
+    world.step_to(t)                # fixed-step physics at spec.physics_hz
+    world.joint_state()             # encoder reading (with encoder faults), stamp = world.t
+    world.render("left")            # the sensor image now (lighting, noise, image faults)
+    world.person_masks()            # {camera: (H, W) bool} pixels that show a person, now
+    world.ground_truth()            # people capsules, true arm links and speeds, now
+    world.enable_frames(True)       # capture frames at frame_rate_hz while stepping
+    world.take_captures()           # [CapturedFrame], oldest first, since the last call
+
+Frames are captured at t_k = k / frame_rate_hz for every camera (the physics
+step that reaches t_k), with stamp t_k and seq k; capture renders only when a
+frame is due and only while frames are enabled (the ``detections`` fidelity
+never renders).  One pybullet client per World, p.DIRECT.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+
+from safetyd.arm_model import ArmModel
+from safetyd.camera.fisheye import FisheyeCamera
+from safetyd.types import Command, Frame, JointState
+
+from sim.arm import ArmController, make_task, tool_azimuth
+from sim.faults import Faults
+from sim.fisheye_render import FisheyeRenderer
+from sim.ground_truth import GroundTruth, link_speeds, person_truth
+from sim.lighting import SensorModel, level_at
+from sim.people import People
+from sim.room import build_room, load_arm
+from sim.spec import WorldSpec
+
+MOTOR_FORCE_NM = 2000.0
+
+
+@dataclass(frozen=True)
+class CapturedFrame:
+    """A frame and the truth that goes with it.  person_mask: (H, W) bool;
+    person_ids: (H, W) int16, index into spec.humans + 1 (0: no person)."""
+
+    frame: Frame
+    person_mask: np.ndarray
+    person_ids: np.ndarray
+
+
+class World:
+    def __init__(self, spec: WorldSpec):
+        self.spec = spec
+        zones = spec.zones
+        self.client = p.connect(p.DIRECT)
+        c = self.client
+        self.dt = 1.0 / float(spec.physics_hz)
+        p.setTimeStep(self.dt, physicsClientId=c)
+        p.setGravity(0, 0, -9.81, physicsClientId=c)
+        p.setPhysicsEngineParameter(deterministicOverlappingPairs=1, physicsClientId=c)
+        self.cameras = {cc.name: FisheyeCamera.from_config(cc) for cc in zones.cameras}
+        self.camera_names = tuple(self.cameras)
+        # static room: render once per camera, then park it (see sim.room.Room)
+        self.room = build_room(c, spec.room_size_m)
+        self.renderers = {n: FisheyeRenderer(cam, spec.face_px) for n, cam in self.cameras.items()}
+        for r in self.renderers.values():
+            r.capture_background(c)
+        self.room.park()
+        # arm
+        self.model = ArmModel.load(zones.robot.model)
+        self.arm_id = load_arm(c, zones.robot.model)
+        self.joint_indices = [i for i in range(p.getNumJoints(self.arm_id, physicsClientId=c))
+                              if p.getJointInfo(self.arm_id, i, physicsClientId=c)[2] == p.JOINT_REVOLUTE]
+        assert len(self.joint_indices) == self.model.n
+        self.controller = ArmController(self.model, make_task(spec.arm_task, self.model.n),
+                                        zones.robot.stopping_time_s, spec.dead_man_s)
+        for j, q in zip(self.joint_indices, self.controller.initial_q()):
+            p.resetJointState(self.arm_id, j, float(q), 0.0, physicsClientId=c)
+            p.changeDynamics(self.arm_id, j, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
+                             physicsClientId=c)
+        self._v_nominal = np.zeros(self.model.n)
+        # people, light, faults, sensors
+        self.people = People(c, spec.humans, spec.room_size_m)
+        self.person_index = {b.body_id: i + 1 for i, b in enumerate(self.people.bodies)}
+        self.faults = Faults(spec.faults, self.camera_names, self.model.n)
+        self.sensors = {n: SensorModel((cam.height, cam.width), spec.seed, i, spec.sensor_noise_sigma)
+                        for i, (n, cam) in enumerate(self.cameras.items())}
+        # time
+        self.step_count = 0
+        self.t = 0.0
+        self.frame_period = 1.0 / float(spec.frame_rate_hz)
+        self._next_frame = 0                    # index k of the next frame time
+        self._frames_enabled = False
+        self._captures: list[CapturedFrame] = []
+        self._last_delivered: dict[str, CapturedFrame] = {}
+        self._cache: dict = {}
+        self.people.update(0.0)
+
+    def close(self) -> None:
+        if self.client is not None and p.isConnected(self.client):
+            p.disconnect(self.client)
+        self.client = None
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    # ------------------------------------------------------------------
+    # time
+    def step_to(self, t: float) -> None:
+        """Advance to time t in fixed physics steps (the last step reached is
+        the one at or just past t - dt/2)."""
+        c = self.client
+        while self.t + 0.5 * self.dt <= t:
+            q, qd = self._true_joints()
+            out = self.controller.step(q, self.t, self.dt)
+            self._v_nominal = out.v_nominal
+            p.setJointMotorControlArray(self.arm_id, self.joint_indices, p.VELOCITY_CONTROL,
+                                        targetVelocities=out.v_cmd.tolist(),
+                                        forces=[MOTOR_FORCE_NM] * self.model.n, physicsClientId=c)
+            p.stepSimulation(physicsClientId=c)
+            self.step_count += 1
+            self.t = self.step_count * self.dt
+            self._cache.clear()
+            self._capture_due()
+        self.people.update(self.t)
+
+    def _capture_due(self) -> None:
+        while self._next_frame * self.frame_period <= self.t + 1e-9:
+            k = self._next_frame
+            self._next_frame += 1
+            if not self._frames_enabled:
+                continue
+            self.people.update(self.t)
+            for name in self.camera_names:
+                cf = self._capture(name, k, k * self.frame_period)
+                if cf is not None:
+                    self._captures.append(cf)
+
+    def _capture(self, name: str, k: int, stamp: float) -> CapturedFrame | None:
+        kinds = self.faults.camera_faults(name, self.t)
+        if "dropout" in kinds:
+            return None
+        if "freeze" in kinds and name in self._last_delivered:
+            return self._last_delivered[name]          # same image, same seq, same stamp
+        img = self.render(name)
+        ids = self._person_ids(name)
+        cf = CapturedFrame(Frame(name, k, stamp, img), ids > 0, ids)
+        self._last_delivered[name] = cf
+        return cf
+
+    def enable_frames(self, on: bool = True) -> None:
+        self._frames_enabled = bool(on)
+
+    def take_captures(self) -> list[CapturedFrame]:
+        out, self._captures = self._captures, []
+        return out
+
+    # ------------------------------------------------------------------
+    # arm
+    def _true_joints(self) -> tuple[np.ndarray, np.ndarray]:
+        states = p.getJointStates(self.arm_id, self.joint_indices, physicsClientId=self.client)
+        return (np.array([s[0] for s in states], dtype=float), np.array([s[1] for s in states], dtype=float))
+
+    def apply(self, command: Command) -> None:
+        self.controller.receive(command, self.t)
+
+    def joint_state(self) -> JointState:
+        q, qd = self._true_joints()
+        return JointState(stamp=self.t, positions=q + self.faults.encoder_bias(self.t), velocities=qd,
+                          nominal_velocities=self._v_nominal.copy())
+
+    # ------------------------------------------------------------------
+    # light and images
+    def light_level(self, t: float | None = None) -> float:
+        return level_at(self.spec.lighting, self.t if t is None else t)
+
+    def _raw(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        key = ("raw", name)
+        if key not in self._cache:
+            self._cache[key] = self.renderers[name].render(self.client, True)
+        return self._cache[key]
+
+    def render(self, camera: str) -> np.ndarray:
+        """(H, W, 3) uint8 BGR: the sensor's image now, with lighting, sensor
+        noise and the image faults (noise, blackout)."""
+        kinds = self.faults.camera_faults(camera, self.t)
+        cam = self.cameras[camera]
+        if "blackout" in kinds:
+            return np.zeros((cam.height, cam.width, 3), dtype=np.uint8)
+        raw, _ = self._raw(camera)
+        img = self.sensors[camera].apply(raw, self.light_level(), self.step_count,
+                                         self.faults.noise_sigma(camera, self.t))
+        img[~self.renderers[camera].circle] = 0
+        return img
+
+    def _person_ids(self, camera: str) -> np.ndarray:
+        _, body = self._raw(camera)
+        lut_keys = np.array(sorted(self.person_index), dtype=np.int64)
+        ids = np.zeros(body.shape, dtype=np.int16)
+        for b in lut_keys:
+            ids[body == b] = self.person_index[int(b)]
+        return ids
+
+    def person_masks(self) -> dict[str, np.ndarray]:
+        """{camera: (H, W) bool} pixels that show a person now."""
+        return {n: self._person_ids(n) > 0 for n in self.camera_names}
+
+    # ------------------------------------------------------------------
+    def ground_truth(self) -> GroundTruth:
+        if "truth" in self._cache:
+            return self._cache["truth"]
+        q, qd = self._true_joints()
+        links = tuple(self.model.link_states(q, qd))
+        people = tuple(person_truth(b.spec.id, b.xy, b.v, b.spec.height_m, b.spec.radius_m, b.in_room)
+                       for b in self.people.bodies)
+        tool = self.model.tool_pose(q)[:3, 3].copy()
+        gt = GroundTruth(self.t, people, q, qd, links, link_speeds(links), tool,
+                         tool_azimuth(self.model, q), self.light_level())
+        self._cache["truth"] = gt
+        return gt
