@@ -28,7 +28,10 @@ ssm:
   intrusion_distance_m: 0.10
   warning_margin_m: 1.0
 zones:
+  # the mobile base and the arm's column: nobody belongs there
   - {name: cell, kind: protective, shape: cylinder, center_m: [0, 0], radius_m: 0.5}
+  # the lab's door: whoever comes in slows the arm down
+  - {name: door, kind: warning, shape: box, min_m: [-4.9, -1.0, 0], max_m: [-3.8, 1.0, 2.2], speed_scale: 0.5}
 interaction: {enabled: false, range_m: 3.0, max_joint_speed_dps: 30}
 restart: {after_stop: auto, hysteresis_m: 0.10, release_dwell_s: 1.0}
 health: {frame_timeout_s: 0.20, freeze_s: 0.50, min_cameras: 1, max_pose_error_m: 0.05}
