@@ -1,0 +1,237 @@
+"""Report folders of a replayed run: result.json, plots, frames, animation, summary.
+
+Pictures where a person would rather look than read: a timeline (state,
+speed scale, separation against S_p), a top-down plot of the cell with the
+true paths and the tracks' uncertainty, annotated fisheye frames with their
+panoramas, and an animation of the run.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from safetyd.types import State
+
+STATE_COLOURS = {"STARTUP": "#9e9e9e", "RUN": "#2e7d32", "SLOW": "#f9a825", "REORIENT": "#1565c0",
+                 "STOP": "#c62828", "FAULT": "#6a1b9a"}
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def timeline_plot(result, path: Path) -> Path:
+    """State, commanded speed scale and separation (true and as the daemon
+    saw it) against the protective and warning distances, over time."""
+    plt = _plt()
+    t = np.array([s.t for s in result.samples])
+    fig, ax = plt.subplots(3, 1, figsize=(10, 7), sharex=True, gridspec_kw={"height_ratios": [1, 1, 2]})
+    names = [st.name for st in State]
+    idx = np.array([names.index(s.state) for s in result.samples])
+    for name in names:
+        m = np.array([s.state == name for s in result.samples])
+        if m.any():
+            ax[0].fill_between(t, 0, 1, where=m, step="post", color=STATE_COLOURS[name], label=name, linewidth=0)
+    ax[0].set_yticks([])
+    ax[0].legend(loc="upper right", ncol=6, fontsize=8)
+    ax[0].set_title(f"{result.scenario} (seed {result.seed}, {result.fidelity}) - "
+                    f"{'PASS' if result.passed else 'FAIL'}")
+    ax[1].step(t, [s.speed_scale for s in result.samples], where="post", color="k")
+    ax[1].set_ylabel("speed scale")
+    ax[1].set_ylim(-0.05, 1.05)
+    sep_true = np.array([s.min_separation_m for s in result.samples], float)
+    sep_seen = np.array([c.separation_m for c in result.cycles], float) if result.cycles else None
+    sp = np.array([c.protective_distance_m for c in result.cycles], float) if result.cycles else None
+    warn = np.array([c.warning_distance_m for c in result.cycles], float) if result.cycles else None
+    cap = 6.0
+    ax[2].plot(t, np.minimum(sep_true, cap), label="true separation", color="k")
+    if sep_seen is not None and len(sep_seen) == len(t):
+        ax[2].plot(t, np.minimum(sep_seen, cap), label="separation seen (tracks, inflated by Z_d)", color="tab:blue")
+        ax[2].plot(t, np.minimum(sp, cap), label="S_p (current speed)", color="tab:red", linestyle="--")
+        ax[2].plot(t, np.minimum(warn, cap), label="warning distance", color="tab:orange", linestyle=":")
+    ax[2].axhline(result.s_min_m if hasattr(result, "s_min_m") else 0.12, color="tab:purple", linewidth=0.8,
+                  label="S_min = C + Z_r")
+    ax[2].set_ylabel("m (capped at 6)")
+    ax[2].set_xlabel("time (s)")
+    ax[2].legend(loc="upper right", fontsize=8)
+    ax[2].set_ylim(0, cap)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def topdown_plot(result, cfg, path: Path) -> Path:
+    """The cell from above: arm, cameras, zones, true paths, tracks with 3-sigma ellipses."""
+    plt = _plt()
+    from matplotlib.patches import Circle, Ellipse, Rectangle
+
+    from safetyd.arm_model import ArmModel
+
+    fig, ax = plt.subplots(figsize=(7, 7))
+    sx, sy = cfg.room_size_m[0] / 2, cfg.room_size_m[1] / 2
+    ax.add_patch(Rectangle((-sx, -sy), 2 * sx, 2 * sy, fill=False, color="0.4"))
+    for z in cfg.zones:
+        col = "tab:red" if z.kind == "protective" else "tab:orange"
+        if z.shape == "cylinder":
+            ax.add_patch(Circle(z.center_m, z.radius_m, color=col, alpha=0.15, label=f"zone {z.name}"))
+        else:
+            ax.add_patch(Rectangle(z.min_m[:2], z.max_m[0] - z.min_m[0], z.max_m[1] - z.min_m[1], color=col,
+                                   alpha=0.15, label=f"zone {z.name}"))
+    arm = ArmModel.load(cfg.robot.model)
+    if result.cycles and result.cycles[0].joints is not None:
+        for c in result.cycles[:: max(1, len(result.cycles) // 40)]:
+            for l in arm.link_states(c.joints.positions, np.zeros(arm.n)):
+                ax.plot([l.a[0], l.b[0]], [l.a[1], l.b[1]], color="0.6", linewidth=1, alpha=0.4)
+    ax.add_patch(Rectangle((-0.45, -0.25), 0.9, 0.5, color="0.3", alpha=0.6, label="mobile base"))
+    for c in cfg.cameras:
+        ax.plot(c.position_m[0], c.position_m[1], "s", color="tab:blue")
+        ax.annotate(c.name, c.position_m[:2], textcoords="offset points", xytext=(4, 4), fontsize=8)
+    ids = sorted({k for s in result.samples for k in s.person_xy})
+    for pid in ids:
+        xy = np.array([s.person_xy[pid] for s in result.samples if pid in s.person_xy])
+        ax.plot(xy[:, 0], xy[:, 1], "-", color="k", linewidth=1.5, label=f"true path {pid}" if pid == ids[0] else None)
+    cmap = plt.get_cmap("tab10")
+    tids = sorted({t.id for c in result.cycles for t in c.tracks})
+    for c in result.cycles[:: max(1, len(result.cycles) // 60)]:
+        for tr in c.tracks:
+            if tr.status.value == "tentative":
+                continue
+            col = cmap(tids.index(tr.id) % 10)
+            P = np.asarray(tr.cov)[:2, :2]
+            w, V = np.linalg.eigh(P)
+            ang = math.degrees(math.atan2(V[1, 1], V[0, 1]))
+            ax.add_patch(Ellipse(tr.xy, 6 * math.sqrt(max(w[1], 0)), 6 * math.sqrt(max(w[0], 0)), angle=ang,
+                                 fill=False, color=col, alpha=0.5, linewidth=0.8))
+            ax.plot(tr.xy[0], tr.xy[1], ".", color=col, markersize=3)
+    ax.set_aspect("equal")
+    ax.set_xlim(-sx, sx)
+    ax.set_ylim(-sy, sy)
+    ax.set_xlabel("x (m, forward)")
+    ax.set_ylabel("y (m, left)")
+    ax.set_title("top-down: true paths (black), tracks with 3-sigma ellipses (colour)")
+    ax.legend(loc="lower left", fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _topdown_frame(cfg, arm, sample, cycle, size=480) -> np.ndarray:
+    """One animation frame drawn with OpenCV (fast): arm, people, tracks, state."""
+    img = np.full((size, size, 3), 250, np.uint8)
+    half = max(cfg.room_size_m[0], cfg.room_size_m[1]) / 2
+    k = size / (2 * half)
+
+    def px(x, y):
+        return int(round(size / 2 - y * k)), int(round(size / 2 - x * k))   # x up, y left on screen
+
+    for g in np.arange(-half, half + 1e-9, 1.0):
+        cv2.line(img, px(g, -half), px(g, half), (225, 225, 225), 1)
+        cv2.line(img, px(-half, g), px(half, g), (225, 225, 225), 1)
+    if cycle.joints is not None:
+        for l in arm.link_states(cycle.joints.positions, np.zeros(arm.n)):
+            cv2.line(img, px(*l.a[:2]), px(*l.b[:2]), (90, 90, 90), max(2, int(2 * l.radius * k)))
+    for pid, xy in sample.person_xy.items():
+        cv2.circle(img, px(*xy), max(3, int(0.22 * k)), (40, 40, 200), -1)
+    for tr in cycle.tracks:
+        if tr.status.value == "tentative":
+            continue
+        cv2.circle(img, px(*tr.xy), max(3, int((tr.radius_m + tr.z_d) * k)), (200, 120, 30), 1)
+        cv2.putText(img, str(tr.id), px(tr.xy[0] + 0.3, tr.xy[1]), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (200, 120, 30), 1)
+    col = tuple(int(STATE_COLOURS[sample.state][i:i + 2], 16) for i in (5, 3, 1))
+    cv2.rectangle(img, (0, 0), (size, 26), col, -1)
+    cv2.putText(img, f"t={sample.t:5.2f}s  {sample.state}  scale {sample.speed_scale:.2f}  "
+                f"sep {min(sample.min_separation_m, 99):.2f} m", (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
+                (255, 255, 255), 1)
+    return img
+
+
+def animation(result, cfg, path: Path, fps: float = 8.0) -> Path:
+    import imageio.v2 as imageio
+
+    from safetyd.arm_model import ArmModel
+
+    arm = ArmModel.load(cfg.robot.model)
+    if not result.samples:
+        return path
+    dt = result.samples[1].t - result.samples[0].t if len(result.samples) > 1 else 1.0
+    step = max(1, int(round(1.0 / (fps * dt))))
+    frames = [cv2.cvtColor(_topdown_frame(cfg, arm, s, c), cv2.COLOR_BGR2RGB)
+              for s, c in list(zip(result.samples, result.cycles))[::step]]
+    imageio.mimsave(path, frames, duration=1.0 / fps, loop=0)
+    return path
+
+
+def camera_frames(result, cfg, out: Path) -> list[Path]:
+    """Annotated fisheye frames (foreground in red, blob boxes and ids) and
+    their panoramas, for each snapshot the replay kept."""
+    from safetyd.camera import FisheyeCamera, PanoramaMaps
+
+    written = []
+    cams = {c.name: FisheyeCamera.from_config(c) for c in cfg.cameras}
+    try:
+        from safetyd.perception.annotate import annotate_frame, panorama_image
+    except ImportError:
+        annotate_frame = panorama_image = None
+    for t, per_cam in sorted(result.snapshots.items()):
+        cyc = min(result.cycles, key=lambda c: abs(c.now - t)) if result.cycles else None
+        for name, (frame, fg) in per_cam.items():
+            cam = cams[name]
+            blobs = []
+            if cyc is not None:
+                blobs = [b for o in cyc.outputs if o.health.camera == name for b in o.blobs]
+            if annotate_frame is not None:
+                img = annotate_frame(frame.image, fg, blobs)
+                pano = panorama_image(cam, img)
+            else:
+                img = frame.image.copy()
+                maps = PanoramaMaps.build(cam)
+                pano = cv2.remap(img, maps.map_x, maps.map_y, cv2.INTER_LINEAR)
+            p1 = out / f"t{t:05.1f}_{name}_fisheye.png"
+            p2 = out / f"t{t:05.1f}_{name}_panorama.png"
+            cv2.imwrite(str(p1), img)
+            cv2.imwrite(str(p2), pano)
+            written += [p1, p2]
+    return written
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.3f}"
+    return str(v)
+
+
+def write_report(result, cfg, out: str | Path) -> Path:
+    """Write the whole report folder; returns the summary's path."""
+    out = Path(out)
+    (out / "frames").mkdir(parents=True, exist_ok=True)
+    result.write(out)
+    timeline_plot(result, out / "timeline.png")
+    topdown_plot(result, cfg, out / "topdown.png")
+    animation(result, cfg, out / "animation.gif")
+    frames = camera_frames(result, cfg, out / "frames")
+    lines = [f"# {result.scenario} - {'PASS' if result.passed else 'FAIL'}", "",
+             f"seed {result.seed}, fidelity {result.fidelity}", "", "## Expectations", "",
+             "| expectation | value | |", "|---|---|---|"]
+    lines += [f"| {e['expect']} | {_fmt(e['value'])} | {'pass' if e['passed'] else '**FAIL**'} |" for e in result.expectations]
+    lines += ["", "## Metrics (against the simulator's ground truth)", "", "| metric | value |", "|---|---|"]
+    lines += [f"| {k} | {_fmt(v)} |" for k, v in result.metrics.items()]
+    lines += ["", "## Timeline", "", "![timeline](timeline.png)", "", "## Top-down", "", "![top-down](topdown.png)",
+              "", "![animation](animation.gif)", "", "## Transitions", "", "| t (s) | from | to | reason |", "|---|---|---|---|"]
+    lines += [f"| {tr['t']:.2f} | {tr['from']} | {tr['to']} | {tr['reason']} |" for tr in result.transitions]
+    if frames:
+        lines += ["", "## Camera frames", ""]
+        lines += [f"![{p.stem}](frames/{p.name})" for p in frames]
+    summary = out / "summary.md"
+    summary.write_text("\n".join(lines) + "\n")
+    return summary
