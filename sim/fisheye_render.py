@@ -120,14 +120,16 @@ class FisheyeRenderer:
             faces.append(_Face(name, f, u, r, w, h, row0, tuple(proj)))
             row0 += h
         self.faces = faces
-        self.atlas_shape = (row0, max(fc.width for fc in faces))
+        # one extra row at the bottom: a black / no-body sentinel for pixels outside the circle
+        self.atlas_shape = (row0 + 1, max(fc.width for fc in faces))
         self.map_x = map_x.reshape(H, W)
         self.map_y = map_y.reshape(H, W)
         self._m1, self._m2 = cv2.convertMaps(self.map_x, self.map_y, cv2.CV_16SC2)
         # nearest atlas pixel for the segmentation (flat index, -1 outside)
         ix = np.clip(np.rint(map_x), 0, self.atlas_shape[1] - 1).astype(np.int64)
         iy = np.clip(np.rint(map_y), 0, self.atlas_shape[0] - 1).astype(np.int64)
-        self._nearest = np.where(inside, iy * self.atlas_shape[1] + ix, -1)
+        sentinel = (self.atlas_shape[0] - 1) * self.atlas_shape[1]
+        self._nearest = np.where(inside, iy * self.atlas_shape[1] + ix, sentinel).reshape(H, W)
         self._atlas_rgb = np.zeros(self.atlas_shape + (3,), dtype=np.uint8)
         self._atlas_seg = np.full(self.atlas_shape, -1, dtype=np.int32)
         self._bg_rgb = np.zeros(self.atlas_shape + (3,), dtype=np.uint8)
@@ -186,16 +188,13 @@ class FisheyeRenderer:
             cols = slice(0, fc.width)
             # a dynamic body wins where it was drawn and is nearer than the static scene
             fg = (seg >= 0) & (depth < self._bg_depth[rows, cols])
-            atlas[rows, cols][fg] = rgba[:, :, 2::-1][fg]
-            seg_atlas[rows, cols][fg] = seg[fg]
+            np.copyto(atlas[rows, cols], rgba[:, :, 2::-1], where=fg[:, :, None])
+            # pybullet packs (link + 1) << 24 into the id of a link's pixels: keep the body id
+            np.copyto(seg_atlas[rows, cols], seg & 0xFFFFFF, where=fg)
+        # outside the circle the maps point off the atlas: border value 0
         img = cv2.remap(atlas, self._m1, self._m2, cv2.INTER_LINEAR,
                         borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
-        img[~self.circle] = 0
         if not with_segmentation:
             return img, None
-        flat = seg_atlas.ravel()
-        body = np.where(self._nearest >= 0, flat[np.maximum(self._nearest, 0)], -1)
-        body = body.reshape(self.camera.height, self.camera.width)
-        # pybullet packs (link + 1) << 24 into the id for links; keep the body id
-        body = np.where(body >= 0, body & ((1 << 24) - 1), -1).astype(np.int32)
+        body = seg_atlas.ravel()[self._nearest]
         return img, body

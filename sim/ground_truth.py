@@ -31,6 +31,10 @@ class PersonTruth:
     top: FloatArray
     in_room: bool
 
+    @property
+    def radius(self) -> float:
+        return self.radius_m
+
 
 @dataclass(frozen=True)
 class GroundTruth:
@@ -46,6 +50,10 @@ class GroundTruth:
     tool_position: FloatArray
     tool_azimuth: float
     light_level: float
+
+    @property
+    def arm_links(self) -> tuple[LinkState, ...]:
+        return self.links
 
     @property
     def max_link_speed(self) -> float:

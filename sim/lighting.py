@@ -13,18 +13,20 @@ so a light switched off darkens the image, but unevenly (regions nearer a
 switched lamp lose more), with a black level b; Gaussian sensor noise of
 sigma grey levels is always present.  Noise comes from a per-camera bank
 of pre-drawn noise images picked with a seeded generator, so frames are
-reproducible bit for bit and generating noise costs no more than a copy.
+reproducible bit for bit and generating noise costs no more than an add.
 """
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from sim.spec import LightEvent
 
 BLACK_LEVEL = 6.0
 GAIN_VARIATION = 0.35
-NOISE_BANK = 6
+NOISE_BANK = 4
+NOISE_ROWS = 48
 
 
 def level_at(events, t: float, initial: float = 1.0) -> float:
@@ -44,9 +46,14 @@ class SensorModel:
     """Lighting response and noise of one camera.
 
     apply(n0 (H, W, 3) uint8, level, frame_index, extra_sigma) -> (H, W, 3) uint8
+
+    The noise bank holds NOISE_BANK images of N(0, sigma^2) a few rows taller
+    than the frame; each frame takes a seeded bank and row offset (a view,
+    no copy), so NOISE_BANK * (NOISE_ROWS + 1) distinct noise fields.
     """
 
-    def __init__(self, shape_hw: tuple[int, int], seed: int, camera_index: int, sigma: float):
+    def __init__(self, shape_hw: tuple[int, int], seed: int, camera_index: int, sigma: float,
+                 circle: np.ndarray | None = None):
         H, W = shape_hw
         self._seed = (int(seed), int(camera_index))
         rng = np.random.default_rng([int(seed), int(camera_index), 0x5E45])
@@ -58,29 +65,41 @@ class SensorModel:
             ph = rng.uniform(0, 2 * np.pi)
             m += np.cos(kx * xx + ky * yy + ph).astype(np.float32)
         m /= max(float(np.abs(m).max()), 1e-6)
-        self.gamma = (1.0 + GAIN_VARIATION * m)[:, :, None]       # (H, W, 1)
+        self.gamma = np.repeat((1.0 + GAIN_VARIATION * m)[:, :, None], 3, axis=2)   # (H, W, 3)
         self.sigma = float(sigma)
-        self.bank = (rng.standard_normal((NOISE_BANK, H, W, 3), dtype=np.float32))
+        self.bank = (self.sigma * rng.standard_normal((NOISE_BANK, H + NOISE_ROWS, W, 3),
+                                                      dtype=np.float32)).astype(np.float32)
         self.shape = (H, W)
+        self.circle = None if circle is None else circle.astype(np.uint8)
         self._gain_cache: tuple[float, np.ndarray] | None = None
 
     def _gain(self, level: float) -> np.ndarray:
+        """(H, W, 3) float32: L^(gamma_x)."""
         if self._gain_cache is None or self._gain_cache[0] != level:
-            g = np.power(np.float32(max(level, 0.0)), self.gamma).astype(np.float32) if level > 0 \
-                else np.zeros_like(self.gamma)
+            if level > 0:
+                g = np.power(np.float32(level), self.gamma).astype(np.float32)
+            else:
+                g = np.zeros_like(self.gamma)
             self._gain_cache = (level, g)
         return self._gain_cache[1]
 
     def apply(self, n0: np.ndarray, level: float, frame_index: int, extra_sigma: float = 0.0) -> np.ndarray:
         rng = np.random.default_rng([*self._seed, int(frame_index)])
         k = int(rng.integers(NOISE_BANK))
-        shift = int(rng.integers(self.shape[0] * self.shape[1]))
-        noise = np.roll(self.bank[k].reshape(-1, 3), shift, axis=0).reshape(n0.shape)
-        sigma = self.sigma + float(extra_sigma)
-        x = (n0.astype(np.float32) - BLACK_LEVEL) * self._gain(level) + BLACK_LEVEL
-        x += sigma * noise + 0.5                    # + 0.5: round, not truncate
+        off = int(rng.integers(NOISE_ROWS + 1))
+        H = self.shape[0]
+        noise = self.bank[k, off:off + H]                  # a contiguous view
+        if level == 1.0:
+            x = n0.astype(np.float32)
+        else:
+            # n = b + (n0 - b) L^gamma_x
+            x = cv2.multiply(n0.astype(np.float32) - BLACK_LEVEL, self._gain(level))
+            x += BLACK_LEVEL
         if extra_sigma > 0:
-            # heavy noise: fresh draws as well, so the bank's structure does not show
+            # heavy noise: fresh draws, so the bank's structure does not show
             x += extra_sigma * rng.standard_normal(n0.shape, dtype=np.float32)
-        np.clip(x, 0, 255, out=x)
-        return x.astype(np.uint8)
+        # saturating, rounding conversion to uint8
+        out = cv2.add(x, noise, dtype=cv2.CV_8U)
+        if self.circle is not None:
+            out = cv2.bitwise_and(out, out, mask=self.circle)
+        return out

@@ -85,7 +85,8 @@ class World:
         self.people = People(c, spec.humans, spec.room_size_m)
         self.person_index = {b.body_id: i + 1 for i, b in enumerate(self.people.bodies)}
         self.faults = Faults(spec.faults, self.camera_names, self.model.n)
-        self.sensors = {n: SensorModel((cam.height, cam.width), spec.seed, i, spec.sensor_noise_sigma)
+        self.sensors = {n: SensorModel((cam.height, cam.width), spec.seed, i, spec.sensor_noise_sigma,
+                                       self.renderers[n].circle)
                         for i, (n, cam) in enumerate(self.cameras.items())}
         # time
         self.step_count = 0
@@ -94,6 +95,7 @@ class World:
         self._next_frame = 0                    # index k of the next frame time
         self._frames_enabled = False
         self._captures: list[CapturedFrame] = []
+        self._frame_listeners: list = []
         self._last_delivered: dict[str, CapturedFrame] = {}
         self._cache: dict = {}
         self.people.update(0.0)
@@ -133,13 +135,17 @@ class World:
         while self._next_frame * self.frame_period <= self.t + 1e-9:
             k = self._next_frame
             self._next_frame += 1
-            if not self._frames_enabled:
+            if not (self._frames_enabled or self._frame_listeners):
                 continue
             self.people.update(self.t)
-            for name in self.camera_names:
-                cf = self._capture(name, k, k * self.frame_period)
-                if cf is not None:
-                    self._captures.append(cf)
+            stamp = k * self.frame_period
+            if self._frames_enabled:
+                for name in self.camera_names:
+                    cf = self._capture(name, k, stamp)
+                    if cf is not None:
+                        self._captures.append(cf)
+            for fn in self._frame_listeners:
+                fn(k, stamp)
 
     def _capture(self, name: str, k: int, stamp: float) -> CapturedFrame | None:
         kinds = self.faults.camera_faults(name, self.t)
@@ -152,6 +158,11 @@ class World:
         cf = CapturedFrame(Frame(name, k, stamp, img), ids > 0, ids)
         self._last_delivered[name] = cf
         return cf
+
+    def add_frame_listener(self, fn) -> None:
+        """Call ``fn(k, stamp)`` at every frame time (the world is at that
+        instant; e.g. sim.detections samples its blobs there)."""
+        self._frame_listeners.append(fn)
 
     def enable_frames(self, on: bool = True) -> None:
         self._frames_enabled = bool(on)
@@ -193,18 +204,16 @@ class World:
         if "blackout" in kinds:
             return np.zeros((cam.height, cam.width, 3), dtype=np.uint8)
         raw, _ = self._raw(camera)
-        img = self.sensors[camera].apply(raw, self.light_level(), self.step_count,
-                                         self.faults.noise_sigma(camera, self.t))
-        img[~self.renderers[camera].circle] = 0
-        return img
+        return self.sensors[camera].apply(raw, self.light_level(), self.step_count,
+                                          self.faults.noise_sigma(camera, self.t))
 
     def _person_ids(self, camera: str) -> np.ndarray:
         _, body = self._raw(camera)
-        lut_keys = np.array(sorted(self.person_index), dtype=np.int64)
-        ids = np.zeros(body.shape, dtype=np.int16)
-        for b in lut_keys:
-            ids[body == b] = self.person_index[int(b)]
-        return ids
+        # body unique ids are small integers: a lookup table maps them to person indices
+        lut = np.zeros(max(self.person_index, default=0) + 2, dtype=np.int16)
+        for b, i in self.person_index.items():
+            lut[b] = i
+        return lut[np.clip(body, -1, len(lut) - 2)]        # body -1 -> lut[-1] = 0
 
     def person_masks(self) -> dict[str, np.ndarray]:
         """{camera: (H, W) bool} pixels that show a person now."""
