@@ -160,6 +160,11 @@ class TrackingConfig(Strict):
     person_height_m: Pos = 1.75
     person_radius_m: Pos = 0.25
     bearing_sigma_deg: Pos = 1.0
+    incidence_sigma_deg: Pos = 1.0     # noise of a blob's incidence_top/bottom
+    height_sigma_m: Pos = 0.15         # spread of the person-height prior
+    coast_after_s: Pos = 0.15          # no detection for this long: confirmed -> coasting
+    tentative_timeout_s: Pos = 0.30    # a tentative track unseen this long is dropped
+    coast_max_zd_m: Pos = 2.0          # a coasting track with a larger Z_d is meaningless
 
 
 class ServiceConfig(Strict):

@@ -1,0 +1,294 @@
+"""Localisation: fisheye blobs -> people on the floor plane (SPEC section 1).
+
+Model
+-----
+A person is an upright capsule of radius r standing at (x, y) with height h.
+The unknowns of one person are q = (x, y, h).  Each camera C that sees the
+person measures, from its blob (camera frame, safetyd.types.Blob):
+
+    theta          azimuth of the body axis          = atan2(y_C, x_C) of s_top
+    alpha_top      incidence of the head's near edge = angle(s_top, z_C) - asin(r / |s_top|)
+    alpha_bottom   incidence of the feet's near edge = angle(s_bot, z_C) + asin(r / |s_bot|)
+                   (used only when the feet are inside the field of view)
+
+with s_top = R_CB ((x, y, h - r) - c_B) and s_bot = R_CB ((x, y, r) - c_B) the
+centres of the capsule's end spheres in the camera frame: a sphere of radius
+r seen from the camera spans asin(r / |s|) around its centre's direction, so
+its nearest point to the optical axis is at the centre's incidence minus
+that.  The height has a prior h ~ N(h0, sigma_h^2) (tracking.person_height_m,
+tracking.height_sigma_m).
+
+Weighted least squares (Gauss-Newton) over q, whitened residuals
+
+    e = [ (z_i - f_i(q)) / sigma_i ;  (h0 - h) / sigma_h ]       theta errors wrapped to (-pi, pi]
+    A = [ J_i / sigma_i ;  e_h^T / sigma_h ]                      J_i = d f_i / d q
+    dq = lstsq(A, e)
+
+and at the solution Sigma = (A^T A)^-1 (3, 3).  Two or more cameras: the
+azimuths intersect on the floor (and the incidences fix h); rays nearly
+parallel leave A^T A nearly singular along them, so Sigma is large along the
+rays, and the incidences with the height prior still bound it.  One camera:
+the range comes from alpha_top and the height prior; Sigma says how unsure
+(sigma_rho ~ tan(alpha) sigma_h from the prior alone).
+
+Honest uncertainty for a filter
+-------------------------------
+The height prior's error b = h0 - h_true is the same in every frame of one
+person, so a filter that averaged single-camera detections as if their errors
+were independent would shrink its covariance below the truth.  The error of
+the estimate splits (linearised) into a white part and a part driven by b:
+
+    q_hat - q = Sigma J^T W v  +  Sigma Lambda0 e_h b          Lambda0 = e_h e_h^T / sigma_h^2
+    R_noise   = Sigma (J^T W J) Sigma                          (3, 3), white, new every frame
+    B         = Sigma e_h / sigma_h^2                          (3,), gain of the shared bias b
+
+(R_noise + B sigma_h^2 B^T = Sigma).  `LocatedDetection` carries both; the
+tracker keeps b as a state (safetyd.tracking).
+
+Association across cameras
+--------------------------
+Cameras are taken in order; each blob of the next camera either joins an
+existing cluster (a person already seen by earlier cameras) or starts one.
+The cost of blob j joining cluster i is the rise of the fit's chi-square when
+j is added (2 more residuals: a chi-square with 2 degrees of freedom for the
+right pairing); pairs above ``ASSOCIATION_GATE_CHI2`` are refused and the rest
+are assigned with scipy's linear_sum_assignment.  A ray pointing away from the
+person gives a theta residual near pi, so "behind the camera" is refused by
+the same gate.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from safetyd import geometry
+from safetyd.camera import FisheyeCamera
+from safetyd.config import TrackingConfig
+from safetyd.types import Blob, Detection, FloatArray
+
+# chi-square, 2 degrees of freedom, 99.9 %: a blob that fits a cluster worse
+# than this is another person.
+ASSOCIATION_GATE_CHI2 = 13.8
+# Feet nearer the edge of the field of view than this are taken as clipped
+# by the lens (the blob's bottom is then the image circle, not the feet).
+BOTTOM_CLIP_MARGIN_RAD = math.radians(1.0)
+# Speed used to turn a time skew between cameras' blobs into bearing noise.
+SKEW_SPEED_MPS = 2.0
+GN_ITERATIONS = 12
+GN_TOLERANCE_M = 1e-6
+MAX_RANGE_M = 30.0
+HEIGHT_BOUNDS_M = (0.5, 2.5)
+
+
+@dataclass(frozen=True)
+class LocatedDetection(Detection):
+    """A Detection plus the split of its error that a filter needs.
+
+    h0: the height prior's mean (m) used for this detection.
+    R_noise: (3, 3) white error covariance of (x, y, h).
+    B: (3,) gain of the shared height-prior error b = h0 - h_true:
+        (x, y, h)_detected = (x, y, h)_true + B b + white.
+    chi2, dof: goodness of the fit (chi2 of the whitened residuals).
+    """
+
+    h0: float = 1.75
+    R_noise: FloatArray | None = field(default=None, repr=False)
+    B: FloatArray | None = field(default=None, repr=False)
+    chi2: float = 0.0
+    dof: int = 0
+
+
+@dataclass(frozen=True)
+class _Fit:
+    q: FloatArray          # (3,) x, y, h
+    Sigma: FloatArray      # (3, 3)
+    JtWJ: FloatArray       # (3, 3) information from the measurements alone
+    chi2: float
+    n_meas: int
+
+
+class Localiser:
+    """Blobs of one time step (any cameras) -> Detections on the floor."""
+
+    def __init__(self, cameras: list[FisheyeCamera], cfg: TrackingConfig):
+        self.cameras = {c.name: c for c in cameras}
+        self.order = [c.name for c in cameras]
+        self.cfg = cfg
+        self.sigma_theta = math.radians(cfg.bearing_sigma_deg)
+        self.sigma_alpha = math.radians(cfg.incidence_sigma_deg)
+        self.sigma_h = cfg.height_sigma_m
+        self.h0 = cfg.person_height_m
+        self.r = cfg.person_radius_m
+        self._R_CB = {c.name: c.X_CB[:3, :3].copy() for c in cameras}
+        self._c_B = {c.name: c.position_B for c in cameras}
+
+    # ------------------------------------------------------------------
+    def locate(self, blobs: list[Blob]) -> list[Detection]:
+        """Associate blobs across cameras, then fit each person.
+
+        Blobs of cameras this Localiser does not know are ignored.  The
+        detection's stamp is the mean of its blobs' stamps.
+        """
+        by_cam: dict[str, list[Blob]] = {}
+        for b in blobs:
+            if b.camera in self.cameras and _finite_blob(b):
+                by_cam.setdefault(b.camera, []).append(b)
+        clusters: list[list[Blob]] = []
+        fits: list[_Fit] = []
+        for name in self.order:
+            cam_blobs = sorted(by_cam.get(name, []), key=lambda b: (b.azimuth, b.pattern_id))
+            if not cam_blobs:
+                continue
+            matched: dict[int, int] = {}
+            if clusters:
+                cost = np.full((len(clusters), len(cam_blobs)), np.inf)
+                trial: dict[tuple[int, int], _Fit] = {}
+                for i, (members, fit) in enumerate(zip(clusters, fits)):
+                    for j, b in enumerate(cam_blobs):
+                        f = self._fit(members + [b], q_init=fit.q)
+                        trial[i, j] = f
+                        cost[i, j] = f.chi2 - fit.chi2
+                big = 1e9
+                rows, cols = linear_sum_assignment(np.where(np.isfinite(cost), cost, big))
+                for i, j in zip(rows, cols):
+                    if cost[i, j] <= ASSOCIATION_GATE_CHI2:
+                        matched[j] = i
+                        clusters[i] = clusters[i] + [cam_blobs[j]]
+                        fits[i] = trial[i, j]
+            for j, b in enumerate(cam_blobs):
+                if j not in matched:
+                    clusters.append([b])
+                    fits.append(self._fit([b]))
+        return [self._detection(m, f) for m, f in zip(clusters, fits)
+                if np.all(np.isfinite(f.Sigma))]
+
+    # ------------------------------------------------------------------
+    def _detection(self, members: list[Blob], fit: _Fit) -> LocatedDetection:
+        Sigma = fit.Sigma
+        # R_noise = Sigma (J^T W J) Sigma ;  B = Sigma e_h / sigma_h^2
+        R_noise = Sigma @ fit.JtWJ @ Sigma
+        B = Sigma[:, 2] / self.sigma_h**2
+        return LocatedDetection(
+            stamp=float(np.mean([b.stamp for b in members])),
+            xy=fit.q[:2].copy(), cov=0.5 * (Sigma[:2, :2] + Sigma[:2, :2].T),
+            cameras=tuple(sorted({b.camera for b in members})),
+            height_m=float(fit.q[2]), h0=self.h0,
+            R_noise=0.5 * (R_noise + R_noise.T), B=B,
+            chi2=fit.chi2, dof=fit.n_meas - 2,
+        )
+
+    def _initial(self, b: Blob) -> FloatArray:
+        """Single-camera guess: range from alpha_top and the prior height,
+        rho = (h0 - r - z_c) tan(alpha_top) + r (upright camera)."""
+        R_BC = self._R_CB[b.camera].T
+        c = self._c_B[b.camera]
+        d_B = R_BC @ np.array([math.cos(b.azimuth), math.sin(b.azimuth), 0.0])
+        n = math.hypot(d_B[0], d_B[1])
+        u = d_B[:2] / n if n > 1e-9 else np.array([1.0, 0.0])
+        dz = max(self.h0 - self.r - c[2], 0.1)
+        alpha = min(max(b.incidence_top, 0.0), math.radians(88.0))
+        rho = min(dz * math.tan(alpha) + self.r, MAX_RANGE_M)
+        return np.array([c[0] + rho * u[0], c[1] + rho * u[1], self.h0])
+
+    def _fit(self, members: list[Blob], q_init: FloatArray | None = None) -> _Fit:
+        """Gauss-Newton over q = (x, y, h) for blobs of one person.
+
+        Returns the solution, its covariance Sigma (3, 3), the measurements'
+        information J^T W J (3, 3) and the chi-square of the whitened residuals.
+        """
+        q = (self._initial(members[0]) if q_init is None else np.array(q_init, dtype=float))
+        t_mean = float(np.mean([b.stamp for b in members]))
+        A = e = None
+        n_meas = 0
+        for _ in range(GN_ITERATIONS):
+            A, e, n_meas = self._linearise(members, q, t_mean)
+            # dq = argmin |A dq - e|^2
+            dq, *_ = np.linalg.lstsq(A, e, rcond=None)
+            step = float(np.linalg.norm(dq[:2]))
+            if step > 2.0:                       # trust region: at most 2 m per step
+                dq = dq * (2.0 / step)
+            q = q + dq
+            q[2] = min(max(q[2], HEIGHT_BOUNDS_M[0]), HEIGHT_BOUNDS_M[1])
+            if float(np.linalg.norm(dq)) < GN_TOLERANCE_M:
+                break
+        A, e, n_meas = self._linearise(members, q, t_mean)
+        AtA = A.T @ A
+        Am = A[:-1]                               # without the prior row
+        try:
+            Sigma = np.linalg.inv(AtA)
+        except np.linalg.LinAlgError:
+            Sigma = np.full((3, 3), np.nan)
+        return _Fit(q=q, Sigma=Sigma, JtWJ=Am.T @ Am, chi2=float(e @ e), n_meas=n_meas)
+
+    def _linearise(self, members: list[Blob], q: FloatArray, t_mean: float
+                   ) -> tuple[FloatArray, FloatArray, int]:
+        """Whitened Jacobian A (m+1, 3) and residuals e (m+1,) at q; the last
+        row is the height prior."""
+        rows: list[FloatArray] = []
+        res: list[float] = []
+        r = self.r
+        for b in members:
+            cam = self.cameras[b.camera]
+            R_CB = self._R_CB[b.camera]
+            c = self._c_B[b.camera]
+            # s_top = R_CB ((x, y, h - r) - c_B);  d s / d q = R_CB (p_B is (x, y, h - r))
+            s = R_CB @ (np.array([q[0], q[1], q[2] - r]) - c)
+            rho2 = s[0] ** 2 + s[1] ** 2
+            rho = math.sqrt(max(rho2, 1e-12))
+            # azimuth noise grows with the time skew between this blob and the others
+            sig_t = math.hypot(self.sigma_theta, SKEW_SPEED_MPS * abs(b.stamp - t_mean) / rho)
+            sig_a = math.hypot(self.sigma_alpha, SKEW_SPEED_MPS * abs(b.stamp - t_mean)
+                               / max(float(np.linalg.norm(s)), 1e-6))
+            # theta = atan2(s_y, s_x);  d theta / d s = (-s_y, s_x, 0) / rho^2
+            g_theta = np.array([-s[1], s[0], 0.0]) / max(rho2, 1e-12)
+            theta = math.atan2(s[1], s[0])
+            rows.append((g_theta @ R_CB) / sig_t)
+            res.append(geometry.wrap_angle(b.azimuth - theta) / sig_t)
+            # alpha_top = atan2(rho, s_z) - asin(r / |s|)
+            alpha, g_alpha = _edge_incidence(s, r, sign=-1.0)
+            rows.append((g_alpha @ R_CB) / sig_a)
+            res.append((b.incidence_top - alpha) / sig_a)
+            n = 2
+            # feet: alpha_bottom = atan2(rho, s_z) + asin(r / |s|), s at (x, y, r); used only
+            # when both the blob and the model put them inside the view (else the lens clips them)
+            sb = R_CB @ (np.array([q[0], q[1], r]) - c)
+            ab, g_ab = _edge_incidence(sb, r, sign=+1.0)
+            a_clip = cam.max_incidence - BOTTOM_CLIP_MARGIN_RAD
+            if b.incidence_bottom < a_clip and ab < a_clip:
+                # d sb / d q: p_B = (x, y, r) does not depend on h
+                J = (g_ab @ R_CB) * np.array([1.0, 1.0, 0.0])
+                rows.append(J / sig_a)
+                res.append((b.incidence_bottom - ab) / sig_a)
+                n += 1
+            del n
+        n_meas = len(res)
+        # height prior: (h0 - h) / sigma_h
+        rows.append(np.array([0.0, 0.0, 1.0]) / self.sigma_h)
+        res.append((self.h0 - q[2]) / self.sigma_h)
+        return np.array(rows), np.array(res), n_meas
+
+
+def _edge_incidence(s: FloatArray, r: float, sign: float) -> tuple[float, FloatArray]:
+    """Incidence of the near (sign=-1) or far (sign=+1) edge of a sphere of
+    radius r centred at s (camera frame), and its gradient d alpha / d s (3,).
+
+        alpha = atan2(rho, s_z) + sign asin(r / n),   rho = |s_xy|, n = |s|
+        d atan2 / d s = (s_x s_z / (rho n^2), s_y s_z / (rho n^2), -rho / n^2)
+        d asin(r/n) / d s = -r s / (n^2 sqrt(n^2 - r^2))
+    """
+    rho = math.sqrt(max(s[0] ** 2 + s[1] ** 2, 1e-12))
+    n2 = float(s @ s)
+    n = math.sqrt(n2)
+    n_eff2 = max(n2, (1.05 * r) ** 2)
+    g_c = np.array([s[0] * s[2] / (rho * n2), s[1] * s[2] / (rho * n2), -rho / n2])
+    beta = math.asin(min(r / n, 1.0 / 1.05))
+    g_b = -r * s / (n2 * math.sqrt(n_eff2 - r * r))
+    return math.atan2(rho, s[2]) + sign * beta, g_c + sign * g_b
+
+
+def _finite_blob(b: Blob) -> bool:
+    return all(math.isfinite(v) for v in (b.azimuth, b.incidence_top, b.incidence_bottom, b.stamp))

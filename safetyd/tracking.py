@@ -1,0 +1,336 @@
+"""Tracking: Detections -> Tracks, one Kalman filter per person (SPEC section 1).
+
+State and model
+---------------
+Each track runs a filterpy KalmanFilter on
+
+    x = (p_x, p_y, v_x, v_y, b)        (5,)
+
+constant velocity on the floor plane, plus b = h0 - h_true, the error of the
+person-height prior that every single-camera detection of this person shares
+(safetyd.localisation: it is the same every frame, so it must be a state,
+not noise, or the filter would average it away and report a covariance
+smaller than the truth).
+
+    F(dt) = [[I2, dt I2, 0], [0, I2, 0], [0, 0, 1]]
+    Q(dt) = q [[dt^3/3 I2, dt^2/2 I2], [dt^2/2 I2, dt I2]]  (+ q_b dt for b)
+
+the continuous white-noise acceleration model (filterpy
+Q_continuous_white_noise), so that predicting once over 0.2 s or five times
+over 0.04 s gives the same covariance: tracks are predicted both to frame
+stamps and to arbitrary supervisor cycle times.  The spectral density is set
+from tracking.max_accel_mps2: the 3-sigma velocity change over one second is
+a_max * 1 s, q = a_max^2 / 9 (m^2/s^3).
+
+Measurement, for a LocatedDetection (z = (x, y, h - h0) from the localiser,
+R_noise its white covariance, B the gain of b):
+
+    z = H x + v,   H = [[1, 0, 0, 0, B_x], [0, 1, 0, 0, B_y], [0, 0, 0, 0, B_h - 1]],  v ~ N(0, R_noise)
+
+The third row (the height a multi-camera fit measured) informs b; for one
+camera B_h = 1 and the row carries nothing, so it is neutralised.  A plain
+Detection is z = (x, y) with R = cov.
+
+Association: per detection stamp, Mahalanobis distance of each detection to
+each track's prediction at that stamp, d^2 = y^T S^-1 y on (x, y) with
+S = H P H^T + R; pairs with d > tracking.gate_mahalanobis are refused; the
+rest are assigned by scipy.optimize.linear_sum_assignment on
+d^2 + ln det S (the negative log-likelihood up to a constant).
+
+Time: a detection updates its track at the detection's own stamp (the filter
+is predicted from its last update to that stamp).  A detection older than a
+track's last update is out of sequence for that track and is not applied to
+it (counted in ``stats``).  ``tracks_at(now)`` predicts copies to ``now``.
+
+Lifecycle
+---------
+tentative --confirm_hits detections--> confirmed --no detection for coast_after_s--> coasting
+coasting --a detection--> confirmed.  Deletion:
+
+- any track whose 3-sigma region lies wholly outside the room (it left);
+- a tentative track unseen for tentative_timeout_s (never confirmed as a person);
+- a coasting track only when its covariance is meaningless (Z_d > coast_max_zd_m)
+  AND its 3-sigma region cannot reach the arm: |p| - Z_d > arm_reach + person_radius.
+  A coasting track that could still be close is kept, its covariance growing.
+
+Z_d (the SSM position uncertainty) is the 3-sigma radius of the largest
+eigenvalue of the position covariance: Z_d = 3 sqrt(lambda_max(P_xy)).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.common import Q_continuous_white_noise
+from filterpy.kalman import KalmanFilter
+from scipy.optimize import linear_sum_assignment
+
+from safetyd.config import TrackingConfig
+from safetyd.localisation import LocatedDetection
+from safetyd.types import Detection, FloatArray, Track, TrackStatus
+
+DIM_X = 5
+DIM_Z = 3
+SIGMA_BIRTH_M = 10.0         # vague position prior a first detection overrides
+SIGMA_V0_MPS = 1.0          # prior on a new track's velocity (walking speed scale)
+Q_BIAS_M2_PER_S = 0.02**2   # the height error may drift a little (posture)
+SAME_STAMP_S = 1e-6
+HEIGHT_ROW_MIN_GAIN = 0.05  # |B_h - 1| below this: the detection says nothing about the height
+
+
+@dataclass
+class _Track:
+    id: int
+    kf: KalmanFilter
+    t: float                 # time of kf.x, kf.P
+    t_first: float
+    t_last_hit: float
+    hits: int
+    h0: float
+    confirmed: bool = False
+
+
+class Tracker:
+    """Multi-person tracker.  Deterministic: the same detections in the same
+    order give the same tracks and ids."""
+
+    def __init__(self, cfg: TrackingConfig, room_size_m=(10, 10, 3), arm_reach_m: float = 1.3):
+        self.cfg = cfg
+        self.room_half = (0.5 * float(room_size_m[0]), 0.5 * float(room_size_m[1]))
+        self.arm_reach_m = float(arm_reach_m)
+        # q = a_max^2 / 9: 3-sigma velocity change over 1 s equals a_max * 1 s
+        self.q = cfg.max_accel_mps2**2 / 9.0
+        self._tracks: list[_Track] = []
+        self._next_id = 1
+        self._t_latest = -math.inf
+        self.stats = {"updates": 0, "births": 0, "deleted": 0, "out_of_sequence": 0, "gated_out": 0}
+
+    # ------------------------------------------------------------------
+    # model
+    def F(self, dt: float) -> FloatArray:
+        """(5, 5) state transition over dt."""
+        F = np.eye(DIM_X)
+        F[0, 2] = F[1, 3] = dt
+        return F
+
+    def Q(self, dt: float) -> FloatArray:
+        """(5, 5) process noise over |dt| (continuous white acceleration)."""
+        Q = np.zeros((DIM_X, DIM_X))
+        a = abs(dt)
+        Q[:4, :4] = Q_continuous_white_noise(dim=2, dt=a, spectral_density=self.q,
+                                             block_size=2, order_by_dim=False)
+        Q[4, 4] = Q_BIAS_M2_PER_S * a
+        return Q
+
+    def _predicted(self, tr: _Track, t: float) -> tuple[FloatArray, FloatArray]:
+        """x (5,), P (5, 5) of a track at time t, without changing it."""
+        dt = t - tr.t
+        F = self.F(dt)
+        # x = F x ;  P = F P F^T + Q
+        return F @ tr.kf.x[:, 0], F @ tr.kf.P @ F.T + self.Q(dt)
+
+    @staticmethod
+    def _measurement(det: Detection) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """z (3,), H (3, 5), R (3, 3) of a detection."""
+        H = np.zeros((DIM_Z, DIM_X))
+        H[0, 0] = H[1, 1] = 1.0
+        R = np.zeros((DIM_Z, DIM_Z))
+        z = np.zeros(DIM_Z)
+        z[:2] = det.xy
+        if isinstance(det, LocatedDetection) and det.R_noise is not None and det.B is not None:
+            H[0, 4], H[1, 4] = det.B[0], det.B[1]
+            R[:] = det.R_noise
+            gain = det.B[2] - 1.0
+            if abs(gain) >= HEIGHT_ROW_MIN_GAIN and det.height_m is not None:
+                H[2, 4] = gain
+                z[2] = det.height_m - det.h0
+            else:
+                R[2, :] = R[:, 2] = 0.0
+                R[2, 2] = 1.0
+            R[:2, :2] += 1e-8 * np.eye(2)
+        else:
+            R[:2, :2] = det.cov
+            R[2, 2] = 1.0
+        return z, H, R
+
+    # ------------------------------------------------------------------
+    def update(self, detections: list[Detection], now: float | None = None) -> None:
+        """Apply detections, each at its own stamp (in stamp order).
+
+        now: optional, the time up to which every frame has been processed,
+        so that tracks nobody saw are aged even when ``detections`` is empty.
+        """
+        dets = sorted((d for d in detections if _finite_detection(d)), key=lambda d: d.stamp)
+        k = 0
+        while k < len(dets):
+            t = dets[k].stamp
+            group = [dets[k]]
+            k += 1
+            while k < len(dets) and dets[k].stamp - t <= SAME_STAMP_S:
+                group.append(dets[k])
+                k += 1
+            self._update_at(t, group)
+            self._t_latest = max(self._t_latest, t)
+            self._lifecycle(self._t_latest)
+        if now is not None:
+            self._t_latest = max(self._t_latest, float(now))
+            self._lifecycle(self._t_latest)
+
+    def _update_at(self, t: float, group: list[Detection]) -> None:
+        meas = [self._measurement(d) for d in group]
+        n_t, n_d = len(self._tracks), len(group)
+        d2 = np.full((n_t, n_d), np.inf)
+        cost = np.full((n_t, n_d), np.inf)
+        for i, tr in enumerate(self._tracks):
+            x, P = self._predicted(tr, t)
+            for j, (z, H, R) in enumerate(meas):
+                # y = z - H x ;  S = H P H^T + R   (position rows only for the gate)
+                y = (z - H @ x)[:2]
+                S = (H @ P @ H.T + R)[:2, :2]
+                Si = np.linalg.inv(S)
+                d2[i, j] = float(y @ Si @ y)
+                if t < tr.t - SAME_STAMP_S:
+                    continue          # out of sequence for this track: gate only (births)
+                cost[i, j] = d2[i, j] + math.log(max(np.linalg.det(S), 1e-300))
+        gate2 = self.cfg.gate_mahalanobis**2
+        assigned: set[int] = set()
+        if n_t and n_d:
+            big = 1e12
+            allowed = np.isfinite(cost) & (d2 <= gate2)
+            rows, cols = linear_sum_assignment(np.where(allowed, cost, big))
+            for i, j in zip(rows, cols):
+                if allowed[i, j]:
+                    self._apply(self._tracks[i], t, meas[j])
+                    assigned.add(j)
+        for j, det in enumerate(group):
+            if j in assigned:
+                continue
+            if n_t and np.any(~np.isfinite(cost[:, j]) & (d2[:, j] <= gate2)):
+                self.stats["out_of_sequence"] += 1
+            if n_t and np.any(d2[:, j] <= gate2):
+                self.stats["gated_out"] += 1
+                continue                      # inside an existing track's gate: not a new person
+            if self._outside_room(det.xy, det.cov):
+                continue
+            self._birth(t, det, meas[j])
+
+    def _apply(self, tr: _Track, t: float, m: tuple[FloatArray, FloatArray, FloatArray]) -> None:
+        z, H, R = m
+        dt = t - tr.t
+        tr.kf.predict(F=self.F(dt), Q=self.Q(dt))
+        _schmidt_update(tr.kf, z, H, R)
+        tr.t = t
+        tr.t_last_hit = t
+        tr.hits += 1
+        if tr.hits >= self.cfg.confirm_hits:
+            tr.confirmed = True
+        self.stats["updates"] += 1
+
+    def _birth(self, t: float, det: Detection, m: tuple[FloatArray, FloatArray, FloatArray]) -> None:
+        """A tentative track from one detection: a vague prior on position
+        (SIGMA_BIRTH_M), velocity ~ N(0, SIGMA_V0^2), b ~ N(0, sigma_h^2),
+        updated with the detection (so P_pp ~ R_xy + B sigma_h^2 B^T and the
+        position-b correlation -B sigma_h^2 come out of the filter itself)."""
+        z, H, R = m
+        h0 = det.h0 if isinstance(det, LocatedDetection) else self.cfg.person_height_m
+        kf = KalmanFilter(dim_x=DIM_X, dim_z=DIM_Z)
+        kf.x = np.array([z[0], z[1], 0.0, 0.0, 0.0]).reshape(DIM_X, 1)
+        kf.P = np.diag([SIGMA_BIRTH_M**2, SIGMA_BIRTH_M**2, SIGMA_V0_MPS**2, SIGMA_V0_MPS**2,
+                        self.cfg.height_sigma_m**2])
+        _schmidt_update(kf, z, H, R)
+        self._tracks.append(_Track(id=self._next_id, kf=kf, t=t, t_first=t, t_last_hit=t, hits=1,
+                                   h0=h0, confirmed=self.cfg.confirm_hits <= 1))
+        self._next_id += 1
+        self.stats["births"] += 1
+
+    # ------------------------------------------------------------------
+    def _lifecycle(self, t: float) -> None:
+        keep = []
+        for tr in self._tracks:
+            if self._should_delete(tr, t):
+                self.stats["deleted"] += 1
+            else:
+                keep.append(tr)
+        self._tracks = keep
+
+    def _should_delete(self, tr: _Track, t: float) -> bool:
+        x, P = self._predicted(tr, t)
+        if self._outside_room(x[:2], P[:2, :2]):
+            return True
+        unseen = t - tr.t_last_hit
+        if not tr.confirmed:
+            return unseen > self.cfg.tentative_timeout_s
+        if unseen <= self.cfg.coast_after_s:
+            return False
+        z_d = _z_d(P[:2, :2])
+        meaningless = z_d > self.cfg.coast_max_zd_m
+        cannot_reach = float(np.hypot(x[0], x[1])) - z_d > self.arm_reach_m + self.cfg.person_radius_m
+        return meaningless and cannot_reach
+
+    def _outside_room(self, xy: FloatArray, cov: FloatArray) -> bool:
+        """The 3-sigma ellipse lies wholly beyond one of the room's walls."""
+        ex, ey = 3.0 * math.sqrt(max(cov[0, 0], 0.0)), 3.0 * math.sqrt(max(cov[1, 1], 0.0))
+        hx, hy = self.room_half
+        return bool(xy[0] - ex > hx or xy[0] + ex < -hx or xy[1] - ey > hy or xy[1] + ey < -hy)
+
+    # ------------------------------------------------------------------
+    def tracks_at(self, now: float) -> tuple[Track, ...]:
+        """Every live track predicted to ``now`` (filter state unchanged)."""
+        out = []
+        for tr in self._tracks:
+            x, P = self._predicted(tr, now)
+            if not tr.confirmed:
+                status = TrackStatus.TENTATIVE
+            elif now - tr.t_last_hit > self.cfg.coast_after_s:
+                status = TrackStatus.COASTING
+            else:
+                status = TrackStatus.CONFIRMED
+            p, v = x[:2].copy(), x[2:4].copy()
+            rng = float(np.hypot(p[0], p[1]))
+            # speed toward the arm's base axis: -v . p / |p|
+            toward = float(-(v @ p) / rng) if rng > 1e-9 else float(np.hypot(v[0], v[1]))
+            out.append(Track(id=tr.id, status=status, stamp=float(now), xy=p, v=v,
+                             cov=P[:4, :4].copy(), speed_toward_arm=toward, z_d=_z_d(P[:2, :2]),
+                             radius_m=self.cfg.person_radius_m,
+                             height_m=float(tr.h0 - x[4])))
+        return tuple(sorted(out, key=lambda tk: tk.id))
+
+
+def _schmidt_update(kf: KalmanFilter, z: FloatArray, H: FloatArray, R: FloatArray) -> None:
+    """Kalman update in which the height error b is a *consider* state for
+    the position rows (Schmidt-Kalman): the position of a detection moves
+    b's covariance terms but not its estimate, since the gain B that couples
+    them is computed from the same noisy incidence as the position (errors in
+    variables: letting the position rows estimate b biases it).  Only the
+    height row (a multi-camera fit's measured height) updates b.
+
+    z (3,), H (3, 5), R (3, 3).  kf.x (5, 1), kf.P (5, 5) are updated in place.
+    """
+    x, P = kf.x, kf.P
+    # y = z - H x
+    y = z.reshape(DIM_Z, 1) - H @ x
+    # S = H P H^T + R
+    S = H @ P @ H.T + R
+    SI = np.linalg.inv(S)
+    # K = P H^T S^-1, then K[b, (x, y)] = 0
+    K = P @ H.T @ SI
+    K[4, :2] = 0.0
+    # x = x + K y
+    kf.x = x + K @ y
+    # P = (I - K H) P (I - K H)^T + K R K^T      (Joseph form: right for any gain)
+    I_KH = np.eye(DIM_X) - K @ H
+    P = I_KH @ P @ I_KH.T + K @ R @ K.T
+    kf.P = 0.5 * (P + P.T)
+    kf.y, kf.S, kf.SI, kf.K = y, S, SI, K
+
+
+def _z_d(P_xy: FloatArray) -> float:
+    """3-sigma radius of the largest eigenvalue of a (2, 2) covariance."""
+    return 3.0 * math.sqrt(max(float(np.linalg.eigvalsh(P_xy)[-1]), 0.0))
+
+
+def _finite_detection(d: Detection) -> bool:
+    return (math.isfinite(d.stamp) and bool(np.all(np.isfinite(d.xy)))
+            and bool(np.all(np.isfinite(d.cov))))
