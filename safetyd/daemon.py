@@ -49,6 +49,7 @@ class CycleResult:
     frames: tuple[Frame, ...] = ()
     joints: JointState | None = None
     terms: dict = field(default_factory=dict)
+    reset_requested: bool = False
 
 
 class Daemon:
@@ -159,7 +160,8 @@ class Daemon:
             error = f"{type(e).__name__}: {e}"
             links = ()
             traceback.print_exc()
-        decision = self._decide(now, tracks, links, joints, pose_error, latency, error)
+        reset, self._reset_requested = self._reset_requested, False
+        decision = self._decide(now, tracks, links, joints, pose_error, latency, error, reset)
         events.extend(decision.events)
         for ev in events:          # written and fsync'ed before the command takes effect
             self.log.append(ev)
@@ -173,14 +175,13 @@ class Daemon:
             protective_distance_m=decision.protective_distance_m, warning_distance_m=decision.warning_distance_m,
             speed_scale=decision.speed_scale, latency_s=latency, pose_error_m=pose_error, compute_s=compute,
             events=tuple(events), outputs=tuple(outputs), frames=tuple(frames) if self.keep_frames else (),
-            joints=joints, terms=dict(decision.terms))
+            joints=joints, terms=dict(decision.terms), reset_requested=reset)
         self.last = res
         return res
 
-    def _decide(self, now, tracks, links, joints, pose_error, latency, error):
+    def _decide(self, now, tracks, links, joints, pose_error, latency, error, reset):
         from safetyd.supervisor import SupervisorInputs
 
-        reset, self._reset_requested = self._reset_requested, False
         inp = SupervisorInputs(
             now=now, tracks=tracks, links=tuple(links), camera_health=dict(self.camera_health),
             camera_last_stamp=dict(self.camera_last_stamp), joints=joints, pose_error_m=pose_error,

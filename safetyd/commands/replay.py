@@ -52,7 +52,7 @@ def run(args) -> int:
         recorder = None
         if args.record:
             from safetyd.recording import Recorder
-            recorder = Recorder(args.record, ls)
+            recorder = Recorder(args.record, ls, args.fidelity)
         with progress_bar(f"{ls.scenario.name}", disable=args.quiet) as bar:
             res = sim.run_scenario(ls, fidelity=args.fidelity, seed=args.seed, events_path=out / "events.jsonl",
                                    progress=bar, recorder=recorder)
