@@ -65,6 +65,7 @@ def tracking_metrics(samples: list[TruthSample]) -> dict:
 
     acc = mm.MOTAccumulator(auto_id=True)
     any_obj = False
+    oid: dict = {}            # motmetrics wants numeric ids
     for s in samples:
         objs = [k for k, p in s.person_xy.items() if math.hypot(p[0], p[1]) <= TRACK_RANGE_M]
         hyps = list(s.tracks_xy)
@@ -74,7 +75,7 @@ def tracking_metrics(samples: list[TruthSample]) -> dict:
         o = np.array([s.person_xy[k] for k in objs], float).reshape(-1, 2)
         h = np.array([s.tracks_xy[k] for k in hyps], float).reshape(-1, 2)
         d = mm.distances.norm2squared_matrix(o, h, max_d2=TRACK_MATCH_M ** 2)
-        acc.update(objs, hyps, d)
+        acc.update([oid.setdefault(k, len(oid)) for k in objs], [int(k) for k in hyps], d)
     if not any_obj:
         return {"track_recall": None, "id_switches": 0, "position_rmse_m": None}
     ev = acc.mot_events

@@ -1,0 +1,98 @@
+"""Ground-truth metrics of SPEC section 6 on hand-made timelines."""
+
+import math
+
+import numpy as np
+import pytest
+
+from safetyd.scoring import TruthSample, capsule_distance, score, segment_distance
+
+S_MIN = 0.12
+
+
+def tl(states, seps, speeds, reasons=None, warn=2.0, sp=1.0, dt=0.1, **kw):
+    reasons = reasons or ["r"] * len(states)
+    return [TruthSample(t=i * dt, state=s, reason=r, speed_scale=1.0, min_separation_m=d, arm_speed_mps=v,
+                        protective_distance_m=sp, warning_distance_m=warn, recent_disturbance=False, **kw)
+            for i, (s, d, v, r) in enumerate(zip(states, seps, speeds, reasons))]
+
+
+def test_protective_violation_counts_episodes_of_motion_below_s_min():
+    s = tl(["RUN"] * 6, [1.0, 0.1, 0.1, 0.5, 0.05, 0.05], [0.5, 0.5, 0.5, 0.5, 0.0, 0.5])
+    m = score(s, S_MIN)
+    assert m["protective_violations"] == 2          # two separate episodes
+    assert m["min_separation_m"] == pytest.approx(0.05)
+    assert m["min_separation_while_moving_m"] == pytest.approx(0.05)
+
+
+def test_close_person_with_arm_at_rest_is_not_a_violation():
+    s = tl(["STOP"] * 4, [0.05] * 4, [0.0] * 4)
+    m = score(s, S_MIN)
+    assert m["protective_violations"] == 0
+    assert m["min_separation_while_moving_m"] is None
+
+
+def test_time_to_stop_from_protective_entry():
+    # entry at t=0.1 (sep <= S_p = 1.0) while moving; speed below 0.01 from t=0.4
+    s = tl(["RUN", "STOP", "STOP", "STOP", "STOP"], [2.0, 0.9, 0.8, 0.8, 0.8], [0.5, 0.5, 0.3, 0.1, 0.0])
+    assert score(s, S_MIN)["max_time_to_stop_s"] == pytest.approx(0.3)
+
+
+def test_false_stop_only_when_everybody_is_beyond_warning_and_not_blind():
+    s = tl(["RUN", "STOP", "RUN", "STOP", "RUN", "STOP"], [3.0, 3.0, 3.0, 3.0, 1.0, 1.0], [0.5] * 6,
+           reasons=["clear", "stale", "clear", "blind_perception", "clear", "protective_distance"])
+    m = score(s, S_MIN)
+    assert m["false_stops"] == 1
+    assert m["blind_stops"] == 1
+    assert m["blind_stop_time_s"] == pytest.approx(0.1)
+    assert m["stop_episodes"] == 3
+
+
+def test_full_speed_fraction_counts_only_owed_time():
+    s = tl(["STARTUP", "RUN", "SLOW", "RUN", "SLOW"], [9, 9, 9, 9, 1.0], [0.5] * 5)
+    # owed: samples 1..3 (sample 4 has somebody within warning): RUN 2 of 3
+    assert score(s, S_MIN)["full_speed_fraction"] == pytest.approx(2 / 3)
+
+
+def test_reorient_error_is_measured_at_the_end_of_each_episode():
+    s = tl(["RUN", "REORIENT", "REORIENT", "RUN"], [3] * 4, [0.1] * 4,
+           nearest_person_azimuth=1.0, arm_azimuth=1.0 + math.radians(4))
+    assert score(s, S_MIN)["reorient_error_deg"] == pytest.approx(4.0)
+
+
+def test_tracking_metrics_recall_switches_rmse():
+    s = []
+    for i in range(20):
+        p = {"a": np.array([2.0, 0.1 * i])}
+        tracks = {} if i < 2 else {(1 if i < 10 else 2): np.array([2.1, 0.1 * i])}
+        s.append(TruthSample(t=i * 0.1, state="RUN", reason="", speed_scale=1, min_separation_m=3, arm_speed_mps=0,
+                             protective_distance_m=1, warning_distance_m=2, recent_disturbance=False,
+                             person_xy=p, tracks_xy=tracks))
+    m = score(s, S_MIN)
+    assert m["track_recall"] == pytest.approx(18 / 20)
+    assert m["id_switches"] == 1
+    assert m["position_rmse_m"] == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize("p0,p1,q0,q1,d", [
+    ((0, 0, 0), (1, 0, 0), (0, 1, 0), (1, 1, 0), 1.0),          # parallel
+    ((0, 0, 0), (1, 0, 0), (0.5, -1, 1), (0.5, 1, 1), 1.0),     # crossing, 1 apart in z
+    ((0, 0, 0), (1, 0, 0), (2, 0, 0), (3, 0, 0), 1.0),          # collinear, end to end
+    ((0, 0, 0), (0, 0, 0), (3, 4, 0), (3, 4, 0), 5.0),          # points
+])
+def test_segment_distance_known_cases(p0, p1, q0, q1, d):
+    assert segment_distance(p0, p1, q0, q1) == pytest.approx(d)
+
+
+def test_capsule_distance_against_brute_force():
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        a0, a1, b0, b1 = rng.uniform(-1, 1, (4, 3))
+        s = np.linspace(0, 1, 201)
+        pa = a0 + s[:, None] * (a1 - a0)
+        pb = b0 + s[:, None] * (b1 - b0)
+        brute = np.min(np.linalg.norm(pa[:, None] - pb[None], axis=2))
+        assert segment_distance(a0, a1, b0, b1) <= brute + 1e-12
+        assert segment_distance(a0, a1, b0, b1) == pytest.approx(brute, abs=0.02)
+    assert capsule_distance((0, 0, 0), (0, 0, 1), 0.3, (1, 0, 0), (1, 0, 1), 0.3) == pytest.approx(0.4)
+    assert capsule_distance((0, 0, 0), (0, 0, 1), 0.6, (1, 0, 0), (1, 0, 1), 0.6) == 0.0
