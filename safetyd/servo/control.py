@@ -33,3 +33,17 @@ def control_law(J: FloatArray, e: FloatArray, lam: float, valid: np.ndarray | No
         return np.zeros(J.shape[1])
     # V = -lambda J^+ e
     return -lam * (np.linalg.pinv(J, rcond=rcond) @ e)
+
+
+def joint_velocities(J_arm: FloatArray, V_B: FloatArray, max_velocity: FloatArray) -> tuple[FloatArray, float]:
+    """Joint velocities (n,) for a tool twist V_B (6,) in the base axes at the
+    tool point, through the arm's geometric Jacobian J_arm (6, n):
+
+        qdot = J_arm^+ V_B,   then scaled by 1/max_i(|qdot_i| / qdot_max_i) if that exceeds 1
+
+    (uniform scaling keeps the twist's direction).  Returns (qdot, scale applied <= 1)."""
+    # qdot = J^+ V
+    qdot = np.linalg.pinv(J_arm, rcond=1e-6) @ np.asarray(V_B, dtype=float)
+    ratio = float(np.max(np.abs(qdot) / np.asarray(max_velocity, dtype=float)))
+    scale = 1.0 / ratio if ratio > 1.0 else 1.0
+    return qdot * scale, scale

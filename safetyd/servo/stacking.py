@@ -20,7 +20,7 @@ marked invalid and dropped by ``safetyd.servo.control``.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal, Sequence
+from typing import Literal, Mapping, Sequence
 
 import numpy as np
 
@@ -86,3 +86,45 @@ def stack(X_BCs: Sequence[FloatArray], X_BE: FloatArray, P_E: FloatArray, kind: 
     camera = np.repeat(np.arange(m), 2 * n)
     point = np.tile(np.repeat(np.arange(n), 2), m)
     return Stack(s, J, valid, is_angle, camera, point, rho)
+
+
+def stack_observed(cameras: Sequence, X_BE: FloatArray, points_E: Mapping[str, FloatArray],
+                   observations: Sequence[Mapping[str, FloatArray]], kind: Kind,
+                   names: Sequence[str] | None = None) -> Stack:
+    """Stack with *measured* features: observations[c] = {point name: (col, row)}
+    seen by cameras[c] (FisheyeCamera).  Features are normalised (k = 1); each
+    row's interaction matrix is taken at the measured feature with the depth of
+    the point at the pose X_BE (the encoder pose).  Points a camera does not
+    see give invalid rows, so every camera always contributes 2 len(names) rows
+    in the same order (stack a goal the same way and subtract)."""
+    names = list(points_E) if names is None else list(names)
+    n = len(names)
+    P_E = np.stack([np.asarray(points_E[nm], dtype=float) for nm in names])
+    s_all, J_all, v_all, rho_all = [], [], [], []
+    for cam, ob in zip(cameras, observations):
+        X_CE = cam.X_CB @ X_BE
+        p_C = geometry.transform_points(X_CE, P_E)
+        _, _, rho = interaction.spherical(p_C)
+        s = np.full((n, 2), np.nan)
+        seen = np.array([nm in ob for nm in names])
+        for i, nm in enumerate(names):
+            if seen[i]:
+                theta, alpha = cam.pixel_to_bearing(np.asarray(ob[nm], dtype=float))
+                s[i] = (alpha * np.cos(theta), alpha * np.sin(theta)) if kind == "uv" else (alpha, theta)
+        s_eval = np.where(np.isfinite(s), s, 0.0)
+        if kind == "uv":
+            L = interaction.interaction_uv(s_eval, rho)
+        elif kind == "rtheta":
+            L = interaction.interaction_rtheta(np.where(np.isfinite(s), s, [1.0, 0.0]), rho)
+        else:
+            raise ValueError(f"unknown feature kind {kind!r} (expected 'uv' or 'rtheta')")
+        J = L @ twist_transform(X_CE)
+        valid = np.isfinite(J).all(axis=2) & seen[:, None]
+        s_all.append(s.reshape(-1))
+        J_all.append(np.where(valid[:, :, None], J, 0.0).reshape(-1, 6))
+        v_all.append(valid.reshape(-1))
+        rho_all.append(np.repeat(rho, 2))
+    m = len(cameras)
+    return Stack(np.concatenate(s_all), np.concatenate(J_all), np.concatenate(v_all),
+                 np.tile([False, kind == "rtheta"], n * m), np.repeat(np.arange(m), 2 * n),
+                 np.tile(np.repeat(np.arange(n), 2), m), np.concatenate(rho_all))
