@@ -11,6 +11,7 @@ what a manipulator's URDF is; anything else is refused with a clear error.
 
 from __future__ import annotations
 
+import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from importlib import resources
@@ -25,6 +26,15 @@ MARK_LINKS = ("mark0", "mark1", "mark2", "mark3", "mark4")
 # colours of the mark's points, BGR uint8 as they appear in frames
 MARK_COLOURS_BGR = {"mark0": (0, 255, 0), "mark1": (255, 0, 255), "mark2": (255, 255, 0),
                     "mark3": (0, 255, 255), "mark4": (255, 0, 0)}
+
+
+def _rot_axis(axis: FloatArray, angle: float) -> FloatArray:
+    """(4, 4) rotation by ``angle`` about unit ``axis`` (Rodrigues):
+    R = I + sin(a) K + (1 - cos(a)) K^2,  K = skew(axis)."""
+    K = geometry.skew(axis)
+    X = np.eye(4)
+    X[:3, :3] += math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)
+    return X
 
 
 @dataclass(frozen=True)
@@ -74,6 +84,9 @@ class ArmModel:
         self.upper = np.array([j.upper for j in self.revolute])
         self.max_velocity = np.array([j.max_velocity for j in self.revolute])
         self.link_names = [root] + [j.child for j in joints]
+        self._index = {j.name: i for i, j in enumerate(self.revolute)}
+        self._moves = {name: np.array([j.name in self._chain_of(name) for j in self.revolute], bool)
+                       for name in self.link_names}
 
     # ------------------------------------------------------------------
     @staticmethod
@@ -140,28 +153,18 @@ class ArmModel:
         """{link name: X_BL (4, 4)} for joint positions q (n,)."""
         q = np.asarray(q, dtype=float)
         poses = {self.root: np.eye(4)}
-        k = 0
-        qi = {j.name: 0.0 for j in self.revolute}
-        for i, j in enumerate(self.revolute):
-            qi[j.name] = q[i]
         for j in self._joints:
             X = poses[j.parent] @ j.X_PJ
             if j.kind == "revolute":
-                from scipy.spatial.transform import Rotation
-                X = X @ geometry.pose(Rotation.from_rotvec(j.axis * qi[j.name]).as_matrix(), np.zeros(3))
-                k += 1
+                X = X @ _rot_axis(j.axis, q[self._index[j.name]])
             poses[j.child] = X
         return poses
 
-    def joint_frames(self, q) -> list[tuple[FloatArray, FloatArray]]:
+    def joint_frames(self, q, poses: dict | None = None) -> list[tuple[FloatArray, FloatArray]]:
         """[(origin (3,), axis (3,))] of each revolute joint in the base frame."""
-        q = np.asarray(q, dtype=float)
-        poses = self.link_poses(q)
-        out = []
-        for j in self.revolute:
-            X = poses[j.child]          # child frame coincides with the joint frame
-            out.append((X[:3, 3].copy(), X[:3, :3] @ j.axis))
-        return out
+        poses = self.link_poses(q) if poses is None else poses
+        # the child frame coincides with the joint frame
+        return [(poses[j.child][:3, 3].copy(), poses[j.child][:3, :3] @ j.axis) for j in self.revolute]
 
     def _chain_of(self, link: str) -> set[str]:
         """Names of the revolute joints that move ``link``."""
@@ -180,10 +183,10 @@ class ArmModel:
         the base frame, so that [v; w] = J @ qdot."""
         poses = self.link_poses(q)
         p_B = geometry.transform_points(poses[link], np.asarray(p_L, dtype=float))
-        moving = self._chain_of(link)
         J = np.zeros((6, self.n))
-        for i, (j, (o, z)) in enumerate(zip(self.revolute, self.joint_frames(q))):
-            if j.name in moving:
+        for i, (o, z) in enumerate(self.joint_frames(q, poses)):
+            if self._moves[link][i]:
+                # v_i = z_i x (p - o_i),  w_i = z_i
                 J[:3, i] = np.cross(z, p_B - o)
                 J[3:, i] = z
         return J
@@ -206,7 +209,10 @@ class ArmModel:
         """Every collision capsule in the base frame, with the velocity of its
         end points for joint velocities ``qdot_nominal`` (n,)."""
         poses = self.link_poses(q)
+        frames = self.joint_frames(q, poses)
         qd = np.asarray(qdot_nominal, dtype=float)
+        O = np.array([o for o, _ in frames])            # (n, 3) joint origins
+        W = np.array([z for _, z in frames]) * qd[:, None]   # (n, 3) joint angular velocities z_i qd_i
         out = []
         for c in self.capsules:
             if c.link == self.root:
@@ -214,9 +220,11 @@ class ArmModel:
             X = poses[c.link]
             a = geometry.transform_points(X, c.a_L)
             b = geometry.transform_points(X, c.b_L)
-            Ja = self.jacobian(q, c.link, c.a_L)[:3]
-            Jb = self.jacobian(q, c.link, c.b_L)[:3]
-            out.append(LinkState(c.link, a, b, c.radius, Ja @ qd, Jb @ qd))
+            m = self._moves[c.link]
+            # v(p) = sum_i (z_i qd_i) x (p - o_i) over the joints that move the link
+            va = np.cross(W[m], a - O[m]).sum(axis=0)
+            vb = np.cross(W[m], b - O[m]).sum(axis=0)
+            out.append(LinkState(c.link, a, b, c.radius, va, vb))
         return out
 
     def clip(self, q) -> FloatArray:

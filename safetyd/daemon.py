@@ -163,8 +163,8 @@ class Daemon:
         reset, self._reset_requested = self._reset_requested, False
         decision = self._decide(now, tracks, links, joints, pose_error, latency, error, reset)
         events.extend(decision.events)
-        for ev in events:          # written and fsync'ed before the command takes effect
-            self.log.append(ev)
+        if events:                 # written and fsync'ed before the command takes effect
+            self.log.write_all(events)
         self.hw.send(decision.command)
         self.sup_state = decision.state
         self._cycle += 1
@@ -217,5 +217,5 @@ class Daemon:
         """Protective stop, logged and flushed, then the command (SIGTERM path)."""
         now = self.clock.now()
         st = self.sup_state.state.name
-        self.log.append(Event(now, "transition", st, State.STOP.name, reason.value))
+        self.log.write(Event(now, "transition", st, State.STOP.name, reason.value))
         self.hw.send(Command.hold(now))

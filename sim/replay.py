@@ -112,16 +112,18 @@ def _sp_truth(cfg, arm_speed: float) -> tuple[float, float]:
     true speed; braking time and distance scale with speed as in safetyd.ssm."""
     from safetyd import ssm
 
-    full = ssm.protective_distance(cfg, v_h=cfg.ssm.human_speed_mps, v_r=cfg.robot.max_tcp_speed_mps, z_d=0.0,
-                                   latency_s=0.0, s=1.0)
+    p = ssm.SsmParams.from_config(cfg)
+    v_h, T_r = cfg.ssm.human_speed_mps, cfg.robot.reaction_time_s
+    full = ssm.protective_distance(p, 1.0, v_h, cfg.robot.max_tcp_speed_mps, T_r, 0.0)
     s = min(1.0, arm_speed / cfg.robot.max_tcp_speed_mps)
-    now = ssm.protective_distance(cfg, v_h=cfg.ssm.human_speed_mps, v_r=arm_speed, z_d=0.0, latency_s=0.0, s=s)
-    return now, full + cfg.ssm.warning_margin_m
+    # v_r1 * s = the arm's true speed
+    now = ssm.protective_distance(p, s, v_h, cfg.robot.max_tcp_speed_mps, T_r, 0.0)
+    return float(now), float(full) + cfg.ssm.warning_margin_m
 
 
 def truth_sample(world, cfg, res: CycleResult, windows) -> TruthSample:
     gt = world.ground_truth()
-    links = gt.arm_links
+    links = gt.links
     sep = math.inf
     nearest_az = None
     people_xy = {}
@@ -129,11 +131,11 @@ def truth_sample(world, cfg, res: CycleResult, windows) -> TruthSample:
         if not p.in_room:
             continue
         people_xy[p.id] = np.asarray(p.xy, float)
-        d = min(capsule_distance(l.a, l.b, l.radius, p.base, p.top, p.radius) for l in links)
+        d = min(capsule_distance(l.a, l.b, l.radius, p.a, p.b, p.radius_m) for l in links)
         if d < sep:
             sep = d
             nearest_az = math.atan2(p.xy[1], p.xy[0])
-    speed = max((max(np.linalg.norm(l.va), np.linalg.norm(l.vb)) for l in links), default=0.0)
+    speed = gt.max_link_speed
     sp_now, warn = _sp_truth(cfg, speed)
     tracks = {t.id: np.asarray(t.xy, float) for t in res.tracks if t.status.value != "tentative"}
     return TruthSample(
@@ -171,6 +173,39 @@ def evaluate(expectations, samples: list[TruthSample], metrics: dict, transition
     return out
 
 
+def make_hardware(world, fidelity: str):
+    """The simulator behind the daemon's Hardware protocol; at ``detections``
+    fidelity it is also the DetectionSource and renders no frames."""
+    from sim.detections import SimDetections
+    from sim.hardware import SimHardware
+
+    if fidelity == "pixels":
+        return SimHardware(world)
+    return DetectionsHardware(world, SimDetections(world))
+
+
+class DetectionsHardware:
+    """Joints and commands from the world; perception outputs from
+    sim.detections instead of rendered frames."""
+
+    def __init__(self, world, detections):
+        self.world = world
+        self.camera_names = world.camera_names
+        self._det = detections
+
+    def read_frames(self):
+        return []
+
+    def read_joints(self):
+        return self.world.joint_state()
+
+    def send(self, command: Command) -> None:
+        self.world.apply(command)
+
+    def read_perception(self):
+        return self._det.read_perception()
+
+
 def run_scenario(loaded: LoadedScenario, *, fidelity: str | None = None, seed: int | None = None,
                  events_path: str | Path | None = None, progress=None, snapshot_times=(),
                  keep_cycles: bool = True, recorder=None) -> ReplayResult:
@@ -182,7 +217,6 @@ def run_scenario(loaded: LoadedScenario, *, fidelity: str | None = None, seed: i
     recorder: optional safetyd.recording.Recorder receiving every cycle.
     """
     from safetyd.eventlog import EventLog
-    from sim.hardware import SimHardware
     from sim.world import World
 
     sc = loaded.scenario
@@ -192,7 +226,7 @@ def run_scenario(loaded: LoadedScenario, *, fidelity: str | None = None, seed: i
     spec = world_spec(loaded, fid, seed)
     cfg = loaded.zones
     world = World(spec)
-    hw = SimHardware(world, detections=(fid == "detections"))
+    hw = make_hardware(world, fid)
     clock = SimClock()
     tmp = None
     if events_path is None:

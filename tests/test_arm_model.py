@@ -1,0 +1,64 @@
+"""The daemon's arm model agrees with pybullet and with finite differences."""
+
+import math
+
+import numpy as np
+import pybullet as p
+import pytest
+
+from safetyd.arm_model import MARK_LINKS, ArmModel
+
+
+@pytest.fixture(scope="module")
+def arm():
+    return ArmModel.load("pa10")
+
+
+def test_pa10_chain_from_its_dh_lengths(arm):
+    assert arm.n == 7
+    # straight up: base top 0.40 + d1 0.317 + d3 0.45 + d5 0.48 + d7 0.07 + tool 0.14
+    assert arm.tool_pose(np.zeros(7))[2, 3] == pytest.approx(0.40 + 0.317 + 0.45 + 0.48 + 0.07 + 0.14)
+    assert math.degrees(arm.upper[0]) == pytest.approx(177)
+    assert np.all(arm.max_velocity > 0)
+
+
+def test_forward_kinematics_matches_pybullet(arm):
+    cid = p.connect(p.DIRECT)
+    try:
+        body = p.loadURDF(arm.path, useFixedBase=True, physicsClientId=cid)
+        rng = np.random.default_rng(0)
+        for _ in range(20):
+            q = rng.uniform(arm.lower, arm.upper)
+            for i in range(7):
+                p.resetJointState(body, i, q[i], physicsClientId=cid)
+            poses = arm.link_poses(q)
+            for li in range(p.getNumJoints(body, physicsClientId=cid)):
+                name = p.getJointInfo(body, li, physicsClientId=cid)[12].decode()
+                st = p.getLinkState(body, li, computeForwardKinematics=True, physicsClientId=cid)
+                assert np.allclose(st[4], poses[name][:3, 3], atol=1e-6), name
+    finally:
+        p.disconnect(cid)
+
+
+def test_jacobian_and_link_velocities_match_finite_differences(arm):
+    rng = np.random.default_rng(1)
+    q = rng.uniform(arm.lower, arm.upper) * 0.5
+    qd = rng.uniform(-1, 1, 7)
+    eps = 1e-6
+    states = arm.link_states(q, qd)
+    ahead = arm.link_states(q + eps * qd, qd)
+    behind = arm.link_states(q - eps * qd, qd)
+    for s, a, b in zip(states, ahead, behind):
+        assert np.allclose((a.a - b.a) / (2 * eps), s.va, atol=1e-6)
+        assert np.allclose((a.b - b.b) / (2 * eps), s.vb, atol=1e-6)
+    J = arm.jacobian(q, "tool")
+    num = np.column_stack([(arm.tool_pose(q + eps * e)[:3, 3] - arm.tool_pose(q - eps * e)[:3, 3]) / (2 * eps)
+                           for e in np.eye(7)])
+    assert np.max(np.abs(num - J[:3])) < 1e-8
+
+
+def test_mark_has_five_points_on_the_tool(arm):
+    pts = arm.mark_points(np.zeros(7))
+    assert set(pts) == set(MARK_LINKS)
+    tool = arm.tool_pose(np.zeros(7))[:3, 3]
+    assert all(0.02 < np.linalg.norm(v - tool) < 0.15 for v in pts.values())
