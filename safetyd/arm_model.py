@@ -222,8 +222,8 @@ class ArmModel:
             b = geometry.transform_points(X, c.b_L)
             m = self._moves[c.link]
             # v(p) = sum_i (z_i qd_i) x (p - o_i) over the joints that move the link
-            va = np.cross(W[m], a - O[m]).sum(axis=0)
-            vb = np.cross(W[m], b - O[m]).sum(axis=0)
+            va = geometry.cross(W[m], a - O[m]).sum(axis=0)
+            vb = geometry.cross(W[m], b - O[m]).sum(axis=0)
             out.append(LinkState(c.link, a, b, c.radius, va, vb))
         return out
 
