@@ -60,7 +60,7 @@ def inputs(cfg: ZoneConfig, now: float, tracks=(), *, links=None, seq: int | Non
 
     cams: {name: CameraHealth | None} overrides; stamps: {name: stamp | None} overrides.
     """
-    seq = int(round(now * 1000)) if seq is None else seq
+    seq = (int(round(now * 1000)) if now == now else 0) if seq is None else seq
     ch = {c.name: CameraHealth(c.name, now, seq, True) for c in cfg.cameras}
     st = {c.name: now for c in cfg.cameras}
     ch.update(cams or {})
