@@ -39,7 +39,6 @@ HOME_DEG = (0.0, 30.0, 0.0, 60.0, 0.0, 45.0, 0.0)
 SWEEP_AMPLITUDE_DEG = 90.0
 SWEEP_PERIOD_S = 12.0
 KP_TRACK = 5.0                 # 1/s, path tracking gain
-REJOIN_ENTER_RAD = math.radians(3.0)
 REJOIN_EXIT_RAD = math.radians(0.5)
 REJOIN_SPEED_FRACTION = 0.5
 ACCEL_HEADROOM = 1.25
@@ -283,19 +282,17 @@ class ArmController:
             q_ref = self.model.clip(self.task.q(self.phase))
             err = q_ref - q
             e_max = float(np.max(np.abs(err)))
+            # rejoin the path after REORIENT (tracking lag alone never pauses the task)
             if self.rejoining and e_max < REJOIN_EXIT_RAD:
                 self.rejoining = False
-            elif not self.rejoining and e_max > REJOIN_ENTER_RAD:
-                self.rejoining = True
             if self.rejoining:
                 cap = self.v_max * REJOIN_SPEED_FRACTION
                 v_des = self._approach(err, cap * self.s_eff, self.a_max, KP_TRACK)
                 v_nom = self._approach(err, cap, self.a_max, KP_TRACK)
             else:
                 qd = self.task.qdot(self.phase)
-                # v = s qdot_task(s) + Kp (q_ref - q), the correction capped by s v_max / 2
-                corr_cap = REJOIN_SPEED_FRACTION * self.v_max
-                corr = np.clip(KP_TRACK * err, -corr_cap, corr_cap)
+                # v = s (qdot_task(s) + Kp (q_ref - q)), then capped per joint below
+                corr = np.clip(KP_TRACK * err, -self.v_max, self.v_max)
                 v_des = self.s_eff * (qd + corr)
                 v_nom = qd + corr
                 # phase advance: ds = s_eff dt

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from safetyd import geometry
+from safetyd.arm_model import ArmModel
 from safetyd.types import FloatArray, LinkState
 
 
@@ -65,6 +67,44 @@ def person_truth(pid: str, xy, v, height: float, radius: float, in_room: bool) -
     return PersonTruth(pid, np.array([x, y]), np.asarray(v, dtype=float).copy(), float(height), float(radius),
                        np.array([x, y, radius]), np.array([x, y, height - radius]),
                        np.array([x, y, 0.0]), np.array([x, y, height]), bool(in_room))
+
+
+def arm_link_states(model: ArmModel, q, qdot) -> list[LinkState]:
+    """The same capsules and end-point velocities as ``model.link_states(q,
+    qdot)``, with one forward-kinematics pass instead of one per end point
+    (~5x faster; equal to 1e-12, see tests/test_sim_world.py).
+
+        v(p) = sum_i [z_i x (p - o_i)] qdot_i   over the joints i that move p
+    """
+    q = np.asarray(q, dtype=float)
+    qd = np.asarray(qdot, dtype=float)
+    poses = model.link_poses(q)
+    frames = [(poses[j.child][:3, 3], poses[j.child][:3, :3] @ j.axis) for j in model.revolute]
+    chains = _chains(model)
+    out = []
+    for c in model.capsules:
+        if c.link == model.root:
+            continue
+        X = poses[c.link]
+        a = geometry.transform_points(X, c.a_L)
+        b = geometry.transform_points(X, c.b_L)
+        va, vb = np.zeros(3), np.zeros(3)
+        for i, (o, z) in enumerate(frames):
+            if model.revolute[i].name in chains[c.link]:
+                va += np.cross(z, a - o) * qd[i]
+                vb += np.cross(z, b - o) * qd[i]
+        out.append(LinkState(c.link, a, b, c.radius, va, vb))
+    return out
+
+
+_CHAIN_CACHE: dict = {}
+
+
+def _chains(model: ArmModel) -> dict:
+    key = id(model)
+    if key not in _CHAIN_CACHE:
+        _CHAIN_CACHE[key] = {c.link: model._chain_of(c.link) for c in model.capsules}
+    return _CHAIN_CACHE[key]
 
 
 def link_speeds(links) -> dict:

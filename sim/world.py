@@ -31,7 +31,7 @@ from safetyd.types import Command, Frame, JointState
 from sim.arm import ArmController, make_task, tool_azimuth
 from sim.faults import Faults
 from sim.fisheye_render import FisheyeRenderer
-from sim.ground_truth import GroundTruth, link_speeds, person_truth
+from sim.ground_truth import GroundTruth, arm_link_states, link_speeds, person_truth
 from sim.lighting import SensorModel, level_at
 from sim.people import People
 from sim.room import build_room, load_arm
@@ -224,7 +224,7 @@ class World:
         if "truth" in self._cache:
             return self._cache["truth"]
         q, qd = self._true_joints()
-        links = tuple(self.model.link_states(q, qd))
+        links = tuple(arm_link_states(self.model, q, qd))
         people = tuple(person_truth(b.spec.id, b.xy, b.v, b.spec.height_m, b.spec.radius_m, b.in_room)
                        for b in self.people.bodies)
         tool = self.model.tool_pose(q)[:3, 3].copy()

@@ -1,0 +1,116 @@
+"""The detections fidelity: noisy ground-truth blobs with occlusion and health."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from safetyd.config import load_zones
+from safetyd.geometry import wrap_angle
+from safetyd.types import Command, CommandMode
+from sim.hardware import SimHardware
+from sim.spec import DetectionNoise, FaultSpec, HumanSpec, LightEvent, WorldSpec
+from sim.world import World
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def lab():
+    return load_zones(ROOT / "zones" / "lab.yaml")
+
+
+def _run(lab, t_end, humans=(), lighting=(), faults=(), task="idle", noise=DetectionNoise()):
+    w = World(WorldSpec(zones=lab, humans=humans, lighting=lighting, faults=faults, arm_task=task,
+                        face_px=64, detection_noise=noise, seed=5))
+    hw = SimHardware(w, detections=True)
+    outs = []
+    t = 0.0
+    while t < t_end - 1e-9:
+        t += 1 / 30
+        w.apply(Command(t, CommandMode.MOVE, 1.0))
+        w.step_to(t)
+        assert hw.read_frames() == []               # nothing is rendered in this fidelity
+        outs += hw.read_perception()
+    return w, outs
+
+
+def test_bearings_are_within_noise_of_the_truth(lab):
+    person = HumanSpec("h", path=((0.0, -1.5, 2.0), (6.0, 1.5, 2.0)))
+    w, outs = _run(lab, 6.0, humans=(person,))
+    errs, misses, n = [], 0, 0
+    for o in outs:
+        if not o.health.ready:
+            continue
+        n += 1
+        if not o.blobs:
+            misses += 1
+            continue
+        (b,) = o.blobs
+        # the truth at the blob's stamp (the frame it describes)
+        t = o.health.stamp
+        x, y = -1.5 + 0.5 * t, 2.0
+        cam = w.cameras[o.health.camera]
+        th, _ = cam.bearing_base(np.array([[x, y, 0.45]]))
+        errs.append(wrap_angle(b.azimuth - th[0]))
+        assert b.pattern_id == (101 if o.health.camera == "left" else 201)
+        assert b.incidence_top < b.incidence_bottom <= cam.max_incidence + 1e-12
+    errs = np.degrees(errs)
+    assert len(errs) > 100
+    assert abs(np.mean(errs)) < 0.25
+    assert 0.4 < np.std(errs) < 1.0
+    assert 0.0 < misses / n < 0.12
+
+
+def test_outputs_arrive_one_frame_late_and_health_starts_unready(lab):
+    w, outs = _run(lab, 1.6)
+    left = [o for o in outs if o.health.camera == "left"]
+    seqs = [o.health.seq for o in left]
+    assert seqs == list(range(len(seqs)))
+    assert len(seqs) == round(1.6 * 15)               # frame 24 (t = 1.6) is still in flight
+    assert all(not o.health.ready for o in left if o.health.stamp < 0.999)
+    assert all(o.health.ready for o in left if o.health.stamp >= 1.0)
+
+
+def test_a_person_behind_the_arm_is_hidden_from_one_camera(lab):
+    # on the x axis beyond the arm's column: hidden from 'left' (x=-0.35) but not from 'right'
+    hidden = HumanSpec("h", path=((0.0, 2.2, 0.0),))
+    w, outs = _run(lab, 2.0, humans=(hidden,), noise=DetectionNoise(miss_probability=0.0))
+    ready = [o for o in outs if o.health.ready]
+    assert ready
+    assert all(not o.blobs for o in ready if o.health.camera == "left")
+    assert all(len(o.blobs) == 1 for o in ready if o.health.camera == "right")
+    # and in the open, both see it
+    w2, outs2 = _run(lab, 2.0, humans=(HumanSpec("h", path=((0.0, 2.2, 1.5),)),),
+                     noise=DetectionNoise(miss_probability=0.0))
+    assert all(len(o.blobs) == 1 for o in outs2 if o.health.ready)
+
+
+def test_light_step_rebuilds_and_blackout_is_dark(lab):
+    w, outs = _run(lab, 3.7, lighting=(LightEvent(1.5, 0.3),),
+                   faults=(FaultSpec(2.6, "blackout", camera="right", duration_s=0.2),))
+    left = {round(o.health.stamp, 3): o.health for o in outs if o.health.camera == "left"}
+    right = {round(o.health.stamp, 3): o.health for o in outs if o.health.camera == "right"}
+    assert left[1.467].ready
+    assert left[1.533].rebuilding and not left[1.533].ready
+    assert left[2.067].ready and not left[2.067].rebuilding
+    assert right[2.667].dark and not right[2.667].ready
+    assert not right[2.533].dark and right[2.533].ready
+    assert right[3.6].ready and not right[3.6].dark              # rebuilt 0.5 s after the light came back
+
+
+def test_dropout_gives_no_outputs_and_freeze_repeats_the_last(lab):
+    person = HumanSpec("h", path=((0.0, -1.5, 2.0), (4.0, 1.5, 2.0)))
+    w, outs = _run(lab, 3.0, humans=(person,),
+                   faults=(FaultSpec(1.5, "dropout", camera="left", duration_s=0.5),
+                           FaultSpec(1.5, "freeze", camera="right", duration_s=0.5)))
+    left = [o for o in outs if o.health.camera == "left"]
+    right = [o for o in outs if o.health.camera == "right"]
+    assert not any(1.5 <= o.health.stamp < 2.0 for o in left)
+    frozen = [o for o in right if o.health.seq == 22]       # the last frame before t = 1.5 (1.467)
+    assert len(frozen) == 1 + 7                             # then frame times 1.533 ... 1.933
+    assert all(o == frozen[0] for o in frozen)
+    assert any(o.health.seq > 22 for o in right)
