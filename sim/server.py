@@ -15,11 +15,11 @@ Safety behaviour of the simulated arm controller (what a real controller does):
 - on SIGTERM/SIGINT the arm is held, then the process exits 0;
 - with no daemon connected for ``--linger-s`` the process exits by itself.
 
-Time: a poll carries the daemon's cycle time t; the world is stepped to t
-and only readings stamped at or before t are delivered (later ones wait for
-the next poll).  Between polls the world steps on by itself, up to
-``BACKGROUND_LAG_S`` behind real time, so that time goes on (and the
-dead-man trips) when the daemon stops polling.
+Time: the world steps on by itself in real time (so time goes on, and the
+dead-man trips, when the daemon stops polling).  A poll carries the time t
+at which the daemon's cycle began; only readings stamped at or before t are
+delivered (later frames wait for the next poll), and the encoder reading,
+taken at most a few milliseconds after t, is stamped t.
 
 Status file (``--status``, default ``PATH.status.json``), rewritten
 atomically at 50 Hz so that tests (and people) can watch the arm without a
@@ -47,7 +47,7 @@ from safetyd.types import Command, CommandMode
 
 STATUS_PERIOD_S = 0.02
 TICK_S = 0.004
-BACKGROUND_LAG_S = 0.05   # with a daemon connected, the world runs this far behind real time between polls
+
 
 
 def log(msg: str) -> None:
@@ -102,7 +102,7 @@ class SimServer:
         log(f"scenario {self.scenario!r}, fidelity {self.fidelity}, dead-man {self.spec.dead_man_s:g} s, "
             f"listening on {self.socket_path}, status in {self.status_path}")
         while not self._stop:
-            self._advance(self.now() - (BACKGROUND_LAG_S if self.client is not None else 0.0))
+            self._advance(self.now())
             for key, _ in self.sel.select(timeout=TICK_S):
                 if key.data == "accept":
                     self._accept()
