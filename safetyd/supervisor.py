@@ -41,6 +41,7 @@ from safetyd.types import (CameraHealth, Command, CommandMode, Event, JointState
 
 _MOVING = (State.RUN, State.SLOW, State.REORIENT)
 _MIN_REACH_M = 0.1
+_TIME_EPS_S = 1e-9      # float slack on the dwell comparison (cycle times are sums of floats)
 
 
 @dataclass(frozen=True)
@@ -195,7 +196,7 @@ class Supervisor:
             lv = lvl or world.entry
             events.append(Event(now, kind, cur.name, to.name, why.value, level_terms if lvl is not None else {},
                                 lv.person if lvl is not None else None, lv.link if lvl is not None else None,
-                                text))
+                                text or (lv.detail if lvl is not None else "")))
 
         if cur == State.STARTUP and first is not None and all(f.reason in health.STARTUP_TOLERATED
                                                              for f in verdict.faults):
@@ -257,7 +258,7 @@ class Supervisor:
                     ev("reset", cur, Reason.RESET_REFUSED, held, "inside the release hysteresis band")
             else:
                 release_since = st.release_since if st.release_since is not None else now
-                dwelt = now - release_since >= dwell
+                dwelt = now - release_since >= dwell - _TIME_EPS_S
                 if not dwelt:
                     detail = f"releasing: {now - release_since:.2f} of {dwell} s"
                     if inp.reset_requested:
