@@ -64,7 +64,7 @@ class Daemon:
 
     def __init__(self, cfg: ZoneConfig, hardware: Hardware, clock: Clock, event_log,
                  *, use_detections: bool = False, keep_frames: bool = False,
-                 pose_check_every: int = 3):
+                 pose_check_every: int = 1):
         self.hw = hardware
         self.clock = clock
         self.log = event_log
@@ -102,8 +102,9 @@ class Daemon:
         if old is None or old.tracking != cfg.tracking or cameras_changed:
             self.tracker = Tracker(cfg.tracking, room_size_m=tuple(cfg.room_size_m))
         self.supervisor = Supervisor(cfg, self.arm)
-        self._pose_estimator = None
-        self._mark_finder = None
+        self._pose_check = None
+        from safetyd.pose_check import JointHistory
+        self._joint_history = JointHistory()
 
     def request_reload(self, cfg: ZoneConfig) -> None:
         """Take a new, already validated configuration at the next cycle boundary."""
@@ -138,6 +139,7 @@ class Daemon:
             frames = self.hw.read_frames()
             joints = self.hw.read_joints()
             q = joints.positions
+            self._joint_history.add(joints.stamp, q)
             qd_nom = joints.nominal_velocities if joints.nominal_velocities is not None else None
             links_now = self.arm.link_states(q, joints.velocities)
             outputs = self._perceive(frames, links_now)
@@ -152,7 +154,7 @@ class Daemon:
             if outputs:
                 self.tracker.update(self.localiser.locate(blobs))
             tracks = self.tracker.tracks_at(now)
-            pose_error = self._pose_check(frames, outputs, q)
+            pose_error = self._check_pose(frames)
             links = tuple(self.arm.link_states(q, qd_nom)) if qd_nom is not None else tuple(links_now)
             stamps = [s for s in self.camera_last_stamp.values() if s is not None]
             latency = max(0.0, self.clock.now() - max(stamps)) if stamps else 0.0
@@ -200,18 +202,16 @@ class Daemon:
                 outs.append(p.process(f, links))
         return outs
 
-    def _pose_check(self, frames: list[Frame], outputs: list[PerceptionOutput], q) -> float | None:
+    def _check_pose(self, frames: list[Frame]) -> float | None:
         """Distance (m) between the tool position from the encoders and from
-        the mark seen by the cameras, or None when no estimate this cycle."""
-        if self._cycle % self.pose_check_every:
+        the mark seen by the cameras, or None when no estimate this cycle
+        (no frames: the ``detections`` fidelity has none)."""
+        if not frames or self._cycle % self.pose_check_every:
             return None
-        try:
-            from safetyd.servo.pose_check import PoseCheck
-        except ImportError:
-            return None
-        if self._pose_estimator is None:
-            self._pose_estimator = PoseCheck(self.cameras, self.arm)
-        return self._pose_estimator.error_m(frames, outputs, q)
+        if self._pose_check is None:
+            from safetyd.pose_check import PoseCheck
+            self._pose_check = PoseCheck(self.cameras, self.arm)
+        return self._pose_check.error_m(frames, self._joint_history)
 
     def shutdown(self, reason: Reason = Reason.SHUTDOWN) -> None:
         """Protective stop, logged and flushed, then the command (SIGTERM path)."""

@@ -146,7 +146,9 @@ def truth_sample(world, cfg, res: CycleResult, windows) -> TruthSample:
         arm_azimuth=gt.tool_azimuth)
 
 
-def evaluate(expectations, samples: list[TruthSample], metrics: dict, transitions: list[dict]) -> list[dict]:
+def evaluate(expectations, samples: list[TruthSample], metrics: dict, events: list[dict]) -> list[dict]:
+    """Each expectation with its value; ``events`` are every logged event
+    (transitions, faults, resets and refused resets) as dicts."""
     out = []
     for e in expectations:
         if isinstance(e, MetricExpect):
@@ -160,7 +162,7 @@ def evaluate(expectations, samples: list[TruthSample], metrics: dict, transition
             v = samples[-1].state if samples else None
             ok = v == e.final_state
         elif isinstance(e, ReasonSeenExpect):
-            hits = [tr for tr in transitions if tr["reason"] == e.reason_seen and (e.to is None or tr["to"] == e.to)]
+            hits = [ev for ev in events if ev["reason"] == e.reason_seen and (e.to is None or ev["to"] == e.to)]
             v = hits[0]["t"] if hits else None
             ok = bool(hits)
         elif isinstance(e, NeverStateExpect):
@@ -242,6 +244,7 @@ def run_scenario(loaded: LoadedScenario, *, fidelity: str | None = None, seed: i
     samples: list[TruthSample] = []
     cycles: list[CycleResult] = []
     snapshots: dict = {}
+    events: list[Event] = []
     ci = 0
     for k in range(n):
         t = k * dt
@@ -251,6 +254,7 @@ def run_scenario(loaded: LoadedScenario, *, fidelity: str | None = None, seed: i
             daemon.request_reset()
             ci += 1
         res = daemon.step()
+        events.extend(res.events)
         samples.append(truth_sample(world, cfg, res, windows))
         if recorder is not None:
             recorder.cycle(res)
@@ -266,8 +270,9 @@ def run_scenario(loaded: LoadedScenario, *, fidelity: str | None = None, seed: i
     s_min = cfg.ssm.intrusion_distance_m + cfg.robot.position_uncertainty_m
     metrics = score(samples, s_min)
     transitions = [{"t": round(ev.t, 6), "from": ev.from_state, "to": ev.to_state, "reason": ev.reason}
-                   for c in cycles for ev in c.events if ev.kind == "transition"] if keep_cycles else []
-    exps = evaluate(sc.expect, samples, metrics, transitions)
+                   for ev in events if ev.from_state != ev.to_state]
+    exps = evaluate(sc.expect, samples, metrics, [{"t": ev.t, "from": ev.from_state, "to": ev.to_state,
+                                                     "reason": ev.reason} for ev in events])
     result = ReplayResult(scenario=sc.name, seed=spec.seed, fidelity=fid, passed=all(e["passed"] for e in exps),
                           expectations=exps, metrics=metrics, transitions=transitions, samples=samples,
                           cycles=cycles, snapshots=snapshots, events_path=str(events_path))

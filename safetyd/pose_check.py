@@ -1,0 +1,89 @@
+"""Pose cross-check: the end-effector seen by the cameras against the encoders.
+
+Each check takes the newest frame of every camera, looks for the colour
+mark near where the encoder pose says it should be (safetyd.servo.mark),
+estimates the tool pose from the pixels found (safetyd.servo.pose_estimate:
+virtual visual servoing on the fisheye model), and returns the distance
+between that position and the encoder's, both at the frame's capture time.
+A biased or slipped encoder shows as a distance above
+``health.max_pose_error_m``, which the supervisor turns into a latched FAULT.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+from safetyd.arm_model import ArmModel
+from safetyd.camera import FisheyeCamera
+from safetyd.types import Frame
+
+
+class JointHistory:
+    """The last ``horizon_s`` of encoder readings, to look up the joint
+    positions at a frame's capture stamp (linear interpolation)."""
+
+    def __init__(self, horizon_s: float = 1.0):
+        self.horizon_s = horizon_s
+        self._h: deque[tuple[float, np.ndarray]] = deque()
+
+    def add(self, stamp: float, q: np.ndarray) -> None:
+        if self._h and stamp <= self._h[-1][0]:
+            return
+        self._h.append((stamp, np.asarray(q, float)))
+        while self._h and self._h[0][0] < stamp - self.horizon_s:
+            self._h.popleft()
+
+    def at(self, stamp: float) -> np.ndarray | None:
+        if not self._h:
+            return None
+        if stamp <= self._h[0][0]:
+            return self._h[0][1] if self._h[0][0] - stamp < 0.05 else None
+        for (t0, q0), (t1, q1) in zip(self._h, list(self._h)[1:]):
+            if t0 <= stamp <= t1:
+                w = (stamp - t0) / (t1 - t0) if t1 > t0 else 0.0
+                return (1 - w) * q0 + w * q1
+        last_t, last_q = self._h[-1]
+        return last_q if stamp - last_t < 0.05 else None
+
+
+class PoseCheck:
+    def __init__(self, cameras: list[FisheyeCamera], arm: ArmModel):
+        from safetyd.servo.mark import MarkDetector
+        self.cameras = cameras
+        self.arm = arm
+        self.detector = MarkDetector()
+        self.last_rms_px: float | None = None
+
+    def error_m(self, frames: list[Frame], history: JointHistory) -> float | None:
+        """Tool position disagreement (m), or None when there is no estimate
+        (no frames this cycle, mark hidden, estimator not converged)."""
+        from safetyd.servo.mark import observe
+        from safetyd.servo.pose_estimate import estimate_tool_pose, pose_disagreement
+
+        newest: dict[str, Frame] = {}
+        for f in frames:
+            if f.camera not in newest or f.stamp > newest[f.camera].stamp:
+                newest[f.camera] = f
+        if not newest:
+            return None
+        stamp = max(f.stamp for f in newest.values())
+        q = history.at(stamp)
+        if q is None:
+            return None
+        mark_B = self.arm.mark_points(q)
+        cams, obs = [], []
+        for cam in self.cameras:
+            f = newest.get(cam.name)
+            if f is None or abs(f.stamp - stamp) > 1e-3:
+                continue
+            cams.append(cam)
+            obs.append(observe(cam, f.image, mark_B, self.detector))
+        X_enc = self.arm.tool_pose(q)
+        X, rms, ok = estimate_tool_pose(cams, obs, X_enc)
+        self.last_rms_px = rms
+        if not ok:
+            return None
+        dp, _ = pose_disagreement(X, X_enc)
+        return dp
