@@ -38,7 +38,8 @@ import signal
 import socket
 import sys
 import time
-from pathlib import Path
+
+import numpy as np
 
 from safetyd.errors import ConfigError
 from safetyd.remote_hardware import PROTOCOL_VERSION, decode_command, encode_frames, encode_joints, \
@@ -202,9 +203,13 @@ class SimServer:
         w = self.world
         t = w.t
         mode = w.controller.mode(t)
+        q, qd = w._true_joints()
+        # true joints, no encoder faults; a rigid segment's fastest point is an end point
+        speed = max((max(float(np.linalg.norm(l.va)), float(np.linalg.norm(l.vb))) for l in w.model.link_states(q, qd)),
+                    default=0.0)
         return {
             "pid": os.getpid(), "t": t, "monotonic": time.monotonic(),
-            "max_link_speed_mps": w.ground_truth().max_link_speed,
+            "max_link_speed_mps": speed,
             "held": mode == CommandMode.HOLD, "mode": mode.value,
             "dead_man_tripped": w.controller.dead_man_tripped(t),
             "dead_man_s": self.spec.dead_man_s,

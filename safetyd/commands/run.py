@@ -1,16 +1,124 @@
-"""``safetyd run``: not yet available in this build."""
+"""``safetyd run --config ZONES [--sim SCENARIO] [--fidelity F]``: the daemon in the foreground.
+
+The one place that wires the service: zone file -> simulator child process
+and its socket -> RemoteHardware (hardware + clock) -> Daemon -> Runner,
+with the event log, the systemd notifier and the HTTP endpoints around it.
+Without ``--sim`` there is no hardware driver in this build: refused, exit 2.
+"""
 
 from __future__ import annotations
 
+import os
+import shutil
 import sys
+import tempfile
+from pathlib import Path
 
 
 def add_parser(sub):
-    p = sub.add_parser("run", help="(not yet available)")
-    p.add_argument("rest", nargs="*")
+    p = sub.add_parser("run", help="the daemon in the foreground (systemd Type=notify); SIGHUP reloads, "
+                                   "SIGTERM stops the arm and exits 0",
+                       description="Run the safety supervisor in real time.  Under systemd (Type=notify) it "
+                                   "reports READY, STATUS, WATCHDOG, RELOADING and STOPPING over $NOTIFY_SOCKET.  "
+                                   "SIGHUP reloads the zone file; SIGTERM/SIGINT bring the arm to a protective "
+                                   "stop, flush the event log and exit 0.  See docs/service.md.")
+    p.add_argument("--config", required=True, metavar="ZONES", help="zone file (zones/*.yaml)")
+    p.add_argument("--sim", metavar="SCENARIO", help="drive the simulator (python -m sim.server) with this scenario")
+    p.add_argument("--fidelity", choices=("detections", "pixels"), help="simulator fidelity (default: the scenario's)")
+    p.add_argument("--event-log", metavar="PATH",
+                   help="event log (default: service.event_log, relative to $STATE_DIRECTORY or the working directory)")
+    p.add_argument("--sim-socket", metavar="PATH",
+                   help="Unix socket of the simulator (default: a new directory under $RUNTIME_DIRECTORY or /tmp); "
+                        "its status file is PATH.status.json")
+    return p
+
+
+def event_log_path(configured: str, override: str | None, environ=os.environ) -> Path:
+    """--event-log, else service.event_log; a relative path is taken under
+    $STATE_DIRECTORY (systemd's StateDirectory=) or the working directory."""
+    p = Path(override or configured)
+    if not p.is_absolute() and not override and environ.get("STATE_DIRECTORY"):
+        p = Path(environ["STATE_DIRECTORY"].split(":")[0]) / p
     return p
 
 
 def run(args) -> int:
-    print("safetyd: 'run' is not available in this build yet", file=sys.stderr)
-    return 2
+    from prometheus_client import CollectorRegistry
+
+    from safetyd.config import load_zones_with_hash
+    from safetyd.errors import HardwareError
+    from safetyd.service.notify import Notifier, NotifyError
+    from safetyd.service.runner import LineLog, Runner, SignalFlags, TestHooks
+
+    log = LineLog()
+    hooks = TestHooks.from_environ()
+    signals = SignalFlags().install(hooks)      # a SIGTERM during start-up is honoured at the first cycle
+    zones = load_zones_with_hash(args.config)   # ConfigError -> file:line:col lines, exit 2 (safetyd.cli)
+    cfg = zones.config
+    if not args.sim:
+        print("safetyd: run: no hardware driver in this build; use --sim SCENARIO to drive the simulator",
+              file=sys.stderr)
+        return 2
+    from safetyd.scenario import load_scenario
+    scenario = load_scenario(args.sim, zones_override=args.config)     # validated before anything starts
+    fidelity = args.fidelity or scenario.scenario.fidelity
+    try:
+        notifier = Notifier.from_environ()
+    except NotifyError as e:
+        print(f"safetyd: run: {e.cause}", file=sys.stderr)
+        return 2
+    ev_path = event_log_path(cfg.service.event_log, args.event_log)
+    if not ev_path.parent.is_dir():
+        print(f"safetyd: run: no directory {ev_path.parent} for the event log {ev_path}", file=sys.stderr)
+        return 2
+
+    from safetyd.daemon import Daemon
+    from safetyd.eventlog import EventLog
+    from safetyd.remote_hardware import RemoteHardware, SimProcess
+    from safetyd.service.http import ServiceMetrics, StatusServer
+
+    tmpdir = None
+    if args.sim_socket:
+        sock_path = args.sim_socket
+    else:
+        base = os.environ.get("RUNTIME_DIRECTORY", "").split(":")[0] or None
+        tmpdir = tempfile.mkdtemp(prefix="safetyd-sim-", dir=base)
+        sock_path = os.path.join(tmpdir, "sim.sock")
+    sim = SimProcess(args.sim, sock_path, fidelity=fidelity, zones=args.config, dead_man_s=cfg.service.dead_man_s)
+    log.info(f"simulator pid {sim.pid}: scenario {args.sim}, fidelity {fidelity}, socket {sock_path}, "
+             f"status {sim.status_path}")
+    server = None
+    event_log = None
+    try:
+        try:
+            hw = RemoteHardware(sock_path, is_alive=sim.alive)
+        except HardwareError as e:
+            log.error(f"{e}")
+            return 1
+        event_log = EventLog(ev_path)
+        if not hasattr(event_log, "append"):       # Daemon calls append(); EventLog spells it write()
+            event_log.append = event_log.write
+        log.info(f"event log {ev_path}")
+        daemon = Daemon(cfg, hw, hw.clock, event_log, use_detections=(fidelity == "detections"))
+        metrics = ServiceMetrics(CollectorRegistry(), [c.name for c in cfg.cameras])
+        runner = Runner(daemon, hw, zones, event_log=event_log, notifier=notifier, metrics=metrics, log=log,
+                        signals=signals, hooks=hooks, child=sim)
+        try:
+            server = StatusServer(cfg.service.bind, cfg.service.port, metrics, runner.status_document,
+                                  runner.last_cycle_monotonic)
+        except OSError as e:
+            log.error(f"cannot listen on {cfg.service.bind}:{cfg.service.port}: {e.strerror or e}")
+            daemon.shutdown()
+            return 1
+        server.start()
+        runner.http_address = server.address
+        host, port = server.address
+        log.info(f"http: listening on {host}:{port} (/metrics, /status, /healthz)")
+        return runner.run()
+    finally:
+        if server is not None:
+            server.close()
+        code = sim.stop()
+        log.info(f"simulator exited with code {code}")
+        if tmpdir is not None:
+            shutil.rmtree(tmpdir, ignore_errors=True)

@@ -1,0 +1,431 @@
+"""The real-time loop of ``safetyd run``: one ``Daemon.step()`` per period, signals, notifications.
+
+    every 1/cycle_hz seconds (anchored, so the rate does not drift):
+        pending SIGHUP?   reload the zone file (applied by the daemon at the cycle boundary)
+        pending SIGTERM?  protective stop, flush the event log, STOPPING=1, exit 0
+        daemon.step()     sense -> decide -> events fsync'ed -> command
+        publish           metrics, status document, one log line per event
+        READY=1           once every required camera streams
+        WATCHDOG=1        from this loop, every WATCHDOG_USEC/2: a hung loop stops the pings
+
+Signal handlers only set flags (``SignalFlags``); all work happens in the
+loop, between cycles.
+
+Test aid (documented in docs/service.md, off unless asked for): with
+``SAFETYD_TEST_HOOKS=1`` in the environment, SIGUSR1 makes the loop hang
+for good: no more cycles, commands or watchdog pings, exactly what a
+deadlocked control loop looks like from outside (only SIGKILL ends it).
+``SAFETYD_TEST_HANG_AFTER_S=N`` does the same N seconds after start.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import sys
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Callable, TextIO
+
+import numpy as np
+
+from safetyd.config import LoadedZones, load_zones_with_hash
+from safetyd.errors import ConfigError, HardwareError
+from safetyd.service.http import ServiceMetrics, finite_or_none
+from safetyd.service.notify import Notifier, NotifyError
+from safetyd.types import Command, Event, Reason, State
+
+AT_REST_MPS = 0.01            # SPEC section 6: an arm link slower than this is at rest
+STATUS_EVERY_S = 1.0          # STATUS= refresh while nothing changes
+NOTIFY_ERROR_EVERY_S = 5.0    # repeated notify failures are logged at most this often
+
+
+# --------------------------------------------------------------------------
+# log lines
+# --------------------------------------------------------------------------
+class LineLog:
+    """Plain lines for journald: one message per line, no colours, no time
+    stamps (the journal adds them).  When stderr is connected to the journal
+    (``$JOURNAL_STREAM``), every line starts with its syslog priority
+    (``<6>`` info, ``<4>`` warning, ``<3>`` error), which journald strips and
+    records as the priority."""
+
+    PRIORITY = {"info": 6, "warning": 4, "error": 3}
+
+    def __init__(self, stream: TextIO | None = None, journald: bool | None = None):
+        self.stream = stream if stream is not None else sys.stderr
+        self.journald = bool(os.environ.get("JOURNAL_STREAM")) if journald is None else journald
+
+    def _line(self, level: str, msg: str) -> None:
+        text = " ".join(str(msg).split("\n"))
+        prefix = f"<{self.PRIORITY[level]}>" if self.journald else ""
+        word = "" if level == "info" else f"{level}: "
+        try:
+            self.stream.write(f"{prefix}{word}{text}\n")
+            self.stream.flush()
+        except (OSError, ValueError):
+            pass   # a closed stderr must not stop the control loop
+
+    def info(self, msg: str) -> None:
+        self._line("info", msg)
+
+    def warning(self, msg: str) -> None:
+        self._line("warning", msg)
+
+    def error(self, msg: str) -> None:
+        self._line("error", msg)
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if isinstance(v, (int, str)):
+        return str(v)
+    return json.dumps(v, default=str, separators=(",", ":"))
+
+
+def event_line(ev: Event) -> str:
+    """One event as one key=value line; ``t`` to the microsecond, as in the log."""
+    s = f"event t={ev.t:.6f} kind={ev.kind} from={ev.from_state} to={ev.to_state} reason={ev.reason}"
+    if ev.person is not None:
+        s += f" person={ev.person}"
+    if ev.link is not None:
+        s += f" link={ev.link}"
+    for k, v in (ev.terms or {}).items():
+        s += f" {k}={_fmt(v)}"
+    if ev.detail:
+        s += f" detail={json.dumps(ev.detail)}"
+    return s
+
+
+def _jsonable(x):
+    """Status values: floats finite or None, numpy scalars to Python."""
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        return finite_or_none(float(x))
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    return x
+
+
+# --------------------------------------------------------------------------
+# signals and test hooks
+# --------------------------------------------------------------------------
+@dataclass
+class TestHooks:
+    """Test aids, off by default.  hang_on_sigusr1: SIGUSR1 hangs the loop.
+    hang_after_s: hang this many seconds after the loop starts."""
+
+    hang_on_sigusr1: bool = False
+    hang_after_s: float | None = None
+
+    @classmethod
+    def from_environ(cls, environ: Mapping[str, str] | None = None) -> "TestHooks":
+        env = os.environ if environ is None else environ
+        after = env.get("SAFETYD_TEST_HANG_AFTER_S")
+        return cls(hang_on_sigusr1=env.get("SAFETYD_TEST_HOOKS") == "1",
+                   hang_after_s=float(after) if after else None)
+
+
+class SignalFlags:
+    """SIGHUP -> reload, SIGTERM/SIGINT -> stop, SIGUSR1 -> hang (test hook only)."""
+
+    def __init__(self):
+        self.reload = False
+        self.stop: str | None = None
+        self.hang = False
+
+    def install(self, hooks: TestHooks) -> "SignalFlags":
+        signal.signal(signal.SIGHUP, self._on_hup)
+        signal.signal(signal.SIGTERM, self._on_stop)
+        signal.signal(signal.SIGINT, self._on_stop)
+        signal.signal(signal.SIGUSR1, self._on_usr1 if hooks.hang_on_sigusr1 else signal.SIG_IGN)
+        return self
+
+    def _on_hup(self, *_):
+        self.reload = True
+
+    def _on_stop(self, signum, _frame):
+        self.stop = signal.Signals(signum).name
+
+    def _on_usr1(self, *_):
+        self.hang = True
+
+
+# --------------------------------------------------------------------------
+# the loop
+# --------------------------------------------------------------------------
+class Runner:
+    """Runs ``daemon`` in real time until a stop signal; returns the exit code.
+
+    daemon: ``safetyd.daemon.Daemon``.  hardware: the same object the daemon
+    holds (the shutdown path keeps commanding HOLD through it).  zones: the
+    configuration the daemon was built from (path and sha256).
+    child: optional process handle with ``alive()`` and ``poll()`` (the
+    simulator); when it exits the daemon stops with exit code 1.
+    """
+
+    def __init__(self, daemon, hardware, zones: LoadedZones, *, event_log, notifier: Notifier,
+                 metrics: ServiceMetrics, log: LineLog, signals: SignalFlags, hooks: TestHooks | None = None,
+                 child=None, monotonic: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], None] = time.sleep):
+        self.daemon = daemon
+        self.hw = hardware
+        self.zones = zones
+        self.event_log = event_log
+        self.notifier = notifier
+        self.metrics = metrics
+        self.log = log
+        self.signals = signals
+        self.hooks = hooks or TestHooks()
+        self.child = child
+        self.mono = monotonic
+        self.sleep = sleep
+        self.ready = False
+        self.cycles = 0
+        self.events_total = 0
+        self.last_event: dict | None = None
+        self._pending: LoadedZones | None = None
+        self._next_ping = -math.inf
+        self._last_status_sent = -math.inf
+        self._last_status_text = ""
+        self._last_cycle = monotonic()
+        self._notify_errors = 0
+        self._last_notify_error_log = -math.inf
+        self._started = monotonic()
+        self._status: dict = {"state": State.STARTUP.name, "ready": False, "cycle": 0, "events_total": 0}
+        self.http_address: tuple[str, int] | None = None
+        metrics.set_config(zones.path, zones.sha256)
+
+    # status for the HTTP threads ---------------------------------------
+    def status_document(self) -> dict:
+        return self._status
+
+    def last_cycle_monotonic(self) -> float:
+        return self._last_cycle
+
+    # --------------------------------------------------------------------
+    def run(self) -> int:
+        cfg = self.zones.config
+        self.log.info(f"config {self.zones.path} sha256={self.zones.sha256}")
+        wd = self.notifier.watchdog_interval_s
+        self.log.info(f"control loop at {cfg.service.cycle_hz:g} Hz; watchdog "
+                      + (f"ping every {wd:.3f} s" if wd else "off (no WATCHDOG_USEC)")
+                      + ("; notify socket " + str(self.notifier.name) if self.notifier.enabled else "; not under systemd"))
+        next_t = self.mono()
+        code = 0
+        while True:
+            if self.signals.hang or (self.hooks.hang_after_s is not None
+                                     and self.mono() - self._started >= self.hooks.hang_after_s):
+                self._hang_forever()
+            if self.signals.stop:
+                return self._shutdown(f"{self.signals.stop} received", 0)
+            if self.signals.reload:
+                self.signals.reload = False
+                self._reload()
+            res = self.daemon.step()
+            self._publish(res)
+            self._watchdog()
+            if self.child is not None and not self.child.alive():
+                self.log.error(f"the simulator exited with code {self.child.poll()}; stopping")
+                return self._shutdown("simulator gone", 1)
+            period = 1.0 / self.zones.config.service.cycle_hz
+            next_t += period
+            now = self.mono()
+            if now > next_t + period:          # more than a whole period late: count it, re-anchor
+                self.metrics.overruns.inc()
+                next_t = now
+            elif next_t > now:
+                self.sleep(next_t - now)
+        return code
+
+    # --------------------------------------------------------------------
+    def _publish(self, res) -> None:
+        self.cycles += 1
+        self._last_cycle = self.mono()
+        d = self.daemon
+        for ev in res.events:
+            self._count_event(ev)
+            self.log.info(event_line(ev))
+            if ev.kind == "config":
+                self._config_event(ev)
+        self.metrics.observe_cycle(state=res.state, speed_scale=res.speed_scale, separation_m=res.separation_m,
+                                   protective_m=res.protective_distance_m, warning_m=res.warning_distance_m,
+                                   n_tracks=len(res.tracks), compute_s=res.compute_s, latency_s=res.latency_s)
+        self.metrics.observe_cameras(d.camera_health, d.camera_last_stamp, res.now)
+        if not self.ready and self._cameras_streaming():
+            self.ready = True
+            names = ", ".join(c.name for c in d.cfg.cameras)
+            self.log.info(f"ready: cameras streaming ({names}); state {res.state.name}")
+            self._notify("ready", self._status_text(res))
+            self._last_status_sent = self.mono()
+        elif self.ready:
+            text = self._status_text(res)
+            if (text.split(" ", 1)[0] != self._last_status_text.split(" ", 1)[0]
+                    or self.mono() - self._last_status_sent >= STATUS_EVERY_S):
+                self._notify("status", text)
+                self._last_status_sent = self.mono()
+                self._last_status_text = text
+        self._status = self._status_doc(res)
+
+    def _count_event(self, ev: Event) -> None:
+        self.events_total += 1
+        self.last_event = ev.to_json_dict()
+        self.metrics.observe_event(ev)
+
+    def _cameras_streaming(self) -> bool:
+        d = self.daemon
+        required = [c.name for c in d.cfg.cameras if c.required] or [c.name for c in d.cfg.cameras]
+        return all(d.camera_health.get(n) is not None for n in required)
+
+    @staticmethod
+    def _status_text(res) -> str:
+        sep = res.separation_m
+        sep_s = f"{sep:.2f} m" if math.isfinite(sep) else "none"
+        return (f"{res.state.name} ({res.reason}) nearest {sep_s}, S_p {res.protective_distance_m:.2f} m, "
+                f"speed scale {res.speed_scale:.2f}")
+
+    def _status_doc(self, res) -> dict:
+        d = self.daemon
+        cams = {}
+        for name, h in d.camera_health.items():
+            s = d.camera_last_stamp.get(name)
+            cams[name] = {"ready": bool(h and h.ready), "rebuilding": bool(h and h.rebuilding),
+                          "frozen": bool(h and h.frozen), "dark": bool(h and h.dark),
+                          "age_s": None if s is None else max(0.0, res.now - s)}
+        doc = {
+            "t": res.now, "cycle": self.cycles, "ready": self.ready, "state": res.state.name, "reason": res.reason,
+            "speed_scale": res.speed_scale, "separation_m": res.separation_m,
+            "protective_distance_m": res.protective_distance_m, "warning_distance_m": res.warning_distance_m,
+            "latency_s": res.latency_s, "cycle_compute_s": res.compute_s, "tracks": len(res.tracks),
+            "command": {"mode": res.command.mode.value, "speed_scale": res.command.speed_scale},
+            "terms": res.terms, "cameras": cams, "events_total": self.events_total, "last_event": self.last_event,
+            "config": {"path": self.zones.path, "sha256": self.zones.sha256},
+            "http": None if self.http_address is None else f"{self.http_address[0]}:{self.http_address[1]}",
+        }
+        return _jsonable(doc)
+
+    # --------------------------------------------------------------------
+    def _notify(self, what: str, *args) -> None:
+        try:
+            getattr(self.notifier, what)(*args)
+            if what == "watchdog" and self.notifier.enabled:
+                self.metrics.watchdog_pings.inc()
+        except NotifyError as e:
+            self._notify_errors += 1
+            self.metrics.notify_errors.inc()
+            now = self.mono()
+            if now - self._last_notify_error_log >= NOTIFY_ERROR_EVERY_S:
+                self.log.error(f"{e} ({self._notify_errors} notify failures so far)")
+                self._last_notify_error_log = now
+
+    def _watchdog(self) -> None:
+        iv = self.notifier.watchdog_interval_s
+        if iv is None:
+            return
+        now = self.mono()
+        if now >= self._next_ping:
+            self._notify("watchdog")
+            # anchored schedule: the mean interval is exactly iv, each one within a cycle of it
+            self._next_ping = self._next_ping + iv if math.isfinite(self._next_ping) else now + iv
+            if self._next_ping <= now:
+                self._next_ping = now + iv
+
+    # --------------------------------------------------------------------
+    def _reload(self) -> None:
+        self._notify("reloading")
+        path = self.zones.path
+        self.log.info(f"SIGHUP: reloading {path}")
+        try:
+            new = load_zones_with_hash(path)
+        except ConfigError as e:
+            for issue in e.issues:
+                self.log.error(f"reload refused: {issue}")
+            self._refused(f"{len(e.issues)} error(s) in {path}")
+            return
+        except OSError as e:
+            self.log.error(f"reload refused: {path}: {e.strerror or e}")
+            self._refused(f"cannot read {path}")
+            return
+        old = self.zones.config.service
+        for key in ("bind", "port", "event_log", "dead_man_s"):
+            if getattr(new.config.service, key) != getattr(old, key):
+                self.log.warning(f"service.{key} changed to {getattr(new.config.service, key)!r}: "
+                                 f"takes effect at the next start (keeping {getattr(old, key)!r})")
+        self._pending = new
+        self.daemon.request_reload(new.config)     # applied at the start of the next cycle
+
+    def _refused(self, why: str) -> None:
+        self.metrics.reloads.labels("refused").inc()
+        self.log.warning(f"keeping the last good configuration sha256={self.zones.sha256}")
+        self._notify("ready", f"reload refused ({why}); running on sha256 {self.zones.sha256[:12]}")
+
+    def _config_event(self, ev: Event) -> None:
+        new, self._pending = self._pending, None
+        if new is None:
+            return
+        if ev.reason == Reason.CONFIG_RELOADED.value:
+            self.zones = new
+            self.metrics.reloads.labels("applied").inc()
+            self.metrics.set_config(new.path, new.sha256)
+            self.log.info(f"config reloaded: {new.path} sha256={new.sha256}")
+            self._notify("ready", f"config reloaded, sha256 {new.sha256[:12]}")
+        else:
+            self.log.error(f"reload not applied: {ev.detail}")
+            self._refused("not applied")
+
+    # --------------------------------------------------------------------
+    def _hang_forever(self) -> None:
+        self.log.warning("test hook: the control loop hangs now (no cycles, commands or watchdog pings); "
+                         "only SIGKILL ends it")
+        while True:
+            time.sleep(3600)
+
+    def _shutdown(self, why: str, code: int) -> int:
+        """Protective stop (logged, fsync'ed, then HOLD), STOPPING=1, HOLD
+        until the arm is at rest (or its stopping time has passed twice over),
+        close the event log."""
+        d = self.daemon
+        before = d.sup_state.state.name
+        t_stop = d.clock.now()
+        d.shutdown()
+        self._count_event(Event(t_stop, "transition", before, State.STOP.name, Reason.SHUTDOWN.value))
+        self.log.info(f"{why}: protective stop ({before} -> STOP, reason shutdown)")
+        self._notify("stopping", "stopping: protective stop")
+        cfg = self.zones.config
+        period = 1.0 / cfg.service.cycle_hz
+        deadline = self.mono() + 2.0 * cfg.robot.stopping_time_s + 0.5
+        speed = math.inf
+        while True:
+            try:
+                j = self.hw.read_joints()
+                links = d.arm.link_states(j.positions, j.velocities)
+                speed = max((max(float(np.linalg.norm(l.va)), float(np.linalg.norm(l.vb))) for l in links),
+                            default=0.0)
+            except (HardwareError, OSError, ValueError) as e:
+                self.log.warning(f"cannot read the arm while stopping ({e}); its dead-man timeout holds it")
+                break
+            if speed < AT_REST_MPS or self.mono() > deadline:
+                break
+            self.hw.send(Command.hold(d.clock.now()))
+            self._watchdog()
+            self.sleep(period)
+        if speed < AT_REST_MPS:
+            self.log.info(f"arm at rest ({speed:.4f} m/s) {d.clock.now() - t_stop:.3f} s after the stop")
+        elif math.isfinite(speed):
+            self.log.warning(f"arm still at {speed:.3f} m/s {d.clock.now() - t_stop:.3f} s after the stop")
+        close = getattr(self.event_log, "close", None)
+        if close is not None:
+            close()
+        self.log.info(f"event log closed ({self.events_total} events this run); exit {code}")
+        self._status = dict(self._status, state=State.STOP.name, reason=Reason.SHUTDOWN.value,
+                            events_total=self.events_total, last_event=_jsonable(self.last_event))
+        return code
