@@ -1,0 +1,90 @@
+"""Closed-loop replay: determinism, exit codes, recordings and regression replay."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from safetyd.recording import Recorder, read_recording, regression_replay
+from safetyd.scenario import load_scenario
+from sim.replay import run_scenario
+
+DATA = Path(__file__).parent / "data"
+
+
+def _decisions(res):
+    return [(c.now, c.state.name, c.reason, c.command.mode.value, c.command.speed_scale, c.separation_m)
+            for c in res.cycles]
+
+
+def test_same_scenario_and_seed_give_the_same_decisions_bit_for_bit():
+    ls = load_scenario(DATA / "short.yaml")
+    a = run_scenario(ls)
+    b = run_scenario(ls)
+    assert _decisions(a) == _decisions(b)
+    assert a.transitions == b.transitions and len(a.transitions) >= 2
+    c = run_scenario(ls, seed=4)
+    assert _decisions(c) != _decisions(a)          # the seed matters
+
+
+def test_result_has_every_spec_metric_and_the_expectation_values():
+    res = run_scenario(load_scenario(DATA / "short.yaml"))
+    j = res.to_json()
+    for k in ("min_separation_m", "min_separation_while_moving_m", "protective_violations", "max_time_to_stop_s",
+              "false_stops", "blind_stops", "fault_stops", "full_speed_fraction", "reorient_error_deg",
+              "track_recall", "id_switches", "position_rmse_m", "cycle_p50_ms", "cycle_p99_ms"):
+        assert k in j["metrics"]
+    assert j["expectations"][0] == {"expect": "protective_violations == 0", "passed": True, "value": 0}
+    assert j["transitions"][0]["from"] == "STARTUP"
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "safetyd.cli", *args], capture_output=True, text=True)
+
+
+def test_replay_exit_codes(tmp_path):
+    r = _cli("replay", str(DATA / "must-fail.yaml"), "--out", str(tmp_path / "f"), "--quiet")
+    assert r.returncode == 1, r.stderr
+    assert "failed: never in STOP" in r.stderr
+    out = json.loads((tmp_path / "f" / "result.json").read_text())
+    assert out["passed"] is False and out["expectations"][1]["passed"] is True
+    bad = tmp_path / "bad.yaml"
+    bad.write_text((DATA / "short.yaml").read_text().replace("duration_s: 6", "duration_s: -6"))
+    r = _cli("replay", str(bad), "--out", str(tmp_path / "b"))
+    assert r.returncode == 2 and "duration_s" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_recording_regression_replay_reproduces_and_names_the_first_difference(tmp_path):
+    ls = load_scenario(DATA / "short.yaml")
+    rec = tmp_path / "run.mcap"
+    recorder = Recorder(rec, ls)
+    res = run_scenario(ls, recorder=recorder)
+    recorder.close()
+    zones, meta, cycles = read_recording(rec)
+    assert meta["scenario"] == "short" and len(cycles) == len(res.cycles)
+    ok, msg = regression_replay(rec)
+    assert ok, msg
+    # a recording whose decisions differ (another seed's run under this one's inputs) must fail
+    ls2 = load_scenario(DATA / "short.yaml")
+    tampered = tmp_path / "tampered.mcap"
+    r2 = Recorder(tampered, ls2)
+    res2 = run_scenario(ls2, recorder=_SwapDecisions(r2, res))
+    r2.close()
+    ok, msg = regression_replay(tampered)
+    assert not ok and "first difference at cycle" in msg
+
+
+class _SwapDecisions:
+    """Records this run's inputs with a mismatching decision at one cycle."""
+
+    def __init__(self, rec, other):
+        self.rec, self.k = rec, 0
+
+    def cycle(self, res):
+        import dataclasses
+        if self.k == 40:
+            res = dataclasses.replace(res, reason="tampered")
+        self.rec.cycle(res)
+        self.k += 1
