@@ -15,8 +15,9 @@ to a window around each point and picks the blob nearest to it, so a
 person's clothing of the same colour elsewhere in the image is never taken
 for the mark.  ``observe`` also compares each blob's area with the area a
 whole sphere would have there and drops points that are partly hidden (by
-the arm's own links): their centroid is biased.  Points not found are absent
-from the result.
+the arm's own links): their centroid is biased; ``observe_weighted`` also
+weights the rest by how whole they are.  Points not found are absent from
+the result.
 """
 
 from __future__ import annotations
@@ -155,13 +156,30 @@ def expected_area_px(camera, p_B: FloatArray, sphere_radius: float = MARK_SPHERE
     return math.pi * (k * beta) ** 2 * stretch
 
 
-def observe(camera, image_bgr: np.ndarray, mark_points_B: Mapping[str, FloatArray],
-            detector: MarkDetector | None = None, min_area_ratio: float = 0.8) -> dict[str, FloatArray]:
-    """{name: (col, row)} of the mark's points that are found near their
-    prediction (mark_points_B: {name: (3,)} from the encoder pose) and show at
-    least min_area_ratio of a whole sphere's area."""
+def observe_weighted(camera, image_bgr: np.ndarray, mark_points_B: Mapping[str, FloatArray],
+                     detector: MarkDetector | None = None, min_area_ratio: float = 0.6,
+                     full_area_ratio: float = 0.95) -> tuple[dict[str, FloatArray], dict[str, float]]:
+    """({name: (col, row)}, {name: weight}) of the mark's points found near
+    their prediction (mark_points_B: {name: (3,)} from the encoder pose).
+
+    A point's blob area over a whole sphere's area, q, tells how much of it is
+    hidden (by the arm's own links): points with q < min_area_ratio are
+    dropped, the others weighted w = clip((q - q_min)/(q_full - q_min), 0.02, 1)^2,
+    because a partly hidden sphere's centroid is biased toward its visible side."""
     det = detector or MarkDetector()
     pred = predict_mark_px(camera, mark_points_B)
     blobs = det.find(image_bgr, pred)
-    return {n: b.px for n, b in blobs.items()
-            if b.area_px >= min_area_ratio * expected_area_px(camera, mark_points_B[n])}
+    obs, wts = {}, {}
+    for n, b in blobs.items():
+        q = b.area_px / expected_area_px(camera, mark_points_B[n])
+        if q >= min_area_ratio:
+            obs[n] = b.px
+            wts[n] = float(np.clip((q - min_area_ratio) / (full_area_ratio - min_area_ratio), 0.02, 1.0) ** 2)
+    return obs, wts
+
+
+def observe(camera, image_bgr: np.ndarray, mark_points_B: Mapping[str, FloatArray],
+            detector: MarkDetector | None = None, min_area_ratio: float = 0.6) -> dict[str, FloatArray]:
+    """{name: (col, row)} of the mark's points found near their prediction
+    that show at least min_area_ratio of a whole sphere's area."""
+    return observe_weighted(camera, image_bgr, mark_points_B, detector, min_area_ratio)[0]

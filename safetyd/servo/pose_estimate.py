@@ -65,10 +65,11 @@ def _as_list(cameras, observations) -> list[Mapping[str, FloatArray]]:
     return obs
 
 
-def _residual_and_jacobian(cameras, obs, points_tool, X_BT):
-    """e (2M,) pixels and J (2M, 6) for the tool body twist, over observed points."""
+def _residual_and_jacobian(cameras, obs, points_tool, X_BT, weights=None):
+    """e (2M,) pixels and J (2M, 6) for the tool body twist, over observed
+    points, each point's rows scaled by the square root of its weight."""
     es, Js = [], []
-    for cam, ob in zip(cameras, obs):
+    for c, (cam, ob) in enumerate(zip(cameras, obs)):
         names = [n for n in ob if n in points_tool]
         if not names:
             continue
@@ -78,10 +79,11 @@ def _residual_and_jacobian(cameras, obs, points_tool, X_BT):
         _, _, rho = interaction.spherical(p_C)
         s = interaction.features_uv(p_C, k)
         s_obs = np.stack([np.asarray(ob[n], dtype=float) for n in names]) - (cam.cx, cam.cy)
+        sw = np.sqrt(np.array([1.0 if weights is None else float(weights[c].get(n, 1.0)) for n in names]))
         # e = s(X) - s_obs
-        es.append((s - s_obs).reshape(-1))
+        es.append(((s - s_obs) * sw[:, None]).reshape(-1))
         # J = L_uv W_CT
-        Js.append((interaction.interaction_uv(s, rho, k) @ twist_transform(X_CT)).reshape(-1, 6))
+        Js.append((interaction.interaction_uv(s, rho, k) @ twist_transform(X_CT) * sw[:, None, None]).reshape(-1, 6))
     if not es:
         return np.zeros(0), np.zeros((0, 6))
     return np.concatenate(es), np.concatenate(Js)
@@ -89,13 +91,15 @@ def _residual_and_jacobian(cameras, obs, points_tool, X_BT):
 
 def estimate_tool_pose(cameras: Sequence, observations, X_init: FloatArray,
                        points_tool: Mapping[str, FloatArray] | None = None,
-                       settings: EstimatorSettings = EstimatorSettings()) -> tuple[FloatArray, float, bool]:
+                       settings: EstimatorSettings = EstimatorSettings(),
+                       weights: Sequence[Mapping[str, float]] | None = None) -> tuple[FloatArray, float, bool]:
     """Tool pose from the mark's pixels.
 
     cameras: FisheyeCamera list; observations: per camera (same order, or a
     dict by camera name) {mark point name: (2,) (col, row)}; X_init: (4, 4)
     starting X_B_tool (the encoder pose).  points_tool: {name: (3,)} mark
-    points in the tool frame (default: the PA10 model's).
+    points in the tool frame (default: the PA10 model's).  weights: optional,
+    per camera {name: w in (0, 1]} (``safetyd.servo.mark.observe_weighted``).
 
     Returns (X_B_tool (4, 4), RMS reprojection residual in pixels, ok).
     """
@@ -104,7 +108,7 @@ def estimate_tool_pose(cameras: Sequence, observations, X_init: FloatArray,
     obs = _as_list(cameras, observations)
     n_obs = sum(1 for ob in obs for n in ob if n in pts)
     X = np.array(X_init, dtype=float)
-    e, J = _residual_and_jacobian(cameras, obs, pts, X)
+    e, J = _residual_and_jacobian(cameras, obs, pts, X, weights)
     if n_obs == 0:
         return X, float("inf"), False
     cost = float(e @ e)
@@ -116,7 +120,7 @@ def estimate_tool_pose(cameras: Sequence, observations, X_init: FloatArray,
         # xi = -(J^T J + mu I)^-1 J^T e
         xi = -np.linalg.solve(H + mu * np.eye(6), g)
         X_new = X @ exp_twist(xi)
-        e_new, J_new = _residual_and_jacobian(cameras, obs, pts, X_new)
+        e_new, J_new = _residual_and_jacobian(cameras, obs, pts, X_new, weights)
         cost_new = float(e_new @ e_new)
         if cost_new <= cost:
             X, e, J, cost = X_new, e_new, J_new, cost_new
