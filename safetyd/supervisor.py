@@ -258,7 +258,9 @@ class Supervisor:
                     ev("reset", cur, Reason.RESET_REFUSED, held, "inside the release hysteresis band")
             else:
                 release_since = st.release_since if st.release_since is not None else now
-                dwelt = now - release_since >= dwell - _TIME_EPS_S
+                # the dwell guards leaving SLOW and STOP; REORIENT is left as soon as its target is
+                # out of range + hysteresis (its SSM limits hold in whatever comes next)
+                dwelt = cur == State.REORIENT or now - release_since >= dwell - _TIME_EPS_S
                 if not dwelt:
                     detail = f"releasing: {now - release_since:.2f} of {dwell} s"
                     if inp.reset_requested:
