@@ -1,0 +1,179 @@
+"""Frame level: refining the raw mask into blobs.
+
+1. Frame differencing.  The moving pixels are those that changed since the
+   previous frame, |n_t - n_{t-1}| > tau (grey of the per-channel absolute
+   difference).  Background subtraction says *what differs from the empty
+   scene*; frame differencing says *what moves*.  They are combined in three
+   places: moving pixels are never used to update the model (an object's edge
+   the model misses does not leak into it); a blob with motion inside it is a
+   moving object; a blob without motion is tested for being a ghost (below).
+2. Two morphological operations on the raw mask (the paper's): an opening
+   (3x3) erases isolated points and thin lines caused by noise and flicker,
+   then a closing (5x5) joins the parts of one body split by a thin gap.
+3. Connected components: outer contours (Suzuki border following, which on
+   a sparse mask costs a tenth of a labelling pass), each with its pixel area,
+   bounding box and filled mask patch; components under ``min_area`` pixels
+   are dropped.
+4. Ghost test.  Where the model is wrong (a person who stood still through
+   the initial window and then left, a region the arm uncovered, a part of
+   the image relit imperfectly after a light switch) the mask shows a blob
+   that does not move.  Two cues tell it from an object: motion (an object
+   that enters the view moves; the arm uncovering pixels does not count) and
+   the outline (a real object's outline is an edge of the current frame; a
+   ghost's outline is an edge of the model, if of anything).  With g_frame
+   and g_model the mean gradient on the outline in the frame and the model
+   (``border_contrast``), a still blob is a ghost when
+
+       never moved:   not g_frame >= max(1.25 g_model, 30)   (no evidence of an object),
+                      or the frame inside it correlates with a textured model
+                      (the same scene under another light: ``looks_like_object``)
+       moved before:  g_frame < 0.8 g_model                   (evidence of a ghost)
+
+   and its pixels are absorbed into the model.  Blobs that never moved are
+   reported only once their outline says they are objects.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+_OPEN = cv2.getStructuringElement(cv2.MORPH_RECT, (3, 3))
+_CLOSE = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
+
+
+@dataclass
+class RawBlob:
+    """A connected component of the refined mask, in crop coordinates.
+
+    x, y, w, h: bounding box.  mask: (h, w) uint8 255 on the component.
+    contour: (N, 1, 2) int32 outer contour, crop coordinates.
+    """
+
+    x: int
+    y: int
+    w: int
+    h: int
+    area: int
+    mask: np.ndarray
+    contour: np.ndarray
+    cx: float                 # centroid, crop coordinates
+    cy: float
+    motion: int = 0           # moving pixels inside
+
+
+class FrameLevel:
+    """Buffers and operations of the frame level over a (h, w) crop."""
+
+    def __init__(self, shape: tuple[int, int], motion_threshold: float):
+        h, w = shape
+        self.tau = float(motion_threshold)
+        self._d3 = np.zeros((h, w, 3), np.uint8)
+        self.diff_grey = np.zeros((h, w), np.uint8)
+        self.motion = np.zeros((h, w), np.uint8)
+        self._tmp = np.zeros((h, w), np.uint8)
+
+    def moving(self, crop: np.ndarray, prev: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        """(h, w) uint8, 255 where |n_t - n_{t-1}| > tau inside ``valid``.
+        Leaves the grey difference in ``diff_grey`` (all zero: frozen image)."""
+        cv2.absdiff(crop, prev, self._d3)
+        cv2.cvtColor(self._d3, cv2.COLOR_BGR2GRAY, self.diff_grey)
+        cv2.threshold(self.diff_grey, self.tau, 255, cv2.THRESH_BINARY, self.motion)
+        cv2.bitwise_and(self.motion, valid, self.motion)
+        return self.motion
+
+    def refine(self, raw: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """Opening then closing of the raw mask into ``out``."""
+        cv2.morphologyEx(raw, cv2.MORPH_OPEN, _OPEN, self._tmp)
+        cv2.morphologyEx(self._tmp, cv2.MORPH_CLOSE, _CLOSE, out)
+        return out
+
+
+def extract_blobs(mask: np.ndarray, min_area: float, motion: np.ndarray | None = None) -> list[RawBlob]:
+    """Connected components of ``mask`` (h, w) uint8 with at least
+    ``min_area`` pixels, largest first."""
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    out: list[RawBlob] = []
+    for c in contours:
+        x, y, w, h = cv2.boundingRect(c)
+        if w * h < min_area:
+            continue
+        patch = np.zeros((h, w), np.uint8)
+        cv2.drawContours(patch, [c], 0, 255, thickness=cv2.FILLED, offset=(-x, -y))
+        cv2.bitwise_and(patch, mask[y:y + h, x:x + w], patch)      # keep the holes
+        m = cv2.moments(patch, binaryImage=True)
+        area = int(m["m00"])
+        if area < min_area or area == 0:
+            continue
+        b = RawBlob(x, y, w, h, area, patch, c, x + m["m10"] / m["m00"], y + m["m01"] / m["m00"])
+        if motion is not None:
+            b.motion = cv2.countNonZero(cv2.bitwise_and(patch, motion[y:y + h, x:x + w]))
+        out.append(b)
+    out.sort(key=lambda b: -b.area)
+    return out
+
+
+def border_contrast(crop: np.ndarray, mu_u8: np.ndarray, blob: RawBlob,
+                    arm: np.ndarray | None = None) -> tuple[float, float]:
+    """Mean Sobel gradient magnitude on the blob's outline in the frame and
+    in the background model: (g_frame, g_model).  Outline points next to the
+    arm's mask are left out (the arm's own edge is in the frame, not in the
+    model)."""
+    pad = 2
+    H, W = crop.shape[:2]
+    x0, y0 = max(blob.x - pad, 0), max(blob.y - pad, 0)
+    x1, y1 = min(blob.x + blob.w + pad, W), min(blob.y + blob.h + pad, H)
+    pts = _densify(blob.contour.reshape(-1, 2)) - np.array([x0, y0])
+    pts = pts[(pts[:, 0] > 0) & (pts[:, 1] > 0) & (pts[:, 0] < x1 - x0 - 1) & (pts[:, 1] < y1 - y0 - 1)]
+    if arm is not None and len(pts):
+        near = cv2.dilate(np.ascontiguousarray(arm[y0:y1, x0:x1]), _NEAR_ARM)
+        pts = pts[near[pts[:, 1], pts[:, 0]] == 0]
+    if len(pts) < 8:
+        return 0.0, 0.0
+    g_frame = _gradient_on(cv2.cvtColor(np.ascontiguousarray(crop[y0:y1, x0:x1]), cv2.COLOR_BGR2GRAY), pts)
+    g_model = _gradient_on(cv2.cvtColor(np.ascontiguousarray(mu_u8[y0:y1, x0:x1]), cv2.COLOR_BGR2GRAY), pts)
+    return g_frame, g_model
+
+
+def looks_like_object(crop: np.ndarray, mu_u8: np.ndarray, blob: RawBlob, arm: np.ndarray | None = None,
+                      ratio: float = 1.25, min_gradient: float = 30.0, min_texture: float = 8.0,
+                      max_correlation: float = 0.6) -> bool:
+    """Evidence that a blob that never moved is an object, not a ghost.
+
+    A ghost left by a wrong model is the same scene as the model, only
+    brighter or darker: where the model has texture (grey std > min_texture)
+    and the frame correlates with it (Pearson > max_correlation) inside the
+    blob, it is a ghost.  Otherwise the outline decides: an object's outline
+    is an edge of the frame, stronger than any edge of the model there and
+    at least ``min_gradient`` (a step of k sigma has a Sobel response 4 k sigma)."""
+    f = cv2.cvtColor(np.ascontiguousarray(crop[blob.y:blob.y + blob.h, blob.x:blob.x + blob.w]), cv2.COLOR_BGR2GRAY)
+    m = cv2.cvtColor(np.ascontiguousarray(mu_u8[blob.y:blob.y + blob.h, blob.x:blob.x + blob.w]), cv2.COLOR_BGR2GRAY)
+    sel = blob.mask > 0
+    fv, mv = f[sel].astype(np.float32), m[sel].astype(np.float32)
+    if mv.std() > min_texture and fv.std() > 1e-3:
+        if float(np.corrcoef(fv, mv)[0, 1]) > max_correlation:
+            return False
+    g_frame, g_model = border_contrast(crop, mu_u8, blob, arm)
+    return g_frame >= max(ratio * g_model, min_gradient)
+
+
+def _gradient_on(grey: np.ndarray, pts: np.ndarray) -> float:
+    gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)
+    return float(np.hypot(gx[pts[:, 1], pts[:, 0]], gy[pts[:, 1], pts[:, 0]]).mean())
+
+
+_NEAR_ARM = cv2.getStructuringElement(cv2.MORPH_RECT, (5, 5))
+
+
+def _densify(poly: np.ndarray) -> np.ndarray:
+    """Every integer point along a closed polygon (N, 2)."""
+    if len(poly) < 2:
+        return poly.astype(int)
+    a = poly
+    b = np.roll(poly, -1, axis=0)
+    n = np.maximum(np.abs(b - a).max(axis=1), 1)
+    pts = [a[i] + np.outer(np.arange(n[i]) / n[i], b[i] - a[i]) for i in range(len(a))]
+    return np.rint(np.concatenate(pts)).astype(int)

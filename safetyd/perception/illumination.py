@@ -1,0 +1,128 @@
+"""Frame level: sudden global illumination changes, and rebuilding the model.
+
+Detection
+---------
+A light switched on or off changes almost every pixel at once; a person
+walking in changes a compact region.  A frame is a sudden illumination change
+when the raw foreground covers more than ``illumination_change_fraction`` f
+of the usable ROI pixels *and* the change is spread around the image: at
+least ``min_sector_share`` of ``n_sectors`` azimuth sectors are each more than
+f/2 foreground (a person close to the lens can cover a large fraction of the
+image, but only on one side of it).
+
+Rebuilding
+----------
+Updating only background pixels never recovers from a light switch: after
+the switch nothing is background.  The model is rebuilt from the frame that
+showed the change:
+
+- where the previous frame was background (and not the arm), the new mean is
+  the new frame itself;
+- where the previous frame had a person (dilated, people move) or the arm,
+  the new frame does not show the background, so the new mean is the old mean
+  relit: a sensor's response to a light change is a gain G about its black
+  level b0,  n - b0 = G(x) (mu - b0),  with G fitted by least squares per
+  block of background pixels, filled in under the arm and the people from
+  the neighbouring blocks, and interpolated bilinearly (``relight``);
+
+so the rebuilt model is immediately usable with people in view, and the
+settling that follows (a few frames at a higher learning rate, the camera
+reporting ``rebuilding``) only polishes it.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+
+class IlluminationMonitor:
+    """Decides, from a raw foreground mask, whether the light changed."""
+
+    def __init__(self, roi_mask: np.ndarray, incidence_to_azimuth: np.ndarray,
+                 fraction: float, n_sectors: int = 8, min_sector_share: float = 0.75,
+                 grid_step: int = 6):
+        """incidence_to_azimuth: (h, w) float32 azimuth of each crop pixel."""
+        self.fraction = float(fraction)
+        self.n_sectors = int(n_sectors)
+        self.min_sector_share = float(min_sector_share)
+        ys, xs = np.nonzero(roi_mask[::grid_step, ::grid_step])
+        self._ys, self._xs = ys * grid_step, xs * grid_step
+        az = incidence_to_azimuth[self._ys, self._xs]
+        self._sector = ((az + np.pi) / (2 * np.pi) * self.n_sectors).astype(int) % self.n_sectors
+
+    def sector_fractions(self, raw: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        """(n_sectors,) foreground share of each azimuth sector (grid sampled)."""
+        v = valid[self._ys, self._xs] > 0
+        f = raw[self._ys, self._xs] > 0
+        n = np.bincount(self._sector[v], minlength=self.n_sectors)
+        k = np.bincount(self._sector[v & f], minlength=self.n_sectors)
+        return k / np.maximum(n, 1)
+
+    def is_sudden_change(self, raw: np.ndarray, raw_count: int, valid: np.ndarray, valid_count: int) -> bool:
+        if valid_count <= 0 or raw_count <= self.fraction * valid_count:
+            return False
+        share = np.mean(self.sector_fractions(raw, valid) > 0.5 * self.fraction)
+        return bool(share >= self.min_sector_share)
+
+
+def relight(mu: np.ndarray, crop: np.ndarray, known: np.ndarray, block: int = 16,
+            black_levels: np.ndarray = np.arange(0.0, 33.0, 1.0)) -> np.ndarray:
+    """The old mean ``mu`` (h, w, 3) float32 relit to the light of ``crop``
+    (h, w, 3) uint8, from the pixels where ``known`` (h, w) uint8 is set
+    (background in both).  Returns the relit mean (h, w, 3) float32.
+
+    A sensor's response to a light change is a gain about its black level
+    b0 (light does not move the black level):  n - b0 = G(x) (mu - b0),
+    with G smooth over the image.  On blocks of ``block`` pixels, with
+    x = mu - b0 and y = n - b0 over the block's known pixels, the least
+    squares gain is G = sum(x y) / sum(x x) and its residual
+    sum(y y) - sum(x y)^2 / sum(x x); b0 is the candidate in ``black_levels``
+    with the least total residual, and G is interpolated bilinearly between
+    block centres.
+    """
+    h, w = known.shape
+    bw, bh = max(1, w // block), max(1, h // block)
+    m = (known > 0).astype(np.float32)
+    n = crop.astype(np.float32)
+
+    def mean(a):                                    # block means of a over all pixels
+        return cv2.resize(a, (bw, bh), interpolation=cv2.INTER_AREA).astype(np.float64)
+
+    c = mean(m)[..., None]                          # (bh, bw, 1) share of known pixels
+    mk = m[..., None]
+    S_m, S_n = mean(mu * mk), mean(n * mk)          # (bh, bw, 3), per pixel of the block
+    S_mm, S_nn, S_mn = mean(mu * mu * mk), mean(n * n * mk), mean(mu * n * mk)
+    ok = (c[..., 0] > 0.2)
+    if not np.any(ok):
+        return mu.copy()
+    b = black_levels[:, None, None, None]           # (B, 1, 1, 1)
+    # sums about b0:  x = mu - b0, y = n - b0
+    Sxx = S_mm - 2 * b * S_m + b * b * c
+    Syy = S_nn - 2 * b * S_n + b * b * c
+    Sxy = S_mn - b * (S_m + S_n) + b * b * c
+    resid = Syy - Sxy ** 2 / np.maximum(Sxx, 1e-9)
+    total = np.where(ok[None, :, :, None], resid, 0.0).sum(axis=(1, 2, 3))
+    k = int(np.argmin(total))
+    b0 = float(black_levels[k])
+    G = (Sxy[k] / np.maximum(Sxx[k], 1e-9)).astype(np.float32)       # (bh, bw, 3)
+    G = fill_blocks(G, ok)
+    G_full = cv2.resize(G, (w, h), interpolation=cv2.INTER_LINEAR)
+    return (b0 + G_full * (mu - b0)).astype(np.float32)
+
+
+def fill_blocks(G: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """Fill the blocks of a (bh, bw, 3) field where ``ok`` (bh, bw) is False
+    (under the arm, or a person) from their known neighbours, ring by ring:
+    each pass gives an unknown block the mean of its known 3x3 neighbours."""
+    G = G.copy()
+    known = ok.astype(np.float32)
+    if known.sum() == 0:
+        return np.ones_like(G)
+    while known.min() == 0:
+        num = cv2.boxFilter(G * known[..., None], -1, (3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT)
+        den = cv2.boxFilter(known, -1, (3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT)
+        new = (known == 0) & (den > 0)
+        G[new] = num[new] / den[new][:, None]
+        known[new] = 1.0
+    return G

@@ -1,0 +1,212 @@
+"""Panorama patterns: one appearance pattern per object, matched frame to frame.
+
+In the circular image a person's orientation depends on where they stand
+(a radial stroke pointing at the principal point), so patterns of the same
+person in two frames would need rotating before they can be compared.  Each
+blob is instead unwarped to the cylindrical panorama (safetyd.camera.
+PanoramaMaps: columns are azimuth, rows incidence), where every person is
+upright; only the blob's own panorama window is remapped, never the whole
+panorama.
+
+Pattern: the hue-saturation histogram h (``H_BINS`` x ``S_BINS``, softly
+binned, L1 normalised) of the blob's panorama pixels.  Hue and saturation
+change little when the light is switched (a gain on all channels, about a
+black level), so an object keeps its pattern through an illumination change;
+on the frames right after one, the appearance gate is relaxed and position
+carries more of the match.
+
+Matching (scipy ``linear_sum_assignment``) between the blobs of this frame
+and the objects known (seen, or lost for at most ``memory`` frames):
+
+    cost = d_B(h_obj, h_blob) + w_pos |wrap(theta_blob - theta_hat)| / gate
+
+with d_B the Bhattacharyya distance, theta_hat = theta + omega * k the
+azimuth predicted k frames after the object was last seen (omega its
+azimuth rate), and a gate that widens while an object is lost:
+
+    gate = gate0 + gate_rate * k + |omega| * k / 2
+
+A pair is allowed only when d_B < ``max_appearance`` and the azimuth is
+inside the gate.  An unmatched blob is a new object with a new id; an object
+unmatched for more than ``memory`` frames is forgotten.  A person hidden by
+the arm or another person for fewer frames than that is recognised, with
+its id, when they reappear.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from safetyd.camera.panorama import PanoramaMaps
+
+H_BINS = 18
+S_BINS = 4
+V_MIN = 24                 # darker pixels have no reliable hue
+_INF = 1e6
+
+
+def wrap(a: float) -> float:
+    """Angle wrapped to (-pi, pi]."""
+    w = math.fmod(a + math.pi, 2.0 * math.pi)
+    if w <= 0.0:
+        w += 2.0 * math.pi
+    return w - math.pi
+
+
+def soft_histogram(hsv: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(H_BINS, S_BINS) float32 hue-saturation histogram of the masked
+    pixels (value >= V_MIN), smoothed by [1/4, 1/2, 1/4] across neighbouring
+    bins (hue circularly), L1 normalised; uniform when no pixel counts."""
+    m = mask.copy()
+    m[hsv[..., 2] < V_MIN] = 0
+    h = cv2.calcHist([hsv], [0, 1], m, [H_BINS, S_BINS], [0, 180, 0, 256])
+    h = 0.25 * np.roll(h, 1, axis=0) + 0.5 * h + 0.25 * np.roll(h, -1, axis=0)
+    hp = np.pad(h, ((0, 0), (1, 1)), mode="edge")
+    h = 0.25 * hp[:, :-2] + 0.5 * hp[:, 1:-1] + 0.25 * hp[:, 2:]
+    s = float(h.sum())
+    return (h / s if s > 0 else np.full_like(h, 1.0 / h.size)).astype(np.float32)
+
+
+@dataclass
+class TrackedPattern:
+    """An object known to one camera."""
+
+    id: int
+    azimuth: float
+    omega: float = 0.0                 # rad per frame
+    incidence_top: float = 0.0
+    hist: np.ndarray | None = None     # (H_BINS, S_BINS) float32, L1 normalised
+    lost: int = 0                      # frames since last seen
+    age: int = 0                       # frames seen
+    patch: np.ndarray | None = None    # last panorama patch (BGR)
+    patch_col: int = 0                 # panorama column of the patch's left edge
+    moved: bool = False                # ever seen moving (frame differencing)
+    still: int = 0                     # consecutive frames seen without moving
+    is_object: bool = False            # its outline was found to be an image edge
+
+
+@dataclass
+class PatternObservation:
+    """What a blob looks like in the panorama."""
+
+    azimuth: float
+    hist: np.ndarray
+    patch: np.ndarray
+    patch_mask: np.ndarray
+    col0: int
+    row0: int
+
+
+class PatternTracker:
+    def __init__(self, pano: PanoramaMaps, memory: int, gate0: float = math.radians(12.0),
+                 gate_rate: float = math.radians(1.0), max_appearance: float = 0.5,
+                 max_appearance_relaxed: float = 0.85, w_pos: float = 0.5):
+        self.pano = pano
+        self.memory = int(memory)
+        self.gate0 = float(gate0)
+        self.gate_rate = float(gate_rate)
+        self.max_appearance = float(max_appearance)
+        self.max_appearance_relaxed = float(max_appearance_relaxed)
+        self.w_pos = float(w_pos)
+        self.objects: list[TrackedPattern] = []
+        self._next_id = 1
+
+    # ------------------------------------------------------------------
+    def observe(self, image: np.ndarray, fg_full_offset: tuple[np.ndarray, int, int], azimuth: float,
+                az_half_width: float, alpha_top: float, alpha_bottom: float) -> PatternObservation:
+        """Unwarp one blob's window of the panorama.
+
+        image: (H, W, 3) full frame.  fg_full_offset: (mask (h, w) uint8 over
+        the ROI crop, x0, y0 of the crop).  The window spans the blob's
+        azimuth +- az_half_width and incidence [alpha_top, alpha_bottom]."""
+        P = self.pano
+        c_mid = float(P.azimuth_to_column(azimuth))
+        half = az_half_width * P.width / (2.0 * math.pi) + 1.0
+        c0 = int(math.floor(c_mid - half))
+        cols = np.arange(c0, int(math.ceil(c_mid + half)) + 1) % P.width
+        r0 = int(max(0, math.floor(float(P.incidence_to_row(alpha_top))) - 1))
+        r1 = int(min(P.height, math.ceil(float(P.incidence_to_row(alpha_bottom))) + 2))
+        if r1 <= r0:
+            r0, r1 = max(0, r1 - 2), max(r1, 2)
+        mx = np.ascontiguousarray(P.map_x[r0:r1][:, cols])
+        my = np.ascontiguousarray(P.map_y[r0:r1][:, cols])
+        patch = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+        mask, x0, y0 = fg_full_offset
+        pmask = cv2.remap(mask, mx - x0, my - y0, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT)
+        hsv = cv2.cvtColor(patch, cv2.COLOR_BGR2HSV)
+        hist = soft_histogram(hsv, pmask)
+        return PatternObservation(azimuth, hist.astype(np.float32), patch, pmask, c0 % P.width, r0)
+
+    # ------------------------------------------------------------------
+    def _gate(self, o: TrackedPattern) -> float:
+        k = o.lost + 1
+        return self.gate0 + self.gate_rate * (k - 1) + 0.5 * abs(o.omega) * k
+
+    def cost_matrix(self, obs: list[PatternObservation], max_appearance: float | None = None) -> np.ndarray:
+        max_app = self.max_appearance if max_appearance is None else max_appearance
+        C = np.full((len(self.objects), len(obs)), _INF)
+        for i, o in enumerate(self.objects):
+            k = o.lost + 1
+            theta_hat = o.azimuth + o.omega * k
+            gate = self._gate(o)
+            for j, b in enumerate(obs):
+                d_pos = abs(wrap(b.azimuth - theta_hat)) / gate
+                if d_pos > 1.0:
+                    continue
+                d_app = float(cv2.compareHist(o.hist, b.hist, cv2.HISTCMP_BHATTACHARYYA))
+                if d_app > max_app:
+                    continue
+                C[i, j] = d_app + self.w_pos * d_pos
+        return C
+
+    def match(self, obs: list[PatternObservation], alpha_tops: list[float], relaxed: bool = False) -> list[int]:
+        """Assign an object id to every observation (creating objects as
+        needed), update the objects, age the unmatched ones.  Returns the ids
+        in the order of ``obs``.  ``relaxed``: the light just changed, so
+        appearance is trusted less (gate ``max_appearance_relaxed``)."""
+        ids = [0] * len(obs)
+        matched_obj: set[int] = set()
+        if self.objects and obs:
+            C = self.cost_matrix(obs, self.max_appearance_relaxed if relaxed else self.max_appearance)
+            rows, cols = linear_sum_assignment(C)
+            for i, j in zip(rows, cols):
+                if C[i, j] >= _INF:
+                    continue
+                o = self.objects[i]
+                k = o.lost + 1
+                step = wrap(obs[j].azimuth - o.azimuth) / k
+                o.omega = step if o.age < 2 else 0.6 * o.omega + 0.4 * step
+                o.azimuth = obs[j].azimuth
+                o.incidence_top = alpha_tops[j]
+                # the pattern follows slow appearance changes
+                o.hist = 0.7 * o.hist + 0.3 * obs[j].hist
+                o.patch, o.patch_col = obs[j].patch, obs[j].col0
+                o.lost = 0
+                o.age += 1
+                ids[j] = o.id
+                matched_obj.add(i)
+        for i, o in enumerate(self.objects):
+            if i not in matched_obj:
+                o.lost += 1
+        for j, b in enumerate(obs):
+            if ids[j] == 0:
+                o = TrackedPattern(self._next_id, b.azimuth, 0.0, alpha_tops[j], b.hist.copy(), 0, 1, b.patch, b.col0)
+                self._next_id += 1
+                self.objects.append(o)
+                ids[j] = o.id
+        self.objects = [o for o in self.objects if o.lost <= self.memory]
+        return ids
+
+    def forget(self, pattern_id: int) -> None:
+        self.objects = [o for o in self.objects if o.id != pattern_id]
+
+    def get(self, pattern_id: int) -> TrackedPattern | None:
+        for o in self.objects:
+            if o.id == pattern_id:
+                return o
+        return None

@@ -1,0 +1,248 @@
+"""One camera's perception (the paper's section IV), frame by frame.
+
+    frame ─▶ ROI crop ─▶ arm mask (egomotion) ─▶ frame differencing
+          ─▶ [initialising: temporal-median samples]
+          ─▶ pixel level: |n - mu| > k sigma ─▶ illumination change? ─▶ rebuild
+          ─▶ frame level: opening, closing ─▶ selective model update
+          ─▶ components ─▶ ghost test ─▶ panorama patterns, matching ─▶ blobs
+
+``CameraPerception.process`` is the only entry point; everything it keeps
+between frames (model, patterns, the previous frame) lives in the object, and
+nothing reads a clock: a frame's stamp and seq are carried through.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import cv2
+import numpy as np
+
+from safetyd.camera.fisheye import FisheyeCamera
+from safetyd.camera.panorama import PanoramaMaps
+from safetyd.config import PerceptionConfig
+from safetyd.perception.background import GaussianBackground
+from safetyd.perception.egomotion import ArmMask
+from safetyd.perception.foreground import FrameLevel, RawBlob, border_contrast, extract_blobs, looks_like_object
+from safetyd.perception.health import Phase, SignalCheck
+from safetyd.perception.illumination import IlluminationMonitor, relight
+from safetyd.perception.initial import MedianInitialiser
+from safetyd.perception.patterns import PatternTracker, wrap
+from safetyd.perception.roi import Roi
+from safetyd.types import Blob, CameraHealth, Frame, LinkState, PerceptionOutput
+
+INIT_SAMPLES = 16          # temporal-median samples of the initial model (a power of two)
+INIT_EVERY = 3             # frames between samples: ready after (16 - 1) * 3 + 1 = 46 frames
+SETTLE_FRAMES = 6          # frames the camera reports "rebuilding" after a light change
+SETTLE_RATE = 0.25         # learning rate while settling
+KNOWN_DILATE_PX = 11       # the previous foreground and the arm, dilated, are not trusted when rebuilding
+GHOST_STILL_FRAMES = 2     # frames without motion before a blob can be absorbed as a ghost
+MOTION_SUPPORT = 0.01      # share of a blob's pixels that must move for it to be moving
+GHOST_RATIO_NEW = 1.25     # never moved: ghost unless g_frame >= 1.25 g_model
+GHOST_RATIO_MOVED = 0.8    # moved before: ghost only if g_frame < 0.8 g_model
+
+
+class CameraPerception:
+    """The full perception pipeline of one fisheye camera.
+
+    Read-only attributes for the demo and tests: ``last_foreground`` (H, W)
+    bool, ``phase`` (initialising / ready / rebuilding), ``light_changes``
+    (count), ``last_raw_fraction``, ``patterns`` (the PatternTracker),
+    ``last_arm_mask`` (H, W) bool.
+    """
+
+    def __init__(self, camera: FisheyeCamera, cfg: PerceptionConfig):
+        self.camera = camera
+        self.cfg = cfg
+        self.roi = Roi.from_camera(camera, cfg.roi_min_incidence_deg, cfg.roi_max_incidence_deg)
+        shape = self.roi.shape
+        self.model = GaussianBackground(shape, cfg.k_sigma, cfg.learning_rate, cfg.sigma_floor)
+        self.initialiser = MedianInitialiser(shape, INIT_SAMPLES, INIT_EVERY)
+        c = np.arange(self.roi.x0, self.roi.x1, dtype=np.float32) - camera.cx
+        r = np.arange(self.roi.y0, self.roi.y1, dtype=np.float32) - camera.cy
+        azimuth = np.arctan2(r[:, None], c[None, :]).astype(np.float32)
+        self.illumination = IlluminationMonitor(self.roi.mask, azimuth, cfg.illumination_change_fraction)
+        self.frame_level = FrameLevel(shape, motion_threshold=math.ceil(cfg.k_sigma * cfg.sigma_floor))
+        self.arm = ArmMask(camera, self.roi)
+        self.signal = SignalCheck(self.roi.mask)
+        self.pano = PanoramaMaps.build(camera, width=720, height=120,
+                                       alpha_top=max(self.roi.alpha_min, math.radians(5.0)),
+                                       alpha_bottom=self.roi.alpha_max)
+        self.patterns = PatternTracker(self.pano, cfg.occlusion_memory_frames)
+        self.phase = Phase.INITIALISING
+        self.light_changes = 0
+        self.last_raw_fraction = 0.0
+        self._valid = np.zeros(shape, np.uint8)
+        self._raw = np.zeros(shape, np.uint8)
+        self._fg = np.zeros(shape, np.uint8)
+        self._fg_prev = np.zeros(shape, np.uint8)
+        self._bg = np.zeros(shape, np.uint8)
+        self._prev: np.ndarray | None = None
+        self._settle = 0
+        self._arm_prev = np.zeros(shape, np.uint8)
+        self._dilate = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (KNOWN_DILATE_PX, KNOWN_DILATE_PX))
+        self._full_shape = (camera.height, camera.width)
+
+    # ------------------------------------------------------------------
+    @property
+    def last_foreground(self) -> np.ndarray:
+        """(H, W) bool foreground of the last processed frame (refined, arm removed)."""
+        return self.roi.to_full(self._fg, self._full_shape)
+
+    @property
+    def last_arm_mask(self) -> np.ndarray:
+        return self.roi.to_full(self.arm.mask, self._full_shape)
+
+    @property
+    def ready(self) -> bool:
+        return self.phase == Phase.READY
+
+    @property
+    def state(self) -> dict:
+        return {"phase": self.phase.value, "light_changes": self.light_changes,
+                "raw_fraction": self.last_raw_fraction, "objects": len(self.patterns.objects),
+                "init_progress": self.initialiser.progress}
+
+    # ------------------------------------------------------------------
+    def process(self, frame: Frame, links: Sequence[LinkState]) -> PerceptionOutput:
+        img = frame.image
+        if img.shape != (self.camera.height, self.camera.width, 3) or img.dtype != np.uint8:
+            raise ValueError(f"camera {self.camera.name}: expected a {self.camera.width}x{self.camera.height} "
+                             f"BGR uint8 image, got shape {img.shape} dtype {img.dtype}")
+        crop = self.roi.crop(img)
+        self._arm_prev[...] = self.arm.mask
+        self.arm.draw(links)
+        valid = cv2.bitwise_and(self.roi.mask, self.arm.not_arm, self._valid)
+        valid_count = cv2.countNonZero(valid)
+
+        # frame differencing (and the frozen test)
+        prev = self._prev
+        if prev is None:
+            motion = self.frame_level.motion
+            motion.fill(0)
+            unchanged = False
+        else:
+            motion = self.frame_level.moving(crop, prev, valid)
+            cv2.subtract(motion, self._arm_prev, motion)      # uncovered by the arm is not motion
+            unchanged = cv2.countNonZero(self.frame_level.diff_grey) == 0
+        self._prev = crop
+        dark = self.signal.is_dark(crop)
+        if dark or unchanged:
+            self._fg.fill(0)
+            return self._output(frame, (), frozen=unchanged, dark=dark)
+
+        if self.phase == Phase.INITIALISING:
+            if prev is not None and self.illumination.is_sudden_change(motion, cv2.countNonZero(motion), valid, valid_count):
+                self.initialiser.reset()                      # the light changed mid-window: start again
+            if self.initialiser.add(crop, self.arm.not_arm, self.roi.mask):
+                mu, sigma_n = self.initialiser.result()
+                self.model.reset(mu, max(sigma_n, self.cfg.sigma_floor))
+                self.phase = Phase.READY
+            self._fg.fill(0)
+            return self._output(frame, ())
+
+        # pixel level
+        raw = self.model.classify(crop, valid, self._raw)
+        raw_count = cv2.countNonZero(raw)
+        self.last_raw_fraction = raw_count / max(valid_count, 1)
+        if self.illumination.is_sudden_change(raw, raw_count, valid, valid_count):
+            self._rebuild(crop, valid)
+            raw = self.model.classify(crop, valid, self._raw)
+            raw_count = cv2.countNonZero(raw)
+            motion.fill(0)                                   # the whole image changed: no motion cue
+        # frame level
+        self._fg, self._fg_prev = self._fg_prev, self._fg
+        fg = self.frame_level.refine(raw, self._fg)
+        bg = cv2.subtract(valid, fg, self._bg)
+        cv2.subtract(bg, motion, bg)
+        settling = self.phase == Phase.REBUILDING
+        self.model.update(crop, bg, rate=SETTLE_RATE if settling else None)
+        blobs = extract_blobs(fg, self.cfg.min_blob_area_px, motion)
+        out = self._blobs(frame, crop, blobs)
+        if settling:
+            self._settle -= 1
+            if self._settle <= 0 and raw_count < 0.5 * self.cfg.illumination_change_fraction * valid_count:
+                self.phase = Phase.READY
+        return self._output(frame, out)
+
+    # ------------------------------------------------------------------
+    def _rebuild(self, crop: np.ndarray, valid: np.ndarray) -> None:
+        """Rebuild the model after a sudden illumination change (see
+        safetyd.perception.illumination)."""
+        # not trusted: the previous frame's foreground and the arm, dilated (people and the arm move)
+        unsure = cv2.dilate(cv2.bitwise_or(self._fg, self.arm.mask), self._dilate)
+        known = cv2.subtract(valid, unsure)
+        mu = relight(self.model.mu, crop, known)
+        cv2.copyTo(crop.astype(np.float32), known, mu)
+        self.model.replace(mu)
+        self.phase = Phase.REBUILDING
+        self._settle = SETTLE_FRAMES
+        self.light_changes += 1
+
+    def _blobs(self, frame: Frame, crop: np.ndarray, raws: list[RawBlob]) -> tuple[Blob, ...]:
+        cam, roi = self.camera, self.roi
+        geo = []
+        for b in raws:
+            u = roi.x0 + b.cx - cam.cx
+            v = roi.y0 + b.cy - cam.cy
+            azimuth = math.atan2(v, u)
+            a_top, a_bot, _, _ = cv2.minMaxLoc(roi.incidence[b.y:b.y + b.h, b.x:b.x + b.w], b.mask)
+            geo.append((b, azimuth, a_top, a_bot, self._half_width(b, azimuth)))
+        obs = [self.patterns.observe(frame.image, (self._fg, roi.x0, roi.y0), az, hw, at, ab)
+               for b, az, at, ab, hw in geo]
+        ids = self.patterns.match(obs, [g[2] for g in geo], relaxed=self.phase == Phase.REBUILDING)
+        out = []
+        for (b, az, a_top, a_bot, _), pid in zip(geo, ids):
+            o = self.patterns.get(pid)
+            if b.motion >= max(3, MOTION_SUPPORT * b.area):
+                o.moved, o.still = True, 0
+            else:
+                o.still += 1
+                if not o.moved or o.still >= GHOST_STILL_FRAMES:
+                    if o.moved:
+                        g_frame, g_model = border_contrast(crop, self.model.mu_u8, b, self.arm.mask)
+                        ghost = g_frame < GHOST_RATIO_MOVED * g_model
+                    else:
+                        o.is_object = o.is_object or looks_like_object(crop, self.model.mu_u8, b, self.arm.mask,
+                                                                       ratio=GHOST_RATIO_NEW)
+                        ghost = not o.is_object
+                    if ghost:
+                        if o.still >= GHOST_STILL_FRAMES:
+                            self.model.absorb(crop, b.mask, b.x, b.y)
+                            self.patterns.forget(pid)
+                        continue
+            out.append(Blob(
+                camera=cam.name, stamp=frame.stamp, azimuth=az,
+                incidence_top=float(a_top), incidence_bottom=float(a_bot), area_px=int(b.area),
+                bbox_px=(roi.x0 + b.x, roi.y0 + b.y, b.w, b.h),
+                centroid_px=(roi.x0 + b.cx, roi.y0 + b.cy), pattern_id=pid,
+                confidence=self._confidence(b)))
+        return tuple(out)
+
+    def _half_width(self, b: RawBlob, azimuth: float) -> float:
+        """Half the azimuth span of a blob, from its bounding box corners."""
+        cam, roi = self.camera, self.roi
+        xs = np.array([b.x, b.x + b.w, b.x, b.x + b.w], dtype=float) + roi.x0 - cam.cx
+        ys = np.array([b.y, b.y, b.y + b.h, b.y + b.h], dtype=float) + roi.y0 - cam.cy
+        if xs.min() <= 0 <= xs.max() and ys.min() <= 0 <= ys.max():
+            return math.pi                                      # the box holds the principal point
+        return max(abs(wrap(math.atan2(y, x) - azimuth)) for x, y in zip(xs, ys))
+
+    def _confidence(self, b: RawBlob) -> float:
+        """Grows with the blob's size (saturating at 4 x min area); halved
+        while the model settles after a light change and reduced when the
+        arm's mask cuts the blob (its extent may be truncated)."""
+        c = min(1.0, b.area / max(4.0 * self.cfg.min_blob_area_px, 1.0))
+        x0, y0 = max(b.x - 2, 0), max(b.y - 2, 0)
+        if cv2.countNonZero(self.arm.mask[y0:b.y + b.h + 2, x0:b.x + b.w + 2]) > 0:
+            c *= 0.7
+        if self.phase == Phase.REBUILDING:
+            c *= 0.5
+        return float(c)
+
+    def _output(self, frame: Frame, blobs: tuple[Blob, ...], frozen: bool = False, dark: bool = False) -> PerceptionOutput:
+        h = CameraHealth(camera=self.camera.name, stamp=frame.stamp, seq=frame.seq,
+                         ready=self.phase == Phase.READY, rebuilding=self.phase == Phase.REBUILDING,
+                         frozen=frozen, dark=dark)
+        return PerceptionOutput(health=h, blobs=blobs)
