@@ -34,7 +34,7 @@ import numpy as np
 from safetyd import geometry
 from safetyd.types import Blob, CameraHealth, PerceptionOutput
 
-from sim.ground_truth import segment_distance
+from sim.ground_truth import segment_distances
 
 VISIBLE_FRACTION_MIN = 0.3
 NOISE_FAULT_MISS = 0.5
@@ -50,15 +50,6 @@ class _CameraState:
     last_level: float | None = None
     last_output: PerceptionOutput | None = None
     pending: list = None
-
-
-def _point_visible(c: np.ndarray, pt: np.ndarray, occluders) -> bool:
-    """True when the segment camera centre c -> pt misses every occluder
-    capsule (a, b, radius)."""
-    for a, b, r in occluders:
-        if segment_distance(c, pt, a, b) < r:
-            return False
-    return True
 
 
 class SimDetections:
@@ -178,9 +169,16 @@ class SimDetections:
         behind any occluder capsule (a, b, radius)."""
         pts = self.body_points(cam, person)
         _, alpha = cam.bearing_base(pts)
-        c = cam.position_B
-        vis = [a <= cam.max_incidence and _point_visible(c, pt, occluders) for pt, a in zip(pts, alpha)]
-        return float(np.mean(vis))
+        in_view = alpha <= cam.max_incidence
+        if not occluders:
+            return float(np.mean(in_view))
+        q0 = np.array([o[0] for o in occluders], dtype=float)
+        q1 = np.array([o[1] for o in occluders], dtype=float)
+        r = np.array([o[2] for o in occluders], dtype=float)
+        c = np.broadcast_to(cam.position_B, pts.shape)
+        # a sight line camera -> point is blocked where it passes inside an occluder capsule
+        blocked = np.any(segment_distances(c, pts, q0, q1) < r[None, :], axis=1)
+        return float(np.mean(in_view & ~blocked))
 
     def _blob(self, name, cam, person, stamp, pattern_id, n_bear, n_area, vis, noisy) -> Blob | None:
         x, y = float(person.xy[0]), float(person.xy[1])

@@ -69,7 +69,7 @@ def person_truth(pid: str, xy, v, height: float, radius: float, in_room: bool) -
                        np.array([x, y, 0.0]), np.array([x, y, height]), bool(in_room))
 
 
-def arm_link_states(model: ArmModel, q, qdot) -> list[LinkState]:
+def arm_link_states(model: ArmModel, q, qdot, poses: dict | None = None) -> list[LinkState]:
     """The same capsules and end-point velocities as ``model.link_states(q,
     qdot)``, with one forward-kinematics pass instead of one per end point
     (~5x faster; equal to 1e-12, see tests/test_sim_world.py).
@@ -78,7 +78,7 @@ def arm_link_states(model: ArmModel, q, qdot) -> list[LinkState]:
     """
     q = np.asarray(q, dtype=float)
     qd = np.asarray(qdot, dtype=float)
-    poses = model.link_poses(q)
+    poses = model.link_poses(q) if poses is None else poses
     frames = [(poses[j.child][:3, 3], poses[j.child][:3, :3] @ j.axis) for j in model.revolute]
     chains = _chains(model)
     out = []
@@ -137,6 +137,35 @@ def segment_distance(p0, p1, q0, q1) -> float:
             elif t > 1:
                 s, t = np.clip((b - c) / a, 0, 1), 1.0
     return float(np.linalg.norm(p0 + d1 * s - (q0 + d2 * t)))
+
+
+def segment_distances(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+    """(N, M) minimum distances between segments p0[i]-p1[i] (N, 3) and
+    q0[j]-q1[j] (M, 3): the clamped closest-point solution, vectorised."""
+    d1 = (p1 - p0)[:, None, :]                     # (N, 1, 3)
+    d2 = (q1 - q0)[None, :, :]                     # (1, M, 3)
+    r = p0[:, None, :] - q0[None, :, :]            # (N, M, 3)
+    a = np.broadcast_to(np.sum(d1 * d1, axis=-1), r.shape[:2])
+    e = np.broadcast_to(np.sum(d2 * d2, axis=-1), r.shape[:2])
+    b = np.sum(d1 * d2, axis=-1)
+    c = np.sum(d1 * r, axis=-1)
+    f = np.sum(d2 * r, axis=-1)
+    eps = 1e-12
+    den = a * e - b * b
+    s = np.where(den > eps, np.clip((b * f - c * e) / np.where(den > eps, den, 1.0), 0.0, 1.0), 0.0)
+    t = np.where(e > eps, (b * s + f) / np.where(e > eps, e, 1.0), 0.0)
+    # t outside [0, 1]: clamp it and recompute s
+    t_lo, t_hi = t < 0.0, t > 1.0
+    a_safe = np.where(a > eps, a, 1.0)
+    s = np.where(t_lo, np.clip(-c / a_safe, 0.0, 1.0), s)
+    s = np.where(t_hi, np.clip((b - c) / a_safe, 0.0, 1.0), s)
+    t = np.clip(t, 0.0, 1.0)
+    # degenerate q (a point): t = 0, s from the projection of q0 on p; degenerate p: s = 0
+    s = np.where(e > eps, s, np.clip(-c / a_safe, 0.0, 1.0))
+    s = np.where(a > eps, s, 0.0)
+    t = np.where(a > eps, t, np.where(e > eps, np.clip(f / np.where(e > eps, e, 1.0), 0.0, 1.0), 0.0))
+    diff = r + s[..., None] * d1 - t[..., None] * d2
+    return np.linalg.norm(diff, axis=-1)
 
 
 def min_separation(truth: GroundTruth) -> float:

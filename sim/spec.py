@@ -102,6 +102,6 @@ class WorldSpec:
     frame_rate_hz: float = 15.0
     physics_hz: float = 240.0
     dead_man_s: float = 0.25
-    face_px: int = 192
+    face_px: int = 160
     sensor_noise_sigma: float = 2.0
     detection_noise: DetectionNoise = field(default_factory=DetectionNoise)

@@ -28,7 +28,7 @@ from safetyd.arm_model import ArmModel
 from safetyd.camera.fisheye import FisheyeCamera
 from safetyd.types import Command, Frame, JointState
 
-from sim.arm import ArmController, make_task, tool_azimuth
+from sim.arm import ArmController, make_task
 from sim.faults import Faults
 from sim.fisheye_render import FisheyeRenderer
 from sim.ground_truth import GroundTruth, arm_link_states, link_speeds, person_truth
@@ -224,11 +224,12 @@ class World:
         if "truth" in self._cache:
             return self._cache["truth"]
         q, qd = self._true_joints()
-        links = tuple(arm_link_states(self.model, q, qd))
+        poses = self.model.link_poses(q)
+        links = tuple(arm_link_states(self.model, q, qd, poses))
         people = tuple(person_truth(b.spec.id, b.xy, b.v, b.spec.height_m, b.spec.radius_m, b.in_room)
                        for b in self.people.bodies)
-        tool = self.model.tool_pose(q)[:3, 3].copy()
+        tool = poses["tool"][:3, 3].copy()
         gt = GroundTruth(self.t, people, q, qd, links, link_speeds(links), tool,
-                         tool_azimuth(self.model, q), self.light_level())
+                         math.atan2(tool[1], tool[0]), self.light_level())
         self._cache["truth"] = gt
         return gt

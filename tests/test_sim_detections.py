@@ -114,3 +114,22 @@ def test_dropout_gives_no_outputs_and_freeze_repeats_the_last(lab):
     assert len(frozen) == 1 + 7                             # then frame times 1.533 ... 1.933
     assert all(o == frozen[0] for o in frozen)
     assert any(o.health.seq > 22 for o in right)
+
+
+def test_vectorised_segment_distances_match_the_scalar_solution():
+    from sim.ground_truth import segment_distance, segment_distances
+
+    rng = np.random.default_rng(1)
+    P0, P1 = rng.normal(size=(40, 3)), rng.normal(size=(40, 3))
+    Q0, Q1 = rng.normal(size=(8, 3)), rng.normal(size=(8, 3))
+    Q1[2] = Q0[2]                                  # a sphere
+    P1[5] = P0[5]                                  # a point
+    Q1[4] = Q0[4] + (P1[3] - P0[3])                # parallel to one segment
+    D = segment_distances(P0, P1, Q0, Q1)
+    R = np.array([[segment_distance(P0[i], P1[i], Q0[j], Q1[j]) for j in range(8)] for i in range(40)])
+    assert np.allclose(D, R, atol=1e-12)
+    # and against dense sampling (the scalar solution itself is right)
+    u = np.linspace(0, 1, 801)[:, None]
+    i, j = 7, 6
+    A, B = P0[i] + u * (P1[i] - P0[i]), Q0[j] + u * (Q1[j] - Q0[j])
+    assert D[i, j] == pytest.approx(np.linalg.norm(A[:, None] - B[None], axis=-1).min(), abs=2e-3)

@@ -30,10 +30,10 @@ BEARINGS = [(0.3, 0.05), (1.0, 0.7), (2.0, 1.2), (-2.5, 1.45), (0.7, math.radian
             (-1.0, math.radians(91.5)), (2.6, math.radians(92.0)), (math.pi / 4, math.pi / 4)]
 
 
-@pytest.mark.parametrize("rpy", [(0, 0, 0), (12, -7, 35)])
-def test_marker_lands_within_2px_of_projection(client, rpy):
+@pytest.mark.parametrize("rpy,face_px", [((0, 0, 0), 160), ((12, -7, 35), 160), ((0, 0, 0), 96)])
+def test_marker_lands_within_2px_of_projection(client, rpy, face_px):
     cam = _camera(rpy)
-    r = FisheyeRenderer(cam, 192)
+    r = FisheyeRenderer(cam, face_px)
     r.capture_background(client)                 # empty scene
     vs = p.createVisualShape(p.GEOM_SPHERE, radius=0.025, rgbaColor=[1, 1, 1, 1], physicsClientId=client)
     marker = p.createMultiBody(0, -1, vs, [0, 0, -50], physicsClientId=client)
