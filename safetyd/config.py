@@ -162,6 +162,7 @@ class TrackingConfig(Strict):
     bearing_sigma_deg: Pos = 1.0
     incidence_sigma_deg: Pos = 1.0     # noise of a blob's incidence_top/bottom
     height_sigma_m: Pos = 0.15         # spread of the person-height prior
+    head_radius_m: NonNeg = 0.0        # a blob's top is the near edge of a head this round (0: the head top on the axis)
     coast_after_s: Pos = 0.15          # no detection for this long: confirmed -> coasting
     tentative_timeout_s: Pos = 0.30    # a tentative track unseen this long is dropped
     coast_max_zd_m: Pos = 2.0          # a coasting track with a larger Z_d is meaningless

@@ -2,27 +2,29 @@
 
 Model
 -----
-A person is an upright capsule of radius r standing at (x, y) with height h.
-The unknowns of one person are q = (x, y, h).  Each camera C that sees the
-person measures, from its blob (camera frame, safetyd.types.Blob):
+A person stands upright at (x, y) with height h; the head is a sphere of
+radius r_h (tracking.head_radius_m) under the head top, the feet a sphere of
+radius r (tracking.person_radius_m) on the floor.  The unknowns of one person
+are q = (x, y, h).  Each camera C that sees the person measures, from its
+blob (camera frame, safetyd.types.Blob):
 
     theta          azimuth of the body axis          = atan2(y_C, x_C) of s_top
-    alpha_top      incidence of the head's near edge = angle(s_top, z_C) - asin(r / |s_top|)
+    alpha_top      incidence of the head's near edge = angle(s_top, z_C) - asin(r_h / |s_top|)
     alpha_bottom   incidence of the feet's near edge = angle(s_bot, z_C) + asin(r / |s_bot|)
                    (used only when the feet are inside the field of view)
 
-with s_top = R_CB ((x, y, h - r) - c_B) and s_bot = R_CB ((x, y, r) - c_B) the
-centres of the capsule's end spheres in the camera frame: a sphere of radius
-r seen from the camera spans asin(r / |s|) around its centre's direction, so
-its nearest point to the optical axis is at the centre's incidence minus
-that.  The height has a prior h ~ N(h0, sigma_h^2) (tracking.person_height_m,
+with s_top = R_CB ((x, y, h - r_h) - c_B) and s_bot = R_CB ((x, y, r) - c_B)
+in the camera frame: a sphere of radius r seen from the camera spans
+asin(r / |s|) around its centre's direction, so its nearest point to the
+optical axis is at the centre's incidence minus that (r_h = 0: the head top
+on the axis).  The height has a prior h ~ N(h0, sigma_h^2) (tracking.person_height_m,
 tracking.height_sigma_m).
 
 Weighted least squares (Gauss-Newton) over q, whitened residuals
 
     e = [ (z_i - f_i(q)) / sigma_i ;  (h0 - h) / sigma_h ]       theta errors wrapped to (-pi, pi]
     A = [ J_i / sigma_i ;  e_h^T / sigma_h ]                      J_i = d f_i / d q
-    dq = lstsq(A, e)
+    dq = (A^T A)^-1 A^T e
 
 and at the solution Sigma = (A^T A)^-1 (3, 3).  Two or more cameras: the
 azimuths intersect on the floor (and the incidences fix h); rays nearly
@@ -65,21 +67,23 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from safetyd import geometry
 from safetyd.camera import FisheyeCamera
 from safetyd.config import TrackingConfig
 from safetyd.types import Blob, Detection, FloatArray
 
-# chi-square, 2 degrees of freedom, 99.9 %: a blob that fits a cluster worse
+# chi-square, 2 degrees of freedom, 99.99 %: a blob that fits a cluster worse
 # than this is another person.
-ASSOCIATION_GATE_CHI2 = 13.8
+ASSOCIATION_GATE_CHI2 = 18.4
+# Pairs whose first-order chi-square rise exceeds this many gates are not
+# even fitted (the linearisation is rough for a one-camera cluster, hence the margin).
+PREGATE_FACTOR = 4.0
 # Feet nearer the edge of the field of view than this are taken as clipped
 # by the lens (the blob's bottom is then the image circle, not the feet).
 BOTTOM_CLIP_MARGIN_RAD = math.radians(1.0)
 # Speed used to turn a time skew between cameras' blobs into bearing noise.
 SKEW_SPEED_MPS = 2.0
 GN_ITERATIONS = 12
-GN_TOLERANCE_M = 1e-6
+GN_TOLERANCE_M = 1e-5
 MAX_RANGE_M = 30.0
 HEIGHT_BOUNDS_M = (0.5, 2.5)
 
@@ -123,6 +127,7 @@ class Localiser:
         self.sigma_h = cfg.height_sigma_m
         self.h0 = cfg.person_height_m
         self.r = cfg.person_radius_m
+        self.r_head = cfg.head_radius_m
         self._R_CB = {c.name: c.X_CB[:3, :3].copy() for c in cameras}
         self._c_B = {c.name: c.position_B for c in cameras}
 
@@ -130,13 +135,27 @@ class Localiser:
     def locate(self, blobs: list[Blob]) -> list[Detection]:
         """Associate blobs across cameras, then fit each person.
 
-        Blobs of cameras this Localiser does not know are ignored.  The
+        Blobs of cameras this Localiser does not know are ignored.  When a
+        camera brings blobs of several frames, they are taken in rounds: the
+        oldest frame of every camera together, then the next, ...  The
         detection's stamp is the mean of its blobs' stamps.
         """
-        by_cam: dict[str, list[Blob]] = {}
+        frames: dict[str, dict[float, list[Blob]]] = {}
         for b in blobs:
             if b.camera in self.cameras and _finite_blob(b):
-                by_cam.setdefault(b.camera, []).append(b)
+                frames.setdefault(b.camera, {}).setdefault(b.stamp, []).append(b)
+        rounds = max((len(f) for f in frames.values()), default=0)
+        out: list[Detection] = []
+        for k in range(rounds):
+            by_cam = {}
+            for name, f in frames.items():
+                stamps = sorted(f)
+                if k < len(stamps):
+                    by_cam[name] = f[stamps[k]]
+            out.extend(self._locate_round(by_cam))
+        return out
+
+    def _locate_round(self, by_cam: dict[str, list[Blob]]) -> list[Detection]:
         clusters: list[list[Blob]] = []
         fits: list[_Fit] = []
         for name in self.order:
@@ -149,6 +168,8 @@ class Localiser:
                 trial: dict[tuple[int, int], _Fit] = {}
                 for i, (members, fit) in enumerate(zip(clusters, fits)):
                     for j, b in enumerate(cam_blobs):
+                        if self._innovation_chi2(fit, b) > PREGATE_FACTOR * ASSOCIATION_GATE_CHI2:
+                            continue
                         f = self._fit(members + [b], q_init=fit.q)
                         trial[i, j] = f
                         cost[i, j] = f.chi2 - fit.chi2
@@ -181,17 +202,26 @@ class Localiser:
             chi2=fit.chi2, dof=fit.n_meas - 2,
         )
 
+    def _innovation_chi2(self, fit: _Fit, b: Blob) -> float:
+        """First-order rise of the chi-square if blob b joined the fit:
+        nu^T S^-1 nu with S = J Sigma J^T + I in whitened units (exact for a
+        linear model; used as a cheap pre-gate before the full fit)."""
+        A, e, n = self._linearise([b], fit.q, b.stamp)
+        J, nu = A[:n], e[:n]
+        S = J @ fit.Sigma @ J.T + np.eye(n)
+        return float(nu @ np.linalg.solve(S, nu))
+
     def _initial(self, b: Blob) -> FloatArray:
         """Single-camera guess: range from alpha_top and the prior height,
-        rho = (h0 - r - z_c) tan(alpha_top) + r (upright camera)."""
+        rho = (h0 - r_h - z_c) tan(alpha_top) + r_h (upright camera)."""
         R_BC = self._R_CB[b.camera].T
         c = self._c_B[b.camera]
         d_B = R_BC @ np.array([math.cos(b.azimuth), math.sin(b.azimuth), 0.0])
         n = math.hypot(d_B[0], d_B[1])
         u = d_B[:2] / n if n > 1e-9 else np.array([1.0, 0.0])
-        dz = max(self.h0 - self.r - c[2], 0.1)
+        dz = max(self.h0 - self.r_head - c[2], 0.1)
         alpha = min(max(b.incidence_top, 0.0), math.radians(88.0))
-        rho = min(dz * math.tan(alpha) + self.r, MAX_RANGE_M)
+        rho = min(dz * math.tan(alpha) + self.r_head, MAX_RANGE_M)
         return np.array([c[0] + rho * u[0], c[1] + rho * u[1], self.h0])
 
     def _fit(self, members: list[Blob], q_init: FloatArray | None = None) -> _Fit:
@@ -206,8 +236,8 @@ class Localiser:
         n_meas = 0
         for _ in range(GN_ITERATIONS):
             A, e, n_meas = self._linearise(members, q, t_mean)
-            # dq = argmin |A dq - e|^2
-            dq, *_ = np.linalg.lstsq(A, e, rcond=None)
+            # dq = argmin |A dq - e|^2 = (A^T A)^-1 A^T e   (A^T A is (3, 3), positive definite by the prior row)
+            dq = np.linalg.solve(A.T @ A, A.T @ e)
             step = float(np.linalg.norm(dq[:2]))
             if step > 2.0:                       # trust region: at most 2 m per step
                 dq = dq * (2.0 / step)
@@ -235,8 +265,8 @@ class Localiser:
             cam = self.cameras[b.camera]
             R_CB = self._R_CB[b.camera]
             c = self._c_B[b.camera]
-            # s_top = R_CB ((x, y, h - r) - c_B);  d s / d q = R_CB (p_B is (x, y, h - r))
-            s = R_CB @ (np.array([q[0], q[1], q[2] - r]) - c)
+            # s_top = R_CB ((x, y, h - r_h) - c_B);  d s / d q = R_CB (p_B is (x, y, h - r_h))
+            s = R_CB @ (np.array([q[0], q[1], q[2] - self.r_head]) - c)
             rho2 = s[0] ** 2 + s[1] ** 2
             rho = math.sqrt(max(rho2, 1e-12))
             # azimuth noise grows with the time skew between this blob and the others
@@ -247,17 +277,18 @@ class Localiser:
             g_theta = np.array([-s[1], s[0], 0.0]) / max(rho2, 1e-12)
             theta = math.atan2(s[1], s[0])
             rows.append((g_theta @ R_CB) / sig_t)
-            res.append(geometry.wrap_angle(b.azimuth - theta) / sig_t)
-            # alpha_top = atan2(rho, s_z) - asin(r / |s|)
-            alpha, g_alpha = _edge_incidence(s, r, sign=-1.0)
+            res.append(_wrap(b.azimuth - theta) / sig_t)
+            # alpha_top = atan2(rho, s_z) - asin(r_h / |s|)
+            alpha, g_alpha = _edge_incidence(s, self.r_head, sign=-1.0)
             rows.append((g_alpha @ R_CB) / sig_a)
             res.append((b.incidence_top - alpha) / sig_a)
             n = 2
             # feet: alpha_bottom = atan2(rho, s_z) + asin(r / |s|), s at (x, y, r); used only
             # when both the blob and the model put them inside the view (else the lens clips them)
-            sb = R_CB @ (np.array([q[0], q[1], r]) - c)
-            ab, g_ab = _edge_incidence(sb, r, sign=+1.0)
             a_clip = cam.max_incidence - BOTTOM_CLIP_MARGIN_RAD
+            if b.incidence_bottom < a_clip:
+                sb = R_CB @ (np.array([q[0], q[1], r]) - c)
+                ab, g_ab = _edge_incidence(sb, r, sign=+1.0)
             if b.incidence_bottom < a_clip and ab < a_clip:
                 # d sb / d q: p_B = (x, y, r) does not depend on h
                 J = (g_ab @ R_CB) * np.array([1.0, 1.0, 0.0])
@@ -288,6 +319,11 @@ def _edge_incidence(s: FloatArray, r: float, sign: float) -> tuple[float, FloatA
     beta = math.asin(min(r / n, 1.0 / 1.05))
     g_b = -r * s / (n2 * math.sqrt(n_eff2 - r * r))
     return math.atan2(rho, s[2]) + sign * beta, g_c + sign * g_b
+
+
+def _wrap(a: float) -> float:
+    """An angle wrapped to [-pi, pi) (scalar; the sign at exactly pi does not matter here)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def _finite_blob(b: Blob) -> bool:

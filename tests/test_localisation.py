@@ -1,0 +1,164 @@
+"""Localisation: blobs -> floor positions, covariance honesty, association.
+
+The blobs come from tests/blobsim.py, which samples each person's capsule
+surface through FisheyeCamera (the head's near edge is then the capsule's
+top sphere, so the localiser is configured with head_radius_m = radius).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from blobsim import Person, cameras, observe
+from safetyd.config import TrackingConfig
+from safetyd.localisation import LocatedDetection, Localiser
+
+R = 0.22
+CFG = TrackingConfig(person_radius_m=R, head_radius_m=R, bearing_sigma_deg=0.7, incidence_sigma_deg=0.7)
+
+
+@pytest.fixture(scope="module")
+def lab():
+    return cameras("zones/lab.yaml")
+
+
+@pytest.fixture(scope="module")
+def one():
+    return cameras("zones/one_camera.yaml")
+
+
+@pytest.mark.parametrize("xy", [(2.0, 1.0), (0.5, 2.0), (-2.0, -3.0), (4.5, 0.2), (0.8, 0.1)])
+def test_two_cameras_locate_a_noise_free_person_of_the_prior_height_exactly(lab, xy):
+    dets = Localiser(lab, CFG).locate(observe(lab, [Person(xy, 1.75, R)], 3.25))
+    assert len(dets) == 1
+    d = dets[0]
+    assert d.cameras == ("left", "right")
+    assert d.stamp == 3.25
+    assert np.linalg.norm(d.xy - xy) < 2e-3
+    assert abs(d.height_m - 1.75) < 2e-3
+
+
+@pytest.mark.parametrize("xy,h", [((0.5, 2.0), 1.6), ((2.0, 1.0), 1.9), ((-2.0, -3.0), 1.9)])
+def test_two_cameras_move_the_height_toward_the_truth_and_cover_the_error(lab, xy, h):
+    # the incidences of two cameras 0.7 m apart measure the height only partly:
+    # the estimate lies between prior and truth, and its covariance says so
+    d = Localiser(lab, CFG).locate(observe(lab, [Person(xy, h, R)], 0.0))[0]
+    assert abs(d.height_m - h) < 0.6 * abs(1.75 - h)
+    e = d.xy - xy
+    assert float(e @ np.linalg.solve(d.cov, e)) < 4.0         # inside 2 sigma
+
+
+def test_one_camera_locates_a_person_of_the_prior_height_exactly(one):
+    d = Localiser(one, CFG).locate(observe(one, [Person((3.0, -1.0), 1.75, R)], 0.0))[0]
+    assert d.cameras == ("front",)
+    assert np.linalg.norm(d.xy - (3.0, -1.0)) < 2e-3
+
+
+def _nees(cams, xy, h=None, n=400, seed=3):
+    """NEES of n noisy detections; heights drawn from the prior when h is None."""
+    loc = Localiser(cams, CFG)
+    rng = np.random.default_rng(seed)
+    e2 = []
+    for _ in range(n):
+        hk = rng.normal(CFG.person_height_m, CFG.height_sigma_m) if h is None else h
+        d = loc.locate(observe(cams, [Person(xy, hk, R)], 0.0, rng, sigma_deg=0.7))
+        assert len(d) == 1
+        e = d[0].xy - xy
+        e2.append(float(e @ np.linalg.solve(d[0].cov, e)))
+    return np.array(e2)
+
+
+@pytest.mark.parametrize("zones,xy", [("zones/lab.yaml", (2.0, 1.5)), ("zones/lab.yaml", (3.5, 0.0)),
+                                      ("zones/one_camera.yaml", (2.5, 1.5))])
+def test_covariance_matches_the_scatter_of_noisy_detections(zones, xy):
+    # Normalised estimation error squared of a consistent 2-D estimate: mean 2,
+    # 98.9 % inside 3 sigma (chi2_2 <= 9)
+    e2 = _nees(cameras(zones), xy)
+    assert 1.6 < e2.mean() < 2.5
+    assert np.mean(e2 <= 9.0) > 0.97
+
+
+def test_height_prior_error_stays_inside_the_one_camera_covariance(one):
+    # a 1.90 m person with a 1.75 +- 0.15 m prior: the error is 1 sigma of the prior
+    e2 = _nees(one, (3.0, 1.0), 1.90, n=200)
+    assert np.mean(e2 <= 9.0) > 0.95
+
+
+def test_near_parallel_rays_leave_the_uncertainty_along_the_rays(lab):
+    loc = Localiser(lab, CFG)
+    on_axis = loc.locate(observe(lab, [Person((4.0, 0.0), 1.75, R)], 0.0))[0]
+    w, V = np.linalg.eigh(on_axis.cov)
+    along = abs(V[0, 1])                       # major axis's x component: the rays run along x
+    assert along > 0.99
+    assert math.sqrt(w[1]) > 5 * math.sqrt(w[0])
+    side = loc.locate(observe(lab, [Person((0.0, 2.0), 1.75, R)], 0.0))[0]
+    assert math.sqrt(np.linalg.eigvalsh(side.cov)[-1]) < 0.5 * math.sqrt(w[1])
+
+
+def test_one_camera_range_uncertainty_grows_with_distance(one):
+    loc = Localiser(one, CFG)
+    sig = []
+    for rho in (1.5, 3.0, 4.5):
+        d = loc.locate(observe(one, [Person((0.35 + rho, 0.0), 1.75, R)], 0.0))[0]
+        w, V = np.linalg.eigh(d.cov)
+        assert abs(V[0, 1]) > 0.99                 # the long axis is the range (along x)
+        sig.append(math.sqrt(w[1]))
+    # the height prior's share grows like tan(alpha) ~ rho / (h - z_c)
+    assert sig[0] < sig[1] < sig[2]
+    assert sig[2] > 2.5 * sig[0]
+    assert 0.4 < sig[2] < 1.0
+
+
+def test_error_split_adds_up_to_the_covariance(lab, one):
+    for cams in (lab, one):
+        d = Localiser(cams, CFG).locate(observe(cams, [Person((2.0, 1.0), 1.75, R)], 0.0))[0]
+        assert isinstance(d, LocatedDetection)
+        total = d.R_noise + CFG.height_sigma_m**2 * np.outer(d.B, d.B)
+        assert np.allclose(total[:2, :2], d.cov, atol=1e-9)
+    # one camera: the height is the prior, wholly (B_h = 1); two cameras measure it (B_h << 1)
+    d1 = Localiser(one, CFG).locate(observe(one, [Person((2.0, 1.0))], 0.0))[0]
+    d2 = Localiser(lab, CFG).locate(observe(lab, [Person((2.0, 1.0))], 0.0))[0]
+    assert abs(d1.B[2] - 1.0) < 1e-6
+    assert d2.B[2] < 0.5
+
+
+def test_three_people_are_associated_across_cameras_without_ghosts(lab):
+    people = [Person((2.0, 1.0), 1.75, R, 1), Person((-1.0, 2.5), 1.6, R, 2), Person((1.0, -3.0), 1.9, R, 3)]
+    loc = Localiser(lab, CFG)
+    rng = np.random.default_rng(5)
+    for _ in range(30):
+        dets = loc.locate(observe(lab, people, 0.0, rng, sigma_deg=0.7))
+        assert len(dets) == 3
+        nearest = set()
+        for p in people:
+            near = min(range(3), key=lambda k: np.linalg.norm(dets[k].xy - p.xy))
+            nearest.add(near)
+            assert dets[near].cameras == ("left", "right")
+            assert np.linalg.norm(dets[near].xy - p.xy) < 0.8
+        assert len(nearest) == 3
+
+
+def test_two_people_on_one_ray_of_one_camera_are_told_apart(lab):
+    # both on the left camera's azimuth 0 (the x axis), 1.5 m and 3.5 m out
+    people = [Person((1.15, 0.0), 1.75, R, 1), Person((3.15, 0.4), 1.75, R, 2)]
+    dets = Localiser(lab, CFG).locate(observe(lab, people, 0.0))
+    assert len(dets) == 2
+    for p in people:
+        assert min(np.linalg.norm(d.xy - p.xy) for d in dets) < 0.05
+
+
+def test_frames_of_several_stamps_are_located_separately(lab):
+    p = Person((2.0, 1.0), 1.75, R)
+    blobs = observe(lab, [p], 1.0) + observe(lab, [p], 1.0 + 1 / 15)
+    dets = Localiser(lab, CFG).locate(blobs)
+    assert sorted(d.stamp for d in dets) == [1.0, 1.0 + 1 / 15]
+    assert all(d.cameras == ("left", "right") for d in dets)
+
+
+def test_blobs_of_unknown_cameras_and_nan_bearings_are_ignored(lab):
+    from dataclasses import replace
+    good = observe(lab, [Person((2.0, 1.0))], 0.0)
+    bad = [replace(good[0], camera="nowhere"), replace(good[1], azimuth=float("nan"))]
+    dets = Localiser(lab, CFG).locate(bad + good[:1])
+    assert len(dets) == 1 and dets[0].cameras == ("left",)
