@@ -206,25 +206,24 @@ def _check_joints(cfg: ZoneConfig, js: JointState | None, now: float, arm, fault
         fault(Reason.INVALID_INPUT, f"encoder stamp {js.stamp} in the future (now {now})")
     if now - js.stamp > cfg.health.encoder_timeout_s:
         fault(Reason.STALE_ENCODER, f"encoder reading {now - js.stamp:.3f} s old > {cfg.health.encoder_timeout_s} s")
-    arrays = [("positions", js.positions), ("velocities", js.velocities)]
-    if js.nominal_velocities is not None:
-        arrays.append(("nominal_velocities", js.nominal_velocities))
-    for label, a in arrays:
-        a = np.asarray(a, dtype=float)
-        if not np.isfinite(a).all():
-            fault(Reason.INVALID_INPUT, f"encoder {label} not finite: {a.tolist()}")
-            return
-        if arm is not None and a.shape != (arm.n,):
-            fault(Reason.INVALID_INPUT, f"encoder {label} has shape {a.shape}, the arm has {arm.n} joints")
-            return
+    try:
+        rows = [js.positions, js.velocities] + ([js.nominal_velocities] if js.nominal_velocities is not None else [])
+        J = np.array(rows, dtype=float)                                           # (2 or 3, n)
+    except (TypeError, ValueError) as e:
+        fault(Reason.INVALID_INPUT, f"encoder arrays: {e}")
+        return
+    if J.ndim != 2 or (arm is not None and J.shape[1] != arm.n):
+        fault(Reason.INVALID_INPUT, f"encoder arrays have shape {J.shape}, the arm has {getattr(arm, 'n', '?')} joints")
+        return
+    if not np.isfinite(J).all():
+        fault(Reason.INVALID_INPUT, f"encoder reading not finite: {J.tolist()}")
+        return
     if arm is not None:
-        q = np.asarray(js.positions, dtype=float)
+        q, qd = J[0], np.abs(J[1])
         bad = (q < arm.lower - JOINT_LIMIT_TOLERANCE_RAD) | (q > arm.upper + JOINT_LIMIT_TOLERANCE_RAD)
         if bad.any():
             fault(Reason.INVALID_INPUT, f"encoder position beyond joint limits at joints {np.flatnonzero(bad).tolist()}")
-        qd = np.abs(np.asarray(js.velocities, dtype=float))
-        lim = arm.max_velocity * JOINT_SPEED_TOLERANCE
-        fast = (arm.max_velocity > 0) & (qd > lim)
+        fast = (arm.max_velocity > 0) & (qd > arm.max_velocity * JOINT_SPEED_TOLERANCE)
         if fast.any():
             fault(Reason.INVALID_INPUT, f"encoder velocity beyond limits at joints {np.flatnonzero(fast).tolist()}")
 

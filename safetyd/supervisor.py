@@ -190,11 +190,10 @@ class Supervisor:
         manual = cfg.restart.after_stop == "manual"
         dwell = cfg.restart.release_dwell_s
         first = verdict.first
-        level_terms = self._terms(world, world.entry)
-
         def ev(kind: str, to: State, why: Reason, lvl: _Level | None = None, text: str = "") -> None:
             lv = lvl or world.entry
-            events.append(Event(now, kind, cur.name, to.name, why.value, level_terms if lvl is not None else {},
+            terms = self._terms(world, to) if lvl is not None else {}
+            events.append(Event(now, kind, cur.name, to.name, why.value, terms,
                                 lv.person if lvl is not None else None, lv.link if lvl is not None else None,
                                 text or (lv.detail if lvl is not None else "")))
 
@@ -371,12 +370,13 @@ class Supervisor:
             return None
         return int(np.lexsort((res.S - res.W, res.s))[0])
 
-    def _terms(self, world: _World, lvl: _Level) -> dict:
+    def _terms(self, world: _World, to: State) -> dict:
+        """S_p terms of the binding pair at the scale commanded in state ``to``."""
         res = world.task
         k = self._binding(res)
         if k is None:
             return {}
-        s = world.s_task if lvl.state in _MOVING else 0.0
+        s = world.s_task if to in _MOVING else 0.0
         t = res.terms(self.params, k, s)
         t.update(W=float(res.W[k]), S_p_full=float(res.S_p1[k]), person=int(world.prox.track_ids[world.prox.track_index[k]]),
                  link=world.prox.link_names[world.prox.link_index[k]])
