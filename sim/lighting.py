@@ -18,6 +18,8 @@ reproducible bit for bit and generating noise costs no more than an add.
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 
@@ -48,8 +50,12 @@ class SensorModel:
     apply(n0 (H, W, 3) uint8, level, frame_index, extra_sigma) -> (H, W, 3) uint8
 
     The noise bank holds NOISE_BANK images of N(0, sigma^2) a few rows taller
-    than the frame; each frame takes a seeded bank and row offset (a view,
-    no copy), so NOISE_BANK * (NOISE_ROWS + 1) distinct noise fields.
+    than the frame; frame n takes field j = (a n + b) mod F of the
+    F = NOISE_BANK * (NOISE_ROWS + 1) (bank, row offset) views, added or
+    subtracted, with a, b seeded and gcd(a, F) = 1: any two frames fewer than
+    F frame indices apart get different noise, so a static scene never gives
+    two identical frames (a live sensor never does; perception's frozen test
+    relies on it).
     """
 
     def __init__(self, shape_hw: tuple[int, int], seed: int, camera_index: int, sigma: float,
@@ -70,6 +76,11 @@ class SensorModel:
         self.bank = (self.sigma * rng.standard_normal((NOISE_BANK, H + NOISE_ROWS, W, 3),
                                                       dtype=np.float32)).astype(np.float32)
         self.shape = (H, W)
+        self.n_fields = NOISE_BANK * (NOISE_ROWS + 1)
+        a = int(rng.integers(1, self.n_fields))
+        while math.gcd(a, self.n_fields) != 1:
+            a += 1
+        self._a, self._b = a, int(rng.integers(self.n_fields))
         self.circle = None if circle is None else circle.astype(np.uint8)
         self._gain_cache: tuple[float, np.ndarray] | None = None
 
@@ -84,9 +95,9 @@ class SensorModel:
         return self._gain_cache[1]
 
     def apply(self, n0: np.ndarray, level: float, frame_index: int, extra_sigma: float = 0.0) -> np.ndarray:
-        rng = np.random.default_rng([*self._seed, int(frame_index)])
-        k = int(rng.integers(NOISE_BANK))
-        off = int(rng.integers(NOISE_ROWS + 1))
+        j = self._a * int(frame_index) + self._b
+        k, off = divmod(j % self.n_fields, NOISE_ROWS + 1)
+        subtract = (j // self.n_fields) % 2 == 1
         H = self.shape[0]
         noise = self.bank[k, off:off + H]                  # a contiguous view
         if level == 1.0:
@@ -97,9 +108,10 @@ class SensorModel:
             x += BLACK_LEVEL
         if extra_sigma > 0:
             # heavy noise: fresh draws, so the bank's structure does not show
+            rng = np.random.default_rng([*self._seed, int(frame_index)])
             x += extra_sigma * rng.standard_normal(n0.shape, dtype=np.float32)
-        # saturating, rounding conversion to uint8
-        out = cv2.add(x, noise, dtype=cv2.CV_8U)
+        # saturating, rounding conversion to uint8 (-N(0, s^2) is N(0, s^2) too)
+        out = (cv2.subtract if subtract else cv2.add)(x, noise, dtype=cv2.CV_8U)
         if self.circle is not None:
             out = cv2.bitwise_and(out, out, mask=self.circle)
         return out

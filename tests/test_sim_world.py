@@ -99,6 +99,19 @@ def test_lighting_step_scales_the_image_by_about_the_level(one):
     w.close()
 
 
+def test_sensor_noise_never_repeats_between_nearby_frames():
+    from sim.lighting import SensorModel
+
+    sm = SensorModel((48, 64), seed=9, camera_index=0, sigma=2.0)
+    scene = np.full((48, 64, 3), 120, dtype=np.uint8)
+    frames = [sm.apply(scene, 1.0, 16 * n) for n in range(400)]      # 16 physics steps per frame
+    for a, b in zip(frames, frames[1:]):
+        assert not np.array_equal(a, b)
+    # zero-mean, sigma ~ 2 grey levels
+    d = np.stack(frames).astype(float) - 120
+    assert abs(d.mean()) < 0.05 and 1.8 < d.std() < 2.2
+
+
 def _hw(zones, faults, humans=()):
     w = World(WorldSpec(zones=zones, faults=faults, humans=humans, arm_task="idle", face_px=FACE))
     return w, SimHardware(w)
