@@ -49,12 +49,18 @@ class JointHistory:
 
 
 class PoseCheck:
-    def __init__(self, cameras: list[FisheyeCamera], arm: ArmModel):
+    """Reports the *smallest* disagreement of the last ``confirm`` estimates:
+    a biased encoder disagrees in every frame and still shows (after
+    ``confirm`` frames, 0.2 s at 15 fps), while one frame's outlier (a mark
+    point half hidden by a hand) cannot latch a FAULT on its own."""
+
+    def __init__(self, cameras: list[FisheyeCamera], arm: ArmModel, confirm: int = 3):
         from safetyd.servo.mark import MarkDetector
         self.cameras = cameras
         self.arm = arm
         self.detector = MarkDetector()
         self.last_rms_px: float | None = None
+        self._recent: deque[float] = deque(maxlen=confirm)
 
     def error_m(self, frames: list[Frame], history: JointHistory) -> float | None:
         """Tool position disagreement (m), or None when there is no estimate
@@ -86,4 +92,7 @@ class PoseCheck:
         if not ok:
             return None
         dp, _ = pose_disagreement(X, X_enc)
-        return dp
+        self._recent.append(dp)
+        if len(self._recent) < self._recent.maxlen:
+            return None
+        return min(self._recent)
