@@ -84,7 +84,7 @@ class Scorer:
 @dataclass
 class SimRun:
     score: Score
-    history: list           # [(t, {person id: (x, y)}, tracks)]
+    history: list           # [(t, {person id: (x, y)}, tracks, number of blobs this cycle)]
     tracker: object
     cameras: list
 
@@ -126,7 +126,7 @@ def run_sim(zones_path: str, humans, duration_s: float, *, seed: int = 0, cfg=No
             tracks = trk.tracks_at(t)
             # the people's true positions (world.ground_truth() would also compute the arm's links)
             truth = {b.spec.id: (float(b.xy[0]), float(b.xy[1])) for b in world.people.bodies if b.in_room}
-            history.append((t, truth, tracks))
+            history.append((t, truth, tracks, len(blobs)))
             if t >= score_from_s:
                 sc.add(truth, tracks)
         return SimRun(sc.score(), history, trk, cams)

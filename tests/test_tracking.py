@@ -1,0 +1,301 @@
+"""Tracking: Kalman filters per person, gating, lifecycle, time, honesty.
+
+Unit tests feed hand-made Detections (or tests/blobsim.py blobs through the
+Localiser); the evidence tests at the end run the simulator's ``detections``
+fidelity (sim.World + sim.detections) and score with motmetrics
+(tests/tracking_eval.py).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from blobsim import Person, cameras, observe
+from safetyd.config import TrackingConfig
+from safetyd.localisation import Localiser
+from safetyd.tracking import Tracker
+from safetyd.types import Detection, TrackStatus
+from tracking_eval import run_sim
+
+CFG = TrackingConfig()
+
+
+def det(t, xy, sigma=0.05):
+    return Detection(stamp=t, xy=np.asarray(xy, float), cov=np.eye(2) * sigma**2, cameras=("x",))
+
+
+def feed(trk, path, t0, t1, hz=15.0, sigma=0.05, rng=None):
+    """Detections of xy = path(t) every 1/hz s on [t0, t1]."""
+    for k in range(int(round((t1 - t0) * hz)) + 1):
+        t = t0 + k / hz
+        xy = np.asarray(path(t), float)
+        if rng is not None:
+            xy = xy + rng.normal(0.0, sigma, 2)
+        trk.update([det(t, xy, sigma)], now=t)
+    return t
+
+
+# ----------------------------------------------------------------------
+# model
+def test_process_noise_is_the_same_predicted_in_one_step_or_in_five():
+    trk = Tracker(CFG)
+    F1, Q1 = trk.F(0.2), trk.Q(0.2)
+    P = np.diag([0.01, 0.02, 0.3, 0.4, 0.0225])
+    one = F1 @ P @ F1.T + Q1
+    five = P
+    for _ in range(5):
+        five = trk.F(0.04) @ five @ trk.F(0.04).T + trk.Q(0.04)
+    assert np.allclose(one, five, atol=1e-12)
+    # q = a_max^2 / 9: velocity variance grows by q per second
+    assert math.isclose(trk.Q(1.0)[2, 2], CFG.max_accel_mps2**2 / 9.0)
+
+
+def test_constant_velocity_walker_gives_velocity_and_speed_toward_the_arm():
+    trk = Tracker(CFG)
+    rng = np.random.default_rng(0)
+    t = feed(trk, lambda t: (4.0 - 1.0 * t, 0.5), 0.0, 2.5, rng=rng)
+    (tr,) = trk.tracks_at(t)
+    assert tr.status == TrackStatus.CONFIRMED
+    dv = tr.v - (-1.0, 0.0)
+    assert float(dv @ np.linalg.solve(tr.cov[2:, 2:], dv)) <= 9.0    # inside the reported 3 sigma
+    assert np.linalg.norm(dv) < 0.4
+    assert tr.speed_toward_arm == pytest.approx(-(tr.v @ tr.xy) / np.linalg.norm(tr.xy))
+    assert tr.speed_toward_arm > 0.6
+    assert tr.z_d == pytest.approx(3.0 * math.sqrt(np.linalg.eigvalsh(tr.cov[:2, :2])[-1]))
+    assert np.linalg.norm(tr.xy - (4.0 - t, 0.5)) < 0.1
+
+
+def test_track_is_tentative_until_confirm_hits_then_confirmed():
+    trk = Tracker(CFG)
+    for k in range(CFG.confirm_hits):
+        assert all(tr.status == TrackStatus.TENTATIVE for tr in trk.tracks_at(k / 15))
+        trk.update([det(k / 15, (2.0, 1.0))])
+    (tr,) = trk.tracks_at(CFG.confirm_hits / 15)
+    assert tr.status == TrackStatus.CONFIRMED and tr.id == 1
+
+
+def test_a_tentative_track_seen_once_is_dropped_after_its_timeout():
+    trk = Tracker(CFG)
+    trk.update([det(0.0, (2.0, 1.0))])
+    trk.update([], now=CFG.tentative_timeout_s - 0.01)
+    assert len(trk.tracks_at(0.3)) == 1
+    trk.update([], now=CFG.tentative_timeout_s + 0.01)
+    assert trk.tracks_at(0.4) == ()
+
+
+def test_a_detection_outside_the_gate_starts_a_new_track():
+    trk = Tracker(CFG)
+    feed(trk, lambda t: (2.0, 1.0), 0.0, 1.0)
+    trk.update([det(1.0 + 1 / 15, (2.0, 1.0)), det(1.0 + 1 / 15, (-2.0, 3.0))])
+    tracks = trk.tracks_at(1.1)
+    assert [t.id for t in tracks] == [1, 2]
+    assert np.linalg.norm(tracks[0].xy - (2.0, 1.0)) < 0.1
+
+
+# ----------------------------------------------------------------------
+# time
+def test_tracks_at_predicts_without_changing_the_filter():
+    trk = Tracker(CFG)
+    t = feed(trk, lambda t: (3.0 - 0.8 * t, 1.0), 0.0, 1.0)
+    before = trk.tracks_at(t)
+    later = trk.tracks_at(t + 0.5)
+    again = trk.tracks_at(t)
+    assert np.array_equal(before[0].xy, again[0].xy) and np.array_equal(before[0].cov, again[0].cov)
+    assert later[0].xy[0] < before[0].xy[0] - 0.3                 # moved on by ~0.4 m
+    assert np.trace(later[0].cov) > np.trace(before[0].cov)
+
+
+def test_a_late_frame_updates_at_its_own_stamp_not_at_now():
+    # the person walks at 1 m/s; the frame of t = 1.0 arrives at 1.2
+    a, b = Tracker(CFG), Tracker(CFG)
+    feed(a, lambda t: (4.0 - t, 0.0), 0.0, 0.9333)
+    feed(b, lambda t: (4.0 - t, 0.0), 0.0, 0.9333)
+    a.update([det(1.0, (3.0, 0.0))])
+    b.update([det(1.0, (3.0, 0.0))], now=1.2)
+    ta, tb = a.tracks_at(1.2)[0], b.tracks_at(1.2)[0]
+    assert np.allclose(ta.xy, tb.xy) and np.allclose(ta.cov, tb.cov)
+    assert ta.xy[0] == pytest.approx(2.8, abs=0.05)              # extrapolated 0.2 s, not 3.0
+
+
+def test_a_frame_older_than_the_last_update_is_not_applied():
+    trk = Tracker(CFG)
+    feed(trk, lambda t: (2.0, 1.0), 0.0, 1.0)
+    x_before = trk.tracks_at(1.0)[0]
+    trk.update([det(0.5, (2.6, 1.0))])                           # out of sequence
+    x_after = trk.tracks_at(1.0)[0]
+    assert np.array_equal(x_before.xy, x_after.xy)
+    assert trk.stats["out_of_sequence"] == 1
+    assert len(trk.tracks_at(1.0)) == 1                           # and it starts no new track
+
+
+def test_same_inputs_give_the_same_tracks():
+    def run():
+        trk = Tracker(CFG)
+        rng = np.random.default_rng(4)
+        for k in range(60):
+            t = k / 15
+            dets = [det(t, np.array([3 - 0.5 * t, 1.0]) + rng.normal(0, 0.05, 2)),
+                    det(t, np.array([-2.0, -1 + 0.3 * t]) + rng.normal(0, 0.05, 2))]
+            trk.update(dets[::-1] if k % 2 else dets, now=t)
+        return trk.tracks_at(4.0)
+    r1, r2 = run(), run()
+    assert [t.id for t in r1] == [t.id for t in r2] == [1, 2]
+    for a, b in zip(r1, r2):
+        assert np.array_equal(a.xy, b.xy) and np.array_equal(a.cov, b.cov)
+
+
+# ----------------------------------------------------------------------
+# lifecycle: fail-safe deletion
+def test_a_coasting_track_that_could_be_near_the_arm_is_kept_for_20_s():
+    trk = Tracker(CFG)
+    t = feed(trk, lambda t: (1.2, 0.5), 0.0, 1.0)
+    ids = {trk.tracks_at(t)[0].id}
+    z_d = []
+    for k in range(1, 20 * 15 + 1):                     # the cameras see nothing for 20 s
+        trk.update([], now=t + k / 15)
+        tracks = trk.tracks_at(t + k / 15)
+        assert len(tracks) == 1
+        ids.add(tracks[0].id)
+        z_d.append(tracks[0].z_d)
+    assert ids == {1}
+    assert tracks[0].status == TrackStatus.COASTING
+    assert z_d[-1] > z_d[15] > z_d[0]                   # uncertainty keeps growing
+
+
+def test_a_coasting_track_far_from_the_arm_is_deleted_once_meaningless():
+    trk = Tracker(CFG)
+    t_last = feed(trk, lambda t: (3.0 + 1.2 * t, 1.0), 0.0, 1.0)   # walking away, 4.2 m out
+    gone = None
+    for k in range(1, 60):
+        t = t_last + k / 15
+        trk.update([], now=t)
+        tr = trk.tracks_at(t)
+        if tr:
+            assert tr[0].status == TrackStatus.COASTING or t - t_last <= CFG.coast_after_s + 1e-9
+            assert tr[0].z_d <= CFG.coast_max_zd_m or np.linalg.norm(tr[0].xy) - tr[0].z_d <= 1.55
+        elif gone is None:
+            gone = t - t_last
+    assert gone is not None and 0.3 < gone < 2.0
+
+
+def test_a_track_whose_3_sigma_region_leaves_the_room_is_deleted():
+    trk = Tracker(CFG, room_size_m=(10, 10, 3))
+    rng = np.random.default_rng(1)
+    seen_outside = []
+    for k in range(90):
+        t = k / 15
+        x = 3.5 + 0.8 * t                                 # leaves the room at x = 5 (t = 1.9 s)
+        trk.update([det(t, (x + rng.normal(0, 0.03), 0.0), 0.03)], now=t)
+        seen_outside.append((x, len(trk.tracks_at(t))))
+    assert all(n == 1 for x, n in seen_outside if 3.6 < x < 4.9)
+    assert all(n == 0 for x, n in seen_outside if x > 5.3)
+
+
+# ----------------------------------------------------------------------
+# honesty of one-camera tracks (the height prior's error is shared by all frames)
+@pytest.mark.parametrize("height", [1.55, 1.95])
+def test_one_camera_track_covariance_covers_a_person_of_unusual_height(height):
+    cams = cameras("zones/one_camera.yaml")
+    cfg = TrackingConfig(person_radius_m=0.22, head_radius_m=0.22, bearing_sigma_deg=0.7,
+                         incidence_sigma_deg=0.7)
+    loc, trk = Localiser(cams, cfg), Tracker(cfg)
+    rng = np.random.default_rng(2)
+    nees = []
+    for k in range(150):                                  # 10 s standing 3 m out
+        t = k / 15
+        p = Person((3.0, 1.0), height, 0.22)
+        trk.update(loc.locate(observe(cams, [p], t, rng, 0.7)), now=t)
+        if k > 15:
+            tr = trk.tracks_at(t)[0]
+            e = tr.xy - p.xy
+            nees.append(float(e @ np.linalg.solve(tr.cov[:2, :2], e)))
+    # |h - h0| = 0.2 m is 1.3 sigma of the prior: the error stays inside 3 sigma
+    # although 10 s of frames would let a naive filter shrink its covariance ~12x
+    assert np.mean(np.array(nees) <= 9.0) > 0.95
+    assert float(np.linalg.norm(tr.xy - p.xy)) > 0.2       # the error is real (a bias, not noise)
+
+
+# ----------------------------------------------------------------------
+# evidence on the simulator (sim.World + sim.detections)
+def crossing_humans():
+    from sim.spec import HumanSpec
+    return [HumanSpec("a", 1.75, 0.22, path=((0, -4, -1), (10, 4, 1.5), (20, -3, 3), (30, 3, -3))),
+            HumanSpec("b", 1.62, 0.22, path=((0, 3, -4), (12, -2, 4), (30, 2.5, -2))),
+            HumanSpec("c", 1.88, 0.22, path=((0, -3, 3), (15, 3, -2.5), (30, -3, -3)))]
+
+
+def test_two_cameras_three_people_crossing_for_30_s():
+    r = run_sim("zones/lab.yaml", crossing_humans(), 30.0, seed=0)
+    print("two cameras:", r.score.line())
+    assert r.score.objects > 2000
+    assert r.score.recall >= 0.95
+    assert r.score.id_switches <= 1
+    assert r.score.rmse_m <= 0.15
+    assert r.score.coverage_3sigma >= 0.95
+
+
+def test_one_camera_three_people_crossing_for_30_s_with_honest_uncertainty():
+    r = run_sim("zones/one_camera.yaml", crossing_humans(), 30.0, seed=0)
+    print("one camera:", r.score.line())
+    assert r.score.recall >= 0.9
+    assert r.score.rmse_m <= 0.4
+    assert r.score.coverage_3sigma >= 0.95
+
+
+def test_person_hidden_behind_the_arm_for_a_second_coasts_and_keeps_its_id():
+    from sim.spec import HumanSpec
+    # one camera in front of the arm (x = 0.35); the arm's column hides |y| < ~0.5 at x = -2
+    h = HumanSpec("p", 1.75, 0.22, path=((0, -2.0, -2.0), (2.0, -2.0, -2.0), (7.0, -2.0, 2.0)))
+    r = run_sim("zones/one_camera.yaml", [h], 7.5, arm_task="idle", within_m=None)
+    blind = [t for t, _, _, n in r.history if n == 0 and 2.5 < t < 7.0]
+    # the longest run of cycles without any blob
+    runs, cur, prev = [], [], None
+    for t in blind:
+        cur = cur + [t] if prev is not None and t - prev < 0.05 else [t]
+        runs.append(cur)
+        prev = t
+    longest = max(runs, key=len)
+    assert longest[-1] - longest[0] >= 0.9
+    ids = set()
+    coasted = False
+    for t, truth, tracks, _ in r.history:
+        if t < 2.5:
+            continue
+        conf = [tr for tr in tracks if tr.status != TrackStatus.TENTATIVE]
+        assert len(conf) >= 1, f"no track at t={t:.2f}"
+        ids.update(tr.id for tr in conf)
+        if longest[0] + 0.3 < t < longest[-1]:
+            coasted |= all(tr.status == TrackStatus.COASTING for tr in conf)
+    assert coasted
+    assert ids == {1}
+    t, truth, tracks, _ = r.history[-1]
+    assert np.linalg.norm(tracks[0].xy - truth["p"]) < 0.5
+
+
+def test_person_walking_out_of_the_room_is_deleted():
+    from sim.spec import HumanSpec
+    h = HumanSpec("p", 1.75, 0.22, path=((0, 2.0, 0.5), (2.0, 2.0, 0.5), (6.0, 7.0, 0.5)))
+    r = run_sim("zones/lab.yaml", [h], 9.0, within_m=None)
+    t_exit = 2.0 + 3.0 / 1.25                                  # crosses x = 5 at 4.4 s
+    inside = [(t, tracks) for t, truth, tracks, _ in r.history if 2.0 < t < t_exit - 0.2]
+    assert all(len([x for x in tr if x.status != TrackStatus.TENTATIVE]) == 1 for _, tr in inside)
+    gone = [t for t, _, tracks, _ in r.history if t > t_exit and not tracks]
+    assert gone and gone[0] - t_exit < 2.5
+    assert all(not tracks for t, _, tracks, _ in r.history if t > gone[0])
+    print(f"deleted {gone[0] - t_exit:.2f} s after leaving the room")
+
+
+def test_person_standing_next_to_the_arm_for_20_s_is_never_deleted():
+    from sim.spec import HumanSpec
+    h = HumanSpec("p", 1.75, 0.22, path=((0, 1.1, 0.6),))
+    r = run_sim("zones/lab.yaml", [h], 22.0, within_m=None)
+    ids = set()
+    for t, truth, tracks, _ in r.history:
+        if t < 1.5:
+            continue
+        conf = [tr for tr in tracks if tr.status != TrackStatus.TENTATIVE]
+        assert len(conf) == 1, f"t={t:.2f}: {len(conf)} tracks"
+        ids.add(conf[0].id)
+        assert np.linalg.norm(conf[0].xy - truth["p"]) < 0.3
+    assert ids == {1}
