@@ -65,7 +65,7 @@ class PoseCheck:
     def error_m(self, frames: list[Frame], history: JointHistory) -> float | None:
         """Tool position disagreement (m), or None when there is no estimate
         (no frames this cycle, mark hidden, estimator not converged)."""
-        from safetyd.servo.mark import observe
+        from safetyd.servo.mark import observe_weighted
         from safetyd.servo.pose_estimate import estimate_tool_pose, pose_disagreement
 
         newest: dict[str, Frame] = {}
@@ -79,15 +79,17 @@ class PoseCheck:
         if q is None:
             return None
         mark_B = self.arm.mark_points(q)
-        cams, obs = [], []
+        cams, obs, weights = [], [], []
         for cam in self.cameras:
             f = newest.get(cam.name)
             if f is None or abs(f.stamp - stamp) > 1e-3:
                 continue
+            o, w = observe_weighted(cam, f.image, mark_B, self.detector)
             cams.append(cam)
-            obs.append(observe(cam, f.image, mark_B, self.detector))
+            obs.append(o)
+            weights.append(w)
         X_enc = self.arm.tool_pose(q)
-        X, rms, ok = estimate_tool_pose(cams, obs, X_enc)
+        X, rms, ok = estimate_tool_pose(cams, obs, X_enc, weights=weights)
         self.last_rms_px = rms
         if not ok:
             return None
