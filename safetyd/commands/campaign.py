@@ -1,16 +1,99 @@
-"""``safetyd campaign``: not yet available in this build."""
+"""``safetyd campaign --n N --seed S [--fidelity F] [--zones Z] [--out DIR] [--jobs J] [--duration SECONDS]``
+
+Generates N random scenarios from one seed, runs them in parallel over the
+machine's cores, and writes OUT/summary.json, OUT/report.md (with figures),
+the generated scenarios and the failing and worst cases as scenario files
+that ``safetyd replay`` reruns exactly (docs/campaign.md).  Exit 0 when every
+run meets its expectations and the campaign meets the goals of issue 9, 1
+otherwise, 2 for bad input.
+"""
 
 from __future__ import annotations
 
+import os
 import sys
+from pathlib import Path
+
+from safetyd.errors import ConfigError, ConfigIssue
 
 
 def add_parser(sub):
-    p = sub.add_parser("campaign", help="(not yet available)")
-    p.add_argument("rest", nargs="*")
+    p = sub.add_parser("campaign", help="run N random scenarios and summarise the safety figures (exit 0/1/2)")
+    p.add_argument("--n", type=int, required=True, help="number of runs")
+    p.add_argument("--seed", type=int, required=True, help="campaign seed: the same seed gives the same campaign")
+    p.add_argument("--fidelity", choices=["pixels", "detections"], default="detections",
+                   help="simulator fidelity (default: detections)")
+    p.add_argument("--zones", default=None, help="zone file (default: zones/lab.yaml of this checkout)")
+    p.add_argument("--out", default="safetyd-campaign", help="output folder (default: ./safetyd-campaign)")
+    p.add_argument("--jobs", type=int, default=None, help="worker processes (default: the machine's cores)")
+    p.add_argument("--duration", type=float, default=20.0, help="simulated seconds per run (default: 20)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
 
+def _default_zones() -> str:
+    here = Path(__file__).resolve().parents[2] / "zones" / "lab.yaml"
+    return str(here if here.is_file() else Path("zones/lab.yaml"))
+
+
+def _bad(key: str, message: str) -> ConfigError:
+    return ConfigError([ConfigIssue("(command line)", 1, 1, key, message)])
+
+
 def run(args) -> int:
-    print("safetyd: 'campaign' is not available in this build yet", file=sys.stderr)
-    return 2
+    from safetyd.campaign.folder import execute
+    from safetyd.campaign.summary import summary_lines
+    from safetyd.config import load_zones
+
+    if args.n < 1:
+        raise _bad("--n", "need at least one run")
+    if args.seed < 0:
+        raise _bad("--seed", "seed must be >= 0")
+    if args.jobs is not None and args.jobs < 1:
+        raise _bad("--jobs", "need at least one job")
+    if not 3.0 <= args.duration <= 3600:
+        raise _bad("--duration", "duration must be between 3 and 3600 s")
+    zones = args.zones or _default_zones()
+    load_zones(zones)                                  # bad zone file: exit 2 before anything runs
+    jobs = args.jobs or os.cpu_count() or 1
+    cmd = (f"safetyd campaign --n {args.n} --seed {args.seed} --fidelity {args.fidelity} --duration {args.duration:g}"
+           + (f" --zones {args.zones}" if args.zones else ""))
+    with _Progress(args.n, disable=args.quiet) as progress:
+        summary, _ = execute(args.n, args.seed, zones, args.out, duration_s=args.duration, fidelity=args.fidelity,
+                             jobs=jobs, progress=progress, command=cmd)
+    for line in summary_lines(summary):
+        print(line)
+    print(f"-> {Path(args.out) / 'summary.json'}, {Path(args.out) / 'report.md'}")
+    ok = summary["goals_hold"] and not summary["failed_runs"]
+    return 0 if ok else 1
+
+
+class _Progress:
+    """A rich progress bar over runs, counting violations and false stops
+    as they come in (stderr, only on a terminal)."""
+
+    def __init__(self, total: int, disable: bool = False):
+        self.total, self.disable = total, disable or not sys.stderr.isatty()
+        self.violations = self.false_stops = 0
+
+    def __enter__(self):
+        if self.disable:
+            return lambda done, total, rec: None
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+        self._p = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                           TimeRemainingColumn(), transient=True)
+        self._p.__enter__()
+        self._task = self._p.add_task("campaign", total=self.total)
+        return self.update
+
+    def update(self, done: int, total: int, rec) -> None:
+        self.violations += rec.metrics.get("protective_violations") or 0
+        self.false_stops += rec.metrics.get("false_stops") or 0
+        self._p.update(self._task, completed=done,
+                       description=f"campaign: {self.violations} violations, {self.false_stops} false stops")
+
+    def __exit__(self, *exc):
+        if not self.disable:
+            self._p.__exit__(*exc)
+        return False

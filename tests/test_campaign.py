@@ -1,0 +1,176 @@
+"""Campaigns: the generator's coverage and determinism, the pooled summary,
+and a small closed-loop campaign (detections fidelity) with no protective
+violation that reproduces itself across job counts and replays its worst
+case exactly."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from safetyd.campaign import GeneratorConfig, RunRecord, generate_scenario, run_seed, scenario_yaml, summarise
+from safetyd.campaign.folder import execute, write_scenarios
+from safetyd.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+LAB = ROOT / "zones" / "lab.yaml"
+N_SMALL, SEED_SMALL, DURATION_SMALL = 20, 20240, 8.0
+
+
+# ----------------------------------------------------------------------
+# Generator (no simulator)
+# ----------------------------------------------------------------------
+def _leg_speeds(h: dict) -> list[float]:
+    p = h["path"]
+    return [math.hypot(b["xy"][0] - a["xy"][0], b["xy"][1] - a["xy"][1]) / (b["t"] - a["t"]) for a, b in zip(p, p[1:])]
+
+
+def test_generated_scenarios_load_and_cover_the_brief(tmp_path):
+    files = write_scenarios(120, 5, LAB, tmp_path, duration_s=20.0)
+    docs = [generate_scenario(5, i) for i in range(120)]
+    assert len(files) == 120 and all(load_scenario(f).scenario.name == d["name"] for f, d in zip(files, docs))
+    counts = {len(d["humans"]) for d in docs}
+    assert counts == {0, 1, 2, 3, 4}
+    speeds = [v for d in docs for h in d["humans"] for v in _leg_speeds(h)]
+    assert max(speeds) <= 2.0 + 0.01 and max(speeds) > 1.8          # up to 2 m/s, and some that fast
+    assert sum(v == 0 for v in speeds) > 20                           # pauses
+    kinds = {f["kind"] for d in docs for f in d["faults"]}
+    assert kinds == {"dropout", "freeze", "noise", "blackout", "encoder_bias"}
+    assert sum(bool(d["lighting"]) for d in docs) > 10
+    assert {d["arm"]["task"] for d in docs} == {"sweep", "pick_place", "idle"}
+    # every fault is followed by a reset press 0.5-1 s after it ends (when the run lasts that long)
+    for d in docs:
+        for f in d["faults"]:
+            end = f["t"] + f["duration_s"]
+            if end + 1.0 < d["duration_s"]:
+                assert any(0.5 - 1e-6 <= c["t"] - end <= 1.0 + 1e-6 for c in d["commands"]), d["name"]
+    # some people pass behind the arm: within 2 m of it, near the x axis (where the column hides them from a camera)
+    behind = [w for d in docs for h in d["humans"] for w in h["path"]
+              if 0.7 <= math.hypot(*w["xy"]) <= 2.0 and abs(w["xy"][1]) < 0.3]
+    assert len(behind) > 20
+    assert all(d["expect"][0] == {"metric": "protective_violations", "eq": 0} for d in docs)
+
+
+def test_run_i_does_not_depend_on_n_and_seeds_differ():
+    ss = np.random.SeedSequence(99).spawn(8)
+    assert ss[7].generate_state(2).tolist() == run_seed(99, 7).generate_state(2).tolist()
+    assert generate_scenario(99, 7) == generate_scenario(99, 7)
+    assert generate_scenario(99, 7) != generate_scenario(99, 6)
+    assert generate_scenario(99, 7) != generate_scenario(100, 7)
+    assert generate_scenario(99, 7)["seed"] != generate_scenario(99, 6)["seed"]
+
+
+def test_scenario_yaml_round_trips_through_the_schema(tmp_path):
+    cfg = GeneratorConfig(duration_s=12.0)
+    (tmp_path / "zones").mkdir()
+    (tmp_path / "zones" / "lab.yaml").write_text(LAB.read_text())
+    (tmp_path / "s").mkdir()
+    for i in range(10):
+        d = generate_scenario(3, i, cfg)
+        p = tmp_path / "s" / "x.yaml"
+        p.write_text(scenario_yaml(d, header="a\nb"))
+        sc = load_scenario(p).scenario
+        assert sc.duration_s == 12.0 and sc.seed == d["seed"] and len(sc.humans) == len(d["humans"])
+        assert [(w.t, list(w.xy)) for h in sc.humans for w in h.path] == \
+               [(w["t"], w["xy"]) for h in d["humans"] for w in h["path"]]
+        assert len(sc.faults) == len(d["faults"]) and len(sc.commands) == len(d["commands"])
+
+
+# ----------------------------------------------------------------------
+# Summary (hand-made records)
+# ----------------------------------------------------------------------
+def _rec(i, **m) -> RunRecord:
+    base = {"protective_violations": 0, "false_stops": 0, "fault_stops": 0, "min_separation_while_moving_m": None,
+            "max_time_to_stop_s": 0.0}
+    base.update(m)
+    return RunRecord(index=i, name=f"r{i}", file=f"scenarios/r{i}.yaml", seed=i, duration_s=10.0, description="",
+                     passed=not (base["protective_violations"] or base["false_stops"]), failed_expectations=[],
+                     metrics=base, owed_full_speed_s=m.pop("owed", 0.0) if "owed" in m else 8.0,
+                     run_s=8.0 if i != 1 else 2.0, owed_lost_s={}, stop_times_s=[], lost_episodes=[],
+                     false_stops=[{"t": 3.0, "reason": "protective_distance", "stage": "x", "why": "y"}] * base["false_stops"])
+
+
+def test_summary_sums_worst_cases_and_pools_full_speed():
+    recs = [_rec(0, min_separation_while_moving_m=0.8, max_time_to_stop_s=0.2),
+            _rec(1, min_separation_while_moving_m=0.4, false_stops=1, fault_stops=2),
+            _rec(2, min_separation_while_moving_m=0.4, max_time_to_stop_s=0.35)]
+    s = summarise(list(reversed(recs)), seed=1)
+    m = s["metrics"]
+    assert s["runs"] == 3 and s["simulated_hours"] == pytest.approx(30 / 3600)
+    assert m["false_stops"] == 1 and m["fault_stops"] == 2 and m["protective_violations"] == 0
+    assert m["min_separation_while_moving_m"] == 0.4 and m["max_time_to_stop_s"] == 0.35
+    assert m["full_speed_fraction"] == pytest.approx(18 / 24)         # pooled time, not the mean of 1, 0.25, 1
+    assert s["false_stops_per_hour"] == pytest.approx(120.0)
+    goals = {g["metric"]: g["holds"] for g in s["goals"]}
+    assert goals == {"protective_violations": True, "false_stops_per_hour": False, "full_speed_fraction": False}
+    why = {c["why"]: c["run"] for c in s["worst_cases"]}
+    assert why == {"worst-min-separation-while-moving": 1, "worst-time-to-stop": 2, "false-stop": 1}  # ties: lowest run
+    assert [f["run"] for f in s["failed_runs"]] == [1]
+
+
+# ----------------------------------------------------------------------
+# A small closed-loop campaign
+# ----------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    out = tmp_path_factory.mktemp("campaign")
+    summary, records = execute(N_SMALL, SEED_SMALL, LAB, out, duration_s=DURATION_SMALL, jobs=2)
+    return out, summary, records
+
+
+def test_small_campaign_has_no_protective_violation(small):
+    out, summary, records = small
+    assert summary["runs"] == N_SMALL and len(records) == N_SMALL
+    assert summary["simulated_hours"] == pytest.approx(N_SMALL * DURATION_SMALL / 3600)
+    assert summary["metrics"]["protective_violations"] == 0, summary["worst_cases"]
+    assert summary["metrics"]["min_separation_while_moving_m"] > 0.12            # S_min = C + Z_r
+    assert json.loads((out / "summary.json").read_text()) == summary
+    assert (out / "report.md").is_file() and (out / "min_separation.png").stat().st_size > 1000
+    assert sum(r.metrics["fault_stops"] for r in records) == summary["metrics"]["fault_stops"]
+
+
+def test_summary_is_the_same_whatever_the_job_count(small, tmp_path):
+    out, summary, records = small
+    k = 4
+    s1, r1 = execute(k, SEED_SMALL, LAB, tmp_path, duration_s=DURATION_SMALL, jobs=1, report=False)
+    strip = lambda r: {**r.to_json(), "timing": None}   # noqa: E731
+    assert [strip(r) for r in r1] == [strip(r) for r in records[:k]]
+    assert s1 == summarise(records[:k], seed=SEED_SMALL, fidelity="detections", zones="lab.yaml",
+                           duration_s=DURATION_SMALL)
+    for i in range(k):
+        assert (tmp_path / "scenarios" / f"c{SEED_SMALL}-{i:04d}.yaml").read_text() == \
+               (out / "scenarios" / f"c{SEED_SMALL}-{i:04d}.yaml").read_text()
+
+
+def test_saved_worst_case_replays_to_the_same_metrics(small):
+    from safetyd import simulator
+    from safetyd.campaign.run import TIMING_KEYS
+
+    out, summary, records = small
+    case = next(c for c in summary["worst_cases"] if c["why"] == "worst-min-separation-while-moving")
+    loaded = load_scenario(out / case["file"])
+    res = simulator.load().run_scenario(loaded, keep_cycles=False)
+    got = {k: v for k, v in res.metrics.items() if k not in TIMING_KEYS}
+    assert got == records[case["run"]].metrics
+    assert got["min_separation_while_moving_m"] == case["value"]
+
+
+def test_campaign_command_refuses_bad_input(tmp_path, capsys):
+    from safetyd.cli import main
+
+    assert main(["campaign", "--n", "0", "--seed", "1", "--out", str(tmp_path)]) == 2
+    assert main(["campaign", "--n", "2", "--seed", "-1", "--out", str(tmp_path)]) == 2
+    assert main(["campaign", "--n", "2", "--seed", "1", "--zones", str(tmp_path / "none.yaml"), "--out", str(tmp_path)]) == 2
+    assert "--n" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_campaign_200_runs_meets_the_goals(tmp_path):
+    summary, _ = execute(200, 1, LAB, tmp_path, duration_s=20.0)
+    assert summary["metrics"]["protective_violations"] == 0
+    assert summary["false_stops_per_hour"] <= 1.0
+    assert summary["metrics"]["full_speed_fraction"] >= 0.95
