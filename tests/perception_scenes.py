@@ -64,7 +64,7 @@ def _humans(name: str):
     if name == "occlusion":
         # back and forth behind the arm as the camera sees it (the arm's base is at azimuth pi)
         ys = [-2.5, 2.5, -2.5, 2.5]
-        path = tuple((i * 3.6, -1.6, y) for i, y in enumerate(ys))
+        path = tuple((i * 4.5, -1.6, y) for i, y in enumerate(ys))
         return (HumanSpec("h1", rgb=RED, path=path),)
     raise KeyError(name)
 
@@ -75,7 +75,7 @@ SCENES = {
     "light": (215, "sweep", ((5.0, 0.35), (9.0, 1.0))),
     "frame0": (130, "sweep", ()),
     "arm_only": (350, "sweep", ()),
-    "occlusion": (165, "idle", ()),
+    "occlusion": (205, "idle", ()),
 }
 
 

@@ -115,6 +115,20 @@ def extract_blobs(mask: np.ndarray, min_area: float, motion: np.ndarray | None =
     return out
 
 
+def merge(a: RawBlob, b: RawBlob) -> RawBlob:
+    """One blob from two (e.g. the parts of a person the arm's mask cuts apart)."""
+    x, y = min(a.x, b.x), min(a.y, b.y)
+    w, h = max(a.x + a.w, b.x + b.w) - x, max(a.y + a.h, b.y + b.h) - y
+    mask = np.zeros((h, w), np.uint8)
+    for p in (a, b):
+        sub = mask[p.y - y:p.y - y + p.h, p.x - x:p.x - x + p.w]
+        cv2.bitwise_or(sub, p.mask, sub)
+    area = a.area + b.area
+    return RawBlob(x, y, w, h, area, mask, np.concatenate([a.contour, b.contour]),
+                   (a.cx * a.area + b.cx * b.area) / area, (a.cy * a.area + b.cy * b.area) / area,
+                   a.motion + b.motion)
+
+
 def border_contrast(crop: np.ndarray, mu_u8: np.ndarray, blob: RawBlob,
                     arm: np.ndarray | None = None) -> tuple[float, float]:
     """Mean Sobel gradient magnitude on the blob's outline in the frame and

@@ -24,7 +24,7 @@ from safetyd.camera.panorama import PanoramaMaps
 from safetyd.config import PerceptionConfig
 from safetyd.perception.background import GaussianBackground
 from safetyd.perception.egomotion import ArmMask
-from safetyd.perception.foreground import FrameLevel, RawBlob, border_contrast, extract_blobs, looks_like_object
+from safetyd.perception.foreground import FrameLevel, RawBlob, border_contrast, extract_blobs, looks_like_object, merge
 from safetyd.perception.health import Phase, SignalCheck
 from safetyd.perception.illumination import IlluminationMonitor, relight
 from safetyd.perception.initial import MedianInitialiser
@@ -39,6 +39,7 @@ SETTLE_RATE = 0.25         # learning rate while settling
 KNOWN_DILATE_PX = 11       # the previous foreground and the arm, dilated, are not trusted when rebuilding
 GHOST_STILL_FRAMES = 2     # frames without motion before a blob can be absorbed as a ghost
 MOTION_SUPPORT = 0.01      # share of a blob's pixels that must move for it to be moving
+JOIN_GAP = math.radians(3.0)   # azimuth gap across which the arm's cut parts of a blob are joined
 GHOST_RATIO_NEW = 1.25     # never moved: ghost unless g_frame >= 1.25 g_model
 GHOST_RATIO_MOVED = 0.8    # moved before: ghost only if g_frame < 0.8 g_model
 
@@ -180,13 +181,38 @@ class CameraPerception:
         self._settle = SETTLE_FRAMES
         self.light_changes += 1
 
+    def _azimuth(self, b: RawBlob) -> float:
+        return math.atan2(self.roi.y0 + b.cy - self.camera.cy, self.roi.x0 + b.cx - self.camera.cx)
+
+    def _touches_arm(self, b: RawBlob, pad: int = 3) -> bool:
+        x0, y0 = max(b.x - pad, 0), max(b.y - pad, 0)
+        return cv2.countNonZero(self.arm.mask[y0:b.y + b.h + pad, x0:b.x + b.w + pad]) > 0
+
+    def _join_arm_cuts(self, raws: list[RawBlob]) -> list[RawBlob]:
+        """Blobs that both touch the arm's mask and overlap in azimuth are
+        the parts of one object the arm hides the middle of: join them."""
+        cut = [b for b in raws if self._touches_arm(b)]
+        if len(cut) < 2:
+            return raws
+        rest = [b for b in raws if not any(b is c for c in cut)]
+        joined: list[RawBlob] = []
+        for b in sorted(cut, key=lambda b: -b.area):
+            az, hw = self._azimuth(b), self._half_width(b, self._azimuth(b))
+            for i, j in enumerate(joined):
+                azj = self._azimuth(j)
+                if abs(wrap(az - azj)) <= hw + self._half_width(j, azj) + JOIN_GAP:
+                    joined[i] = merge(j, b)
+                    break
+            else:
+                joined.append(b)
+        return sorted(rest + joined, key=lambda b: -b.area)
+
     def _blobs(self, frame: Frame, crop: np.ndarray, raws: list[RawBlob]) -> tuple[Blob, ...]:
         cam, roi = self.camera, self.roi
+        raws = self._join_arm_cuts(raws)
         geo = []
         for b in raws:
-            u = roi.x0 + b.cx - cam.cx
-            v = roi.y0 + b.cy - cam.cy
-            azimuth = math.atan2(v, u)
+            azimuth = self._azimuth(b)
             a_top, a_bot, _, _ = cv2.minMaxLoc(roi.incidence[b.y:b.y + b.h, b.x:b.x + b.w], b.mask)
             geo.append((b, azimuth, a_top, a_bot, self._half_width(b, azimuth)))
         obs = [self.patterns.observe(frame.image, (self._fg, roi.x0, roi.y0), az, hw, at, ab)
@@ -234,8 +260,7 @@ class CameraPerception:
         while the model settles after a light change and reduced when the
         arm's mask cuts the blob (its extent may be truncated)."""
         c = min(1.0, b.area / max(4.0 * self.cfg.min_blob_area_px, 1.0))
-        x0, y0 = max(b.x - 2, 0), max(b.y - 2, 0)
-        if cv2.countNonZero(self.arm.mask[y0:b.y + b.h + 2, x0:b.x + b.w + 2]) > 0:
+        if self._touches_arm(b):
             c *= 0.7
         if self.phase == Phase.REBUILDING:
             c *= 0.5

@@ -1,0 +1,325 @@
+"""Perception units on synthetic frames (no simulator): the model, the
+initial window, the floor, illumination changes, relighting, the ROI, the arm
+mask, components, health flags and the bearings of a blob."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from safetyd.arm_model import ArmModel
+from safetyd.camera.fisheye import FisheyeCamera
+from safetyd.config import PerceptionConfig
+from safetyd.geometry import pose_rpy
+from safetyd.perception import CameraPerception
+from safetyd.perception.background import GaussianBackground
+from safetyd.perception.egomotion import ArmMask
+from safetyd.perception.foreground import extract_blobs
+from safetyd.perception.illumination import relight
+from safetyd.perception.initial import median_network
+from safetyd.perception.roi import Roi
+from safetyd.types import Frame
+
+CFG = PerceptionConfig()
+
+
+def camera(x: float = 0.35) -> FisheyeCamera:
+    return FisheyeCamera("front", 640, 480, 320.0, 240.0, 235.0, math.radians(185.0),
+                         pose_rpy([x, 0.0, 0.45], [0.0, 0.0, 0.0]))
+
+
+class Synth:
+    """Synthetic fisheye frames: a smooth random background in the lens
+    circle, Gaussian noise, people as radial strokes of flat colour."""
+
+    def __init__(self, cam: FisheyeCamera, seed: int = 0, noise: float = 2.0):
+        self.cam = cam
+        self.rng = np.random.default_rng(seed)
+        tex = self.rng.integers(50, 200, size=(480, 640, 3)).astype(np.uint8)
+        bg = cv2.GaussianBlur(tex, (0, 0), 2.0)
+        self.circle = cam.circle_mask()
+        bg[~self.circle] = 0
+        self.bg = bg.astype(np.int16)
+        # a bank of pre-drawn noise images, picked in turn (drawing noise is the slow part)
+        self.noise = [np.rint(self.rng.normal(0.0, noise, bg.shape)).astype(np.int16) for _ in range(7)]
+        self.seq = 0
+
+    def stroke(self, theta: float, a_top: float, a_bot: float, half_width: float) -> np.ndarray:
+        """(N, 2) int32 polygon of a person seen at azimuth theta."""
+        a = np.linspace(a_top, a_bot, 12)
+        left = self.cam.bearing_to_pixel(np.full_like(a, theta - half_width), a)
+        right = self.cam.bearing_to_pixel(np.full_like(a, theta + half_width), a[::-1])
+        return np.rint(np.concatenate([left, right])).astype(np.int32)
+
+    def frame(self, people=(), gain: float = 1.0) -> tuple[Frame, np.ndarray]:
+        """people: [(theta, a_top, a_bot, half_width, bgr)].  Returns the
+        frame and the true person mask (H, W) bool.  Light: n = 6 + (n0 - 6) gain."""
+        img = self.bg.copy()
+        truth = np.zeros((480, 640), np.uint8)
+        for theta, a_top, a_bot, hw, bgr in people:
+            poly = self.stroke(theta, a_top, a_bot, hw)
+            cv2.fillPoly(img, [poly], bgr)
+            cv2.fillPoly(truth, [poly], 1)
+        if gain != 1.0:
+            img = np.rint(6.0 + (img - 6.0) * gain).astype(np.int16)
+        img += self.noise[self.seq % len(self.noise)]
+        out = np.clip(img, 0, 255).astype(np.uint8)
+        out[~self.circle] = 0
+        self.seq += 1
+        return Frame("front", self.seq, self.seq / 15.0, out), (truth > 0) & self.circle
+
+
+def f1(pred, truth) -> float:
+    tp = np.count_nonzero(pred & truth)
+    return 2 * tp / max(2 * tp + np.count_nonzero(pred & ~truth) + np.count_nonzero(~pred & truth), 1)
+
+
+RED, BLUE = (40, 40, 200), (200, 80, 40)
+
+
+def walker(k: int, theta0: float = -1.0, rate: float = 0.03, colour=RED):
+    return (theta0 + rate * k, math.radians(60), math.radians(92), math.radians(4), colour)
+
+
+def warm(P: CameraPerception, s: Synth, people_at) -> int:
+    """Feed frames until the model is ready; returns the frame count."""
+    k = 0
+    while not P.ready:
+        f, _ = s.frame(people_at(k))
+        P.process(f, [])
+        k += 1
+        assert k < 200
+    return k
+
+
+# --------------------------------------------------------------------------
+def test_median_network_is_the_elementwise_lower_median():
+    rng = np.random.default_rng(4)
+    for n in (2, 4, 8, 16):
+        xs = [rng.integers(0, 256, size=(7, 9, 3), dtype=np.uint8) for _ in range(n)]
+        ref = np.sort(np.stack(xs), axis=0)[(n - 1) // 2]
+        assert np.array_equal(median_network([x.copy() for x in xs]), ref)
+
+
+def test_roi_is_the_lens_circle_and_optional_incidence_band():
+    cam = camera()
+    full = Roi.from_camera(cam)
+    assert full.count == int(cam.circle_mask().sum())
+    band = Roi.from_camera(cam, 30.0, 92.5)
+    assert band.count < full.count
+    cy, cx = int(cam.cy) - band.y0, int(cam.cx) - band.x0
+    assert band.mask[cy, cx] == 0                                     # the centre is not processed
+    alpha = band.incidence[band.mask > 0]
+    assert alpha.min() >= math.radians(30.0) - 1e-6 and alpha.max() <= math.radians(92.5) + 1e-6
+
+
+def test_pixels_outside_the_roi_never_become_foreground():
+    cam = camera()
+    cfg = CFG.model_copy(update={"roi_min_incidence_deg": 45.0})
+    s = Synth(cam, seed=1)
+    P = CameraPerception(cam, cfg)
+    warm(P, s, lambda k: ())
+    f, _ = s.frame()
+    img = f.image.copy()
+    img[:40, :60] = 255                                               # outside the circle
+    cv2.circle(img, (320, 240), 40, (255, 255, 255), -1)              # inside 45 deg: outside the band
+    out = P.process(Frame("front", 999, 99.0, img), [])
+    assert not P.last_foreground.any()
+    assert out.blobs == ()
+
+
+def test_person_present_from_the_first_frame_leaves_no_ghost():
+    cam = camera()
+    s = Synth(cam, seed=2)
+    P = CameraPerception(cam, CFG)
+    n = warm(P, s, lambda k: [walker(k)])
+    assert n <= 50
+    fs = []
+    for k in range(n, n + 20):
+        f, truth = s.frame([walker(k)])
+        out = P.process(f, [])
+        fs.append(f1(P.last_foreground, truth))
+        assert len(out.blobs) == 1
+    assert min(fs) >= 0.9
+    # the place the person walked through during the initial window is background
+    start = s.stroke(*walker(0)[:4])
+    m = np.zeros((480, 640), np.uint8)
+    cv2.fillPoly(m, [start], 1)
+    assert np.count_nonzero(P.last_foreground & (m > 0)) == 0
+
+
+def test_running_average_from_the_first_frame_would_keep_the_ghost():
+    """The trap the median avoids: seeded with frame 0 (person in it), a
+    selectively updated model keeps the person's old place as foreground."""
+    cam = camera()
+    s = Synth(cam, seed=2)
+    roi = Roi.from_camera(cam)
+    G = GaussianBackground(roi.shape, CFG.k_sigma, CFG.learning_rate, CFG.sigma_floor)
+    f0, _ = s.frame([walker(0)])
+    G.reset(roi.crop(f0.image), CFG.sigma_floor)
+    raw = np.zeros(roi.shape, np.uint8)
+    for k in range(1, 80):
+        f, truth = s.frame([walker(k)])
+        crop = roi.crop(f.image)
+        G.classify(crop, roi.mask, raw)
+        G.update(crop, cv2.subtract(roi.mask, raw))
+    start = np.zeros((480, 640), np.uint8)
+    cv2.fillPoly(start, [s.stroke(*walker(0)[:4])], 1)
+    ghost = np.count_nonzero(roi.to_full(raw, (480, 640)) & (start > 0) & ~truth)
+    assert ghost > 0.5 * np.count_nonzero(start)
+
+
+def test_variance_floor_keeps_sensor_noise_background():
+    cam = camera()
+    roi = Roi.from_camera(cam)
+    rng = np.random.default_rng(3)
+    base = cv2.GaussianBlur(rng.integers(60, 200, size=roi.shape + (3,)).astype(np.uint8), (0, 0), 2.0)
+    bank = [np.clip(base + rng.normal(0, 1.5, base.shape) + 0.5, 0, 255).astype(np.uint8) for _ in range(13)]
+    result = {}
+    for floor in (CFG.sigma_floor, 0.05):
+        G = GaussianBackground(roi.shape, CFG.k_sigma, 0.05, floor)
+        G.reset(base, 2.0)
+        raw = np.zeros(roi.shape, np.uint8)
+        for k in range(300):
+            crop = bank[k % len(bank)]
+            G.classify(crop, roi.mask, raw)
+            G.update(crop, cv2.subtract(roi.mask, raw))
+        result[floor] = cv2.countNonZero(raw) / roi.count
+        assert G.thr[roi.mask > 0].min() >= math.ceil(CFG.k_sigma * min(floor, 100)) - 1
+    assert result[CFG.sigma_floor] < 1e-3
+    assert result[0.05] > 10 * max(result[CFG.sigma_floor], 1e-4)
+
+
+def test_selective_update_keeps_a_person_who_stops():
+    cam = camera()
+    s = Synth(cam, seed=5)
+    P = CameraPerception(cam, CFG)
+    n = warm(P, s, lambda k: [walker(k)])
+    stop = n + 10
+    areas = []
+    for k in range(n, n + 150):
+        f, truth = s.frame([walker(min(k, stop))])
+        out = P.process(f, [])
+        if k > stop + 5:
+            areas.append(sum(b.area_px for b in out.blobs))
+    assert len(areas) > 120 and min(areas) > 0.85 * np.count_nonzero(truth)
+
+
+def test_light_switch_is_detected_and_the_model_rebuilt_with_people_in_view():
+    cam = camera()
+    s = Synth(cam, seed=6)
+    P = CameraPerception(cam, CFG)
+    n = warm(P, s, lambda k: [walker(k)])
+    for k in range(n, n + 5):
+        P.process(s.frame([walker(k)])[0], [])
+    f, truth = s.frame([walker(n + 5)], gain=0.35)
+    out = P.process(f, [])
+    assert P.light_changes == 1 and out.health.rebuilding and not out.health.ready
+    assert f1(P.last_foreground, truth) >= 0.85                       # usable in the very frame
+    ready_at = None
+    for k in range(n + 6, n + 30):
+        f, truth = s.frame([walker(k)], gain=0.35)
+        out = P.process(f, [])
+        if out.health.ready and ready_at is None:
+            ready_at = k - (n + 5)
+    assert ready_at is not None and ready_at <= 10
+    assert f1(P.last_foreground, truth) >= 0.9 and len(out.blobs) == 1
+
+
+def test_a_person_walking_in_is_not_an_illumination_change():
+    cam = camera()
+    s = Synth(cam, seed=7)
+    P = CameraPerception(cam, CFG)
+    n = warm(P, s, lambda k: ())
+    for k in range(40):                                  # walks in from the border, large and close
+        a_top = math.radians(max(30.0, 88.0 - 2.0 * k))
+        f, _ = s.frame([(0.5, a_top, math.radians(92), math.radians(12), BLUE)])
+        out = P.process(f, [])
+    assert P.light_changes == 0 and out.health.ready and len(out.blobs) == 1
+
+
+def test_relight_recovers_a_smooth_gain_about_the_black_level():
+    rng = np.random.default_rng(8)
+    h, w = 240, 320
+    mu = cv2.GaussianBlur(rng.integers(40, 220, size=(h, w, 3)).astype(np.uint8), (0, 0), 2).astype(np.float32)
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    G = (0.3 + 0.15 * np.cos(xx / 90.0) * np.cos(yy / 70.0))[..., None]
+    new = 6.0 + (mu - 6.0) * G
+    known = np.full((h, w), 255, np.uint8)
+    known[60:180, 100:220] = 0                           # a region the new frame does not show
+    frame = np.clip(new + rng.normal(0, 1.0, new.shape) + 0.5, 0, 255).astype(np.uint8)
+    frame[known == 0] = 255                              # (whatever stands there)
+    relit = relight(mu, frame, known)
+    err = np.abs(relit - new)[known == 0]
+    assert np.percentile(err, 99) < 4.0
+
+
+def test_arm_mask_covers_the_arm_and_nothing_far_from_it():
+    cam = camera()
+    roi = Roi.from_camera(cam)
+    arm = ArmModel.load("pa10")
+    q = np.radians([30.0, 30.0, 0.0, 60.0, 0.0, 45.0, 0.0])
+    links = arm.link_states(q, np.zeros(7))
+    A = ArmMask(cam, roi)
+    m = A.draw(links)
+    for l in links:                                      # points on the axes and on the surfaces
+        for s in np.linspace(0, 1, 9):
+            c = l.a + s * (l.b - l.a)
+            for off in ([0, 0, 0], [l.radius, 0, 0], [0, l.radius, 0], [0, 0, l.radius]):
+                px, vis = cam.project_base(np.asarray(c + np.asarray(off))[None])
+                u, v = np.rint(px[0]).astype(int) - (roi.x0, roi.y0)
+                if vis[0] and 0 <= v < m.shape[0] and 0 <= u < m.shape[1] and roi.mask[v, u]:
+                    assert m[v, u] == 255
+    far, vis = cam.project_base(np.array([[3.0, 2.0, 1.0], [-2.5, -2.5, 0.3]]))
+    for (u, v) in np.rint(far).astype(int):
+        assert m[v - roi.y0, u - roi.x0] == 0
+    assert 0 < cv2.countNonZero(m) < 0.5 * roi.count
+
+
+def test_small_blobs_are_dropped_and_areas_counted():
+    mask = np.zeros((100, 120), np.uint8)
+    mask[10:30, 10:40] = 255                             # 600 px
+    mask[60:65, 60:65] = 255                             # 25 px
+    mask[15:20, 20:25] = 0                               # a hole
+    blobs = extract_blobs(mask, 60)
+    assert len(blobs) == 1
+    assert blobs[0].area == 600 - 25 and (blobs[0].x, blobs[0].y, blobs[0].w, blobs[0].h) == (10, 10, 30, 20)
+
+
+def test_blob_bearings_come_from_the_camera_model_beyond_90_degrees():
+    cam = camera()
+    s = Synth(cam, seed=9)
+    P = CameraPerception(cam, CFG)
+    person = (2.0, math.radians(62), math.radians(92), math.radians(5), RED)
+    n = warm(P, s, lambda k: [(2.0 + 0.02 * k, *person[1:])])
+    out = None
+    for k in range(n, n + 6):
+        out = P.process(s.frame([(2.0 + 0.02 * k, *person[1:])])[0], [])
+    (b,) = out.blobs
+    theta = 2.0 + 0.02 * (n + 5)
+    assert abs(math.remainder(b.azimuth - theta, 2 * math.pi)) < math.radians(1.5)
+    assert abs(b.incidence_top - math.radians(62)) < math.radians(1.5)
+    assert abs(b.incidence_bottom - math.radians(92)) < math.radians(1.0)
+    assert b.incidence_bottom > math.pi / 2                           # not mirrored back below 90 deg
+
+
+def test_frozen_and_dark_images_are_flagged_and_give_no_blobs():
+    cam = camera()
+    s = Synth(cam, seed=10)
+    P = CameraPerception(cam, CFG)
+    warm(P, s, lambda k: [walker(k)])
+    f, _ = s.frame([walker(60)])
+    assert not P.process(f, []).health.frozen
+    again = P.process(Frame("front", f.seq + 1, f.stamp + 0.07, f.image), [])
+    assert again.health.frozen and again.blobs == ()
+    black = P.process(Frame("front", f.seq + 2, f.stamp + 0.13, np.zeros_like(f.image)), [])
+    assert black.health.dark and black.blobs == () and not black.health.frozen
+
+
+def test_wrong_image_size_is_refused_with_a_clear_message():
+    P = CameraPerception(camera(), CFG)
+    with pytest.raises(ValueError, match="expected a 640x480"):
+        P.process(Frame("front", 1, 0.0, np.zeros((240, 320, 3), np.uint8)), [])
