@@ -299,3 +299,15 @@ def test_person_standing_next_to_the_arm_for_20_s_is_never_deleted():
         ids.add(conf[0].id)
         assert np.linalg.norm(conf[0].xy - truth["p"]) < 0.3
     assert ids == {1}
+
+
+def test_top_down_plot_draws_tracks_with_their_3_sigma_ellipses(tmp_path):
+    from safetyd.tracking_plot import ellipse_points, plot_top_down
+    cov = np.array([[0.09, 0.0], [0.0, 0.01]])
+    e = ellipse_points((1.0, 2.0), cov)
+    assert np.allclose(np.max(e, axis=0), (1.0 + 0.9, 2.0 + 0.3), atol=1e-2)
+    trk = Tracker(CFG)
+    t = feed(trk, lambda t: (3.0 - t, 1.0), 0.0, 1.0)
+    out = plot_top_down(tmp_path / "top.png", cameras=cameras("zones/lab.yaml"),
+                        truth={"p": np.array([[3.0, 1.0], [2.0, 1.0]])}, tracks=[(t, trk.tracks_at(t))])
+    assert out.stat().st_size > 10_000
