@@ -152,7 +152,7 @@ class Daemon:
                 newest = h.stamp if newest is None else max(newest, h.stamp)
             blobs: list[Blob] = [b for out in outputs if out.health.ready for b in out.blobs]
             if outputs:
-                self.tracker.update(self.localiser.locate(blobs))
+                self.tracker.update(self.localiser.locate(blobs), now=newest)
             tracks = self.tracker.tracks_at(now)
             pose_error = self._check_pose(frames)
             links = tuple(self.arm.link_states(q, qd_nom)) if qd_nom is not None else tuple(links_now)
