@@ -69,59 +69,21 @@ def timeline_plot(result, path: Path) -> Path:
 
 
 def topdown_plot(result, cfg, path: Path) -> Path:
-    """The cell from above: arm, cameras, zones, true paths, tracks with 3-sigma ellipses."""
-    plt = _plt()
-    from matplotlib.patches import Circle, Ellipse, Rectangle
-
+    """The cell from above: arm, cameras, true paths, tracks with 3-sigma
+    ellipses (safetyd.tracking_plot)."""
     from safetyd.arm_model import ArmModel
+    from safetyd.camera import FisheyeCamera
+    from safetyd.tracking_plot import plot_top_down
 
-    fig, ax = plt.subplots(figsize=(7, 7))
-    sx, sy = cfg.room_size_m[0] / 2, cfg.room_size_m[1] / 2
-    ax.add_patch(Rectangle((-sx, -sy), 2 * sx, 2 * sy, fill=False, color="0.4"))
-    for z in cfg.zones:
-        col = "tab:red" if z.kind == "protective" else "tab:orange"
-        if z.shape == "cylinder":
-            ax.add_patch(Circle(z.center_m, z.radius_m, color=col, alpha=0.15, label=f"zone {z.name}"))
-        else:
-            ax.add_patch(Rectangle(z.min_m[:2], z.max_m[0] - z.min_m[0], z.max_m[1] - z.min_m[1], color=col,
-                                   alpha=0.15, label=f"zone {z.name}"))
     arm = ArmModel.load(cfg.robot.model)
-    if result.cycles and result.cycles[0].joints is not None:
-        for c in result.cycles[:: max(1, len(result.cycles) // 40)]:
-            for l in arm.link_states(c.joints.positions, np.zeros(arm.n)):
-                ax.plot([l.a[0], l.b[0]], [l.a[1], l.b[1]], color="0.6", linewidth=1, alpha=0.4)
-    ax.add_patch(Rectangle((-0.45, -0.25), 0.9, 0.5, color="0.3", alpha=0.6, label="mobile base"))
-    for c in cfg.cameras:
-        ax.plot(c.position_m[0], c.position_m[1], "s", color="tab:blue")
-        ax.annotate(c.name, c.position_m[:2], textcoords="offset points", xytext=(4, 4), fontsize=8)
     ids = sorted({k for s in result.samples for k in s.person_xy})
-    for pid in ids:
-        xy = np.array([s.person_xy[pid] for s in result.samples if pid in s.person_xy])
-        ax.plot(xy[:, 0], xy[:, 1], "-", color="k", linewidth=1.5, label=f"true path {pid}" if pid == ids[0] else None)
-    cmap = plt.get_cmap("tab10")
-    tids = sorted({t.id for c in result.cycles for t in c.tracks})
-    for c in result.cycles[:: max(1, len(result.cycles) // 60)]:
-        for tr in c.tracks:
-            if tr.status.value == "tentative":
-                continue
-            col = cmap(tids.index(tr.id) % 10)
-            P = np.asarray(tr.cov)[:2, :2]
-            w, V = np.linalg.eigh(P)
-            ang = math.degrees(math.atan2(V[1, 1], V[0, 1]))
-            ax.add_patch(Ellipse(tr.xy, 6 * math.sqrt(max(w[1], 0)), 6 * math.sqrt(max(w[0], 0)), angle=ang,
-                                 fill=False, color=col, alpha=0.5, linewidth=0.8))
-            ax.plot(tr.xy[0], tr.xy[1], ".", color=col, markersize=3)
-    ax.set_aspect("equal")
-    ax.set_xlim(-sx, sx)
-    ax.set_ylim(-sy, sy)
-    ax.set_xlabel("x (m, forward)")
-    ax.set_ylabel("y (m, left)")
-    ax.set_title("top-down: true paths (black), tracks with 3-sigma ellipses (colour)")
-    ax.legend(loc="lower left", fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    truth = {pid: np.array([s.person_xy[pid] for s in result.samples if pid in s.person_xy]) for pid in ids}
+    mid = result.cycles[len(result.cycles) // 2] if result.cycles else None
+    links = arm.link_states(mid.joints.positions, np.zeros(arm.n)) if mid is not None and mid.joints is not None else ()
+    return plot_top_down(path, cameras=[FisheyeCamera.from_config(c) for c in cfg.cameras], truth=truth,
+                         tracks=[(c.now, c.tracks) for c in result.cycles], links=links,
+                         room_size_m=cfg.room_size_m,
+                         title=f"{result.scenario}: tracks (colour, 3-sigma ellipses), true paths (black), arm mid-run")
 
 
 def _topdown_frame(cfg, arm, sample, cycle, size=480) -> np.ndarray:
