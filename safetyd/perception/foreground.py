@@ -3,10 +3,11 @@
 1. Frame differencing.  The moving pixels are those that changed since the
    previous frame, |n_t - n_{t-1}| > tau (grey of the per-channel absolute
    difference).  Background subtraction says *what differs from the empty
-   scene*; frame differencing says *what moves*.  They are combined in three
-   places: moving pixels are never used to update the model (an object's edge
-   the model misses does not leak into it); a blob with motion inside it is a
+   scene*; frame differencing says *what moves*.  They are combined per blob
+   (only blobs' boxes are differenced): a blob with motion inside it is a
    moving object; a blob without motion is tested for being a ghost (below).
+   The same frame difference, on a sparse grid, tells a frozen source and a
+   light switch while the initial model is still being collected.
 2. Two morphological operations on the raw mask (the paper's): an opening
    (3x3) erases isolated points and thin lines caused by noise and flicker,
    then a closing (5x5) joins the parts of one body split by a thin gap.
@@ -42,6 +43,7 @@ import numpy as np
 
 _OPEN = cv2.getStructuringElement(cv2.MORPH_RECT, (3, 3))
 _CLOSE = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
+_ARM_GROW = cv2.getStructuringElement(cv2.MORPH_RECT, (7, 7))
 
 
 @dataclass
@@ -65,33 +67,76 @@ class RawBlob:
 
 
 class FrameLevel:
-    """Buffers and operations of the frame level over a (h, w) crop."""
+    """Operations of the frame level over a (h, w) crop."""
 
-    def __init__(self, shape: tuple[int, int], motion_threshold: float):
-        h, w = shape
+    def __init__(self, shape: tuple[int, int], motion_threshold: float, max_patches: int = 200):
+        self.shape = shape
         self.tau = float(motion_threshold)
-        self._d3 = np.zeros((h, w, 3), np.uint8)
-        self.diff_grey = np.zeros((h, w), np.uint8)
-        self.motion = np.zeros((h, w), np.uint8)
-        self._tmp = np.zeros((h, w), np.uint8)
+        self.max_patches = int(max_patches)
+        self._tmp = np.zeros(shape, np.uint8)
 
-    def moving(self, crop: np.ndarray, prev: np.ndarray, valid: np.ndarray) -> np.ndarray:
-        """(h, w) uint8, 255 where |n_t - n_{t-1}| > tau inside ``valid``.
-        Leaves the grey difference in ``diff_grey`` (all zero: frozen image)."""
-        cv2.absdiff(crop, prev, self._d3)
-        cv2.cvtColor(self._d3, cv2.COLOR_BGR2GRAY, self.diff_grey)
-        cv2.threshold(self.diff_grey, self.tau, 255, cv2.THRESH_BINARY, self.motion)
-        cv2.bitwise_and(self.motion, valid, self.motion)
-        return self.motion
+    def refine(self, raw: np.ndarray, out: np.ndarray) -> list[tuple[int, int, int, int]]:
+        """Opening (3x3) then closing (5x5) of the raw mask into ``out``.
 
-    def refine(self, raw: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """Opening then closing of the raw mask into ``out``."""
-        cv2.morphologyEx(raw, cv2.MORPH_OPEN, _OPEN, self._tmp)
-        cv2.morphologyEx(self._tmp, cv2.MORPH_CLOSE, _CLOSE, out)
-        return out
+        Applied patch by patch around the raw components: a component whose
+        box cannot hold the opening's 3x3 square is erased by the opening
+        anyway, and the others are opened and closed in their box grown by
+        the kernels' reach, so the result equals the whole-image operation
+        (up to components closer than that reach) at the cost of the
+        foreground's size, not the image's.  With more than ``max_patches``
+        components (a light switch, heavy noise) the whole image is done.
+        Returns the boxes (x, y, w, h) that can hold foreground."""
+        contours, _ = cv2.findContours(raw, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        boxes = [r for r in map(cv2.boundingRect, contours) if r[2] >= 3 and r[3] >= 3]
+        if len(boxes) > self.max_patches:
+            cv2.morphologyEx(raw, cv2.MORPH_OPEN, _OPEN, self._tmp)
+            cv2.morphologyEx(self._tmp, cv2.MORPH_CLOSE, _CLOSE, out)
+            return [(0, 0, raw.shape[1], raw.shape[0])]
+        out.fill(0)
+        grown = []
+        H, W = raw.shape
+        pad = 4
+        for x, y, w, h in boxes:
+            x0, y0, x1, y1 = max(x - pad, 0), max(y - pad, 0), min(x + w + pad, W), min(y + h + pad, H)
+            p = cv2.morphologyEx(raw[y0:y1, x0:x1], cv2.MORPH_OPEN, _OPEN)
+            p = cv2.morphologyEx(p, cv2.MORPH_CLOSE, _CLOSE)
+            sub = out[y0:y1, x0:x1]
+            cv2.bitwise_or(sub, p, sub)
+            grown.append((x0, y0, x1 - x0, y1 - y0))
+        return grown
+
+    def motion_in(self, crop: np.ndarray, prev: np.ndarray, arm_now: np.ndarray, arm_before: np.ndarray,
+                  b: "RawBlob") -> int:
+        """Moving pixels of a blob: |n_t - n_{t-1}| > tau (grey of the
+        per-channel difference) on the blob's mask, leaving out the arm's
+        masks of both frames grown by 3 px (the arm uncovering pixels, or
+        its outline and shading, is not motion of an object)."""
+        rows, cols = slice(b.y, b.y + b.h), slice(b.x, b.x + b.w)
+        d = cv2.cvtColor(cv2.absdiff(crop[rows, cols], prev[rows, cols]), cv2.COLOR_BGR2GRAY)
+        _, m = cv2.threshold(d, self.tau, 255, cv2.THRESH_BINARY)
+        cv2.bitwise_and(m, b.mask, m)
+        arm = cv2.bitwise_or(arm_now[rows, cols], arm_before[rows, cols])
+        if cv2.countNonZero(arm):
+            cv2.subtract(m, cv2.dilate(arm, _ARM_GROW), m)
+        return cv2.countNonZero(m)
 
 
-def extract_blobs(mask: np.ndarray, min_area: float, motion: np.ndarray | None = None) -> list[RawBlob]:
+def changed_share(crop: np.ndarray, prev: np.ndarray, grid: tuple[np.ndarray, np.ndarray], tau: float) -> float:
+    """Share of the grid points (ys, xs) whose grey difference exceeds tau."""
+    ys, xs = grid
+    d = np.abs(crop[ys, xs].astype(np.int16) - prev[ys, xs]).max(axis=1)
+    return float(np.count_nonzero(d > tau)) / max(len(ys), 1)
+
+
+def identical(crop: np.ndarray, prev: np.ndarray) -> bool:
+    """The same image twice (a frozen source)?  Checked on a sparse grid
+    first; sensor noise makes live frames differ almost everywhere."""
+    if not np.array_equal(crop[::7, ::7], prev[::7, ::7]):
+        return False
+    return cv2.norm(crop, prev, cv2.NORM_INF) == 0
+
+
+def extract_blobs(mask: np.ndarray, min_area: float) -> list[RawBlob]:
     """Connected components of ``mask`` (h, w) uint8 with at least
     ``min_area`` pixels, largest first."""
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
@@ -107,10 +152,7 @@ def extract_blobs(mask: np.ndarray, min_area: float, motion: np.ndarray | None =
         area = int(m["m00"])
         if area < min_area or area == 0:
             continue
-        b = RawBlob(x, y, w, h, area, patch, c, x + m["m10"] / m["m00"], y + m["m01"] / m["m00"])
-        if motion is not None:
-            b.motion = cv2.countNonZero(cv2.bitwise_and(patch, motion[y:y + h, x:x + w]))
-        out.append(b)
+        out.append(RawBlob(x, y, w, h, area, patch, c, x + m["m10"] / m["m00"], y + m["m01"] / m["m00"]))
     out.sort(key=lambda b: -b.area)
     return out
 

@@ -16,7 +16,9 @@ longer leaves behind is a ghost, removed later by the frame-level ghost test
 (safetyd.perception.foreground, point 4).
 
 The arm's own pixels are not samples of the background: a sample keeps, under
-the arm's mask, the value the pixel had in the previous sample.
+the arm's mask, the value the pixel had in the previous sample.  Pixels the
+arm covered in every sample (``never_seen``) have no background yet; they
+take the value they show when the arm first uncovers them.
 
 The median is taken with a sorting network of element-wise min/max (Batcher's
 odd-even merge sort), so building the model costs a few milliseconds of SIMD
@@ -76,6 +78,7 @@ class MedianInitialiser:
         self.n_samples = int(n_samples)
         self.every = int(every)
         self._samples = [np.zeros(shape + (3,), np.uint8) for _ in range(self.n_samples)]
+        self.never_seen = np.zeros(shape, np.uint8)       # 255 where the arm covered every sample
         self.reset()
 
     def reset(self) -> None:
@@ -83,6 +86,7 @@ class MedianInitialiser:
         self._frames = 0
         self._noise: list[float] = []
         self._prev: np.ndarray | None = None
+        self.never_seen.fill(255)
 
     @property
     def progress(self) -> float:
@@ -102,6 +106,7 @@ class MedianInitialiser:
         self._prev = crop
         if self._frames % self.every == 0 and self._k < self.n_samples:
             s = self._samples[self._k]
+            cv2.subtract(self.never_seen, not_arm, self.never_seen)
             if self._k == 0:
                 s[...] = crop
             else:

@@ -24,7 +24,8 @@ from safetyd.camera.panorama import PanoramaMaps
 from safetyd.config import PerceptionConfig
 from safetyd.perception.background import GaussianBackground
 from safetyd.perception.egomotion import ArmMask
-from safetyd.perception.foreground import FrameLevel, RawBlob, border_contrast, extract_blobs, looks_like_object, merge
+from safetyd.perception.foreground import (FrameLevel, RawBlob, border_contrast, changed_share, extract_blobs, identical,
+                                          looks_like_object, merge)
 from safetyd.perception.health import Phase, SignalCheck
 from safetyd.perception.illumination import IlluminationMonitor, relight
 from safetyd.perception.initial import MedianInitialiser
@@ -77,11 +78,14 @@ class CameraPerception:
         self._valid = np.zeros(shape, np.uint8)
         self._raw = np.zeros(shape, np.uint8)
         self._fg = np.zeros(shape, np.uint8)
-        self._fg_prev = np.zeros(shape, np.uint8)
         self._bg = np.zeros(shape, np.uint8)
         self._prev: np.ndarray | None = None
         self._settle = 0
         self._arm_prev = np.zeros(shape, np.uint8)
+        self._provisional = np.zeros(shape, np.uint8)
+        self._provisional_count = 0
+        gy, gx = np.nonzero(self.roi.mask[::6, ::6])
+        self._grid = (gy * 6, gx * 6)
         self._dilate = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (KNOWN_DILATE_PX, KNOWN_DILATE_PX))
         self._full_shape = (camera.height, camera.width)
 
@@ -112,33 +116,27 @@ class CameraPerception:
             raise ValueError(f"camera {self.camera.name}: expected a {self.camera.width}x{self.camera.height} "
                              f"BGR uint8 image, got shape {img.shape} dtype {img.dtype}")
         crop = self.roi.crop(img)
-        self._arm_prev[...] = self.arm.mask
+        self._arm_prev, self.arm.mask = self.arm.mask, self._arm_prev      # keep the previous arm mask
         self.arm.draw(links)
         valid = cv2.bitwise_and(self.roi.mask, self.arm.not_arm, self._valid)
         valid_count = cv2.countNonZero(valid)
 
-        # frame differencing (and the frozen test)
         prev = self._prev
-        if prev is None:
-            motion = self.frame_level.motion
-            motion.fill(0)
-            unchanged = False
-        else:
-            motion = self.frame_level.moving(crop, prev, valid)
-            cv2.subtract(motion, self._arm_prev, motion)      # uncovered by the arm is not motion
-            unchanged = cv2.countNonZero(self.frame_level.diff_grey) == 0
         self._prev = crop
+        frozen = prev is not None and identical(crop, prev)
         dark = self.signal.is_dark(crop)
-        if dark or unchanged:
+        if dark or frozen:
             self._fg.fill(0)
-            return self._output(frame, (), frozen=unchanged, dark=dark)
+            return self._output(frame, (), frozen=frozen, dark=dark)
 
         if self.phase == Phase.INITIALISING:
-            if prev is not None and self.illumination.is_sudden_change(motion, cv2.countNonZero(motion), valid, valid_count):
+            if prev is not None and changed_share(crop, prev, self._grid, self.frame_level.tau) > \
+                    self.cfg.illumination_change_fraction:
                 self.initialiser.reset()                      # the light changed mid-window: start again
             if self.initialiser.add(crop, self.arm.not_arm, self.roi.mask):
                 mu, sigma_n = self.initialiser.result()
                 self.model.reset(mu, max(sigma_n, self.cfg.sigma_floor))
+                self._set_provisional(self.initialiser.never_seen)
                 self.phase = Phase.READY
             self._fg.fill(0)
             return self._output(frame, ())
@@ -147,19 +145,23 @@ class CameraPerception:
         raw = self.model.classify(crop, valid, self._raw)
         raw_count = cv2.countNonZero(raw)
         self.last_raw_fraction = raw_count / max(valid_count, 1)
-        if self.illumination.is_sudden_change(raw, raw_count, valid, valid_count):
+        light_changed = self.illumination.is_sudden_change(raw, raw_count, valid, valid_count)
+        if light_changed:
             self._rebuild(crop, valid)
             raw = self.model.classify(crop, valid, self._raw)
             raw_count = cv2.countNonZero(raw)
-            motion.fill(0)                                   # the whole image changed: no motion cue
+        if self._provisional_count:
+            self._reveal(crop)
         # frame level
-        self._fg, self._fg_prev = self._fg_prev, self._fg
-        fg = self.frame_level.refine(raw, self._fg)
-        bg = cv2.subtract(valid, fg, self._bg)
-        cv2.subtract(bg, motion, bg)
+        fg = self._fg
+        for x, y, w, h in self.frame_level.refine(raw, fg):
+            self.model.trim_edges(crop, fg, x, y, w, h)
         settling = self.phase == Phase.REBUILDING
-        self.model.update(crop, bg, rate=SETTLE_RATE if settling else None)
-        blobs = extract_blobs(fg, self.cfg.min_blob_area_px, motion)
+        self.model.update(crop, cv2.subtract(valid, fg, self._bg), rate=SETTLE_RATE if settling else None)
+        blobs = extract_blobs(fg, self.cfg.min_blob_area_px)
+        if not light_changed:                                 # across a light switch nothing is "motion"
+            for b in blobs:
+                b.motion = self.frame_level.motion_in(crop, prev, self.arm.mask, self._arm_prev, b)
         out = self._blobs(frame, crop, blobs)
         if settling:
             self._settle -= 1
@@ -168,6 +170,24 @@ class CameraPerception:
         return self._output(frame, out)
 
     # ------------------------------------------------------------------
+    def _set_provisional(self, mask: np.ndarray) -> None:
+        cv2.bitwise_and(mask, self.roi.mask, self._provisional)
+        self._provisional_count = cv2.countNonZero(self._provisional)
+
+    def _reveal(self, crop: np.ndarray) -> None:
+        """Pixels whose model is only a guess (under the arm through the
+        whole initial window, or relit under the arm at a rebuild) take the
+        value they show the first time the arm no longer covers them."""
+        x, y, w, h = cv2.boundingRect(self._provisional)
+        rows, cols = slice(y, y + h), slice(x, x + w)
+        arm = cv2.dilate(self.arm.mask[rows, cols], self._dilate)
+        reveal = cv2.subtract(self._provisional[rows, cols], arm)
+        if cv2.countNonZero(reveal):
+            self.model.absorb(crop, reveal, x, y)
+            sub = self._provisional[rows, cols]
+            cv2.subtract(sub, reveal, sub)
+            self._provisional_count = cv2.countNonZero(self._provisional)
+
     def _rebuild(self, crop: np.ndarray, valid: np.ndarray) -> None:
         """Rebuild the model after a sudden illumination change (see
         safetyd.perception.illumination)."""
@@ -177,6 +197,8 @@ class CameraPerception:
         mu = relight(self.model.mu, crop, known)
         cv2.copyTo(crop.astype(np.float32), known, mu)
         self.model.replace(mu)
+        arm_unsure = cv2.dilate(self.arm.mask, self._dilate)
+        self._set_provisional(cv2.bitwise_or(self._provisional, arm_unsure))
         self.phase = Phase.REBUILDING
         self._settle = SETTLE_FRAMES
         self.light_changes += 1
