@@ -48,11 +48,8 @@ def run(args) -> int:
     from safetyd.config import load_zones_with_hash
     from safetyd.errors import HardwareError
     from safetyd.service.notify import Notifier, NotifyError
-    from safetyd.service.runner import LineLog, Runner, SignalFlags, TestHooks
+    from safetyd.service.runner import LineLog, Runner, SignalFlags, HangTestHook
 
-    log = LineLog()
-    hooks = TestHooks.from_environ()
-    signals = SignalFlags().install(hooks)      # a SIGTERM during start-up is honoured at the first cycle
     zones = load_zones_with_hash(args.config)   # ConfigError -> file:line:col lines, exit 2 (safetyd.cli)
     cfg = zones.config
     if not args.sim:
@@ -61,6 +58,9 @@ def run(args) -> int:
         return 2
     from safetyd.scenario import load_scenario
     scenario = load_scenario(args.sim, zones_override=args.config)     # validated before anything starts
+    log = LineLog()
+    hooks = HangTestHook.from_environ()
+    signals = SignalFlags().install(hooks)      # a SIGTERM during start-up is honoured at the first cycle
     fidelity = args.fidelity or scenario.scenario.fidelity
     try:
         notifier = Notifier.from_environ()

@@ -178,5 +178,8 @@ class StatusServer:
         self._thread.start()
 
     def close(self) -> None:
-        self._httpd.shutdown()
+        if self._thread is not None:          # shutdown() waits for serve_forever: only when it runs
+            self._httpd.shutdown()
+            self._thread.join(2.0)
+            self._thread = None
         self._httpd.server_close()

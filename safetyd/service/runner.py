@@ -120,7 +120,7 @@ def _jsonable(x):
 # signals and test hooks
 # --------------------------------------------------------------------------
 @dataclass
-class TestHooks:
+class HangTestHook:
     """Test aids, off by default.  hang_on_sigusr1: SIGUSR1 hangs the loop.
     hang_after_s: hang this many seconds after the loop starts."""
 
@@ -128,7 +128,7 @@ class TestHooks:
     hang_after_s: float | None = None
 
     @classmethod
-    def from_environ(cls, environ: Mapping[str, str] | None = None) -> "TestHooks":
+    def from_environ(cls, environ: Mapping[str, str] | None = None) -> "HangTestHook":
         env = os.environ if environ is None else environ
         after = env.get("SAFETYD_TEST_HANG_AFTER_S")
         return cls(hang_on_sigusr1=env.get("SAFETYD_TEST_HOOKS") == "1",
@@ -143,7 +143,7 @@ class SignalFlags:
         self.stop: str | None = None
         self.hang = False
 
-    def install(self, hooks: TestHooks) -> "SignalFlags":
+    def install(self, hooks: HangTestHook) -> "SignalFlags":
         signal.signal(signal.SIGHUP, self._on_hup)
         signal.signal(signal.SIGTERM, self._on_stop)
         signal.signal(signal.SIGINT, self._on_stop)
@@ -174,7 +174,7 @@ class Runner:
     """
 
     def __init__(self, daemon, hardware, zones: LoadedZones, *, event_log, notifier: Notifier,
-                 metrics: ServiceMetrics, log: LineLog, signals: SignalFlags, hooks: TestHooks | None = None,
+                 metrics: ServiceMetrics, log: LineLog, signals: SignalFlags, hooks: HangTestHook | None = None,
                  child=None, monotonic: Callable[[], float] = time.monotonic,
                  sleep: Callable[[float], None] = time.sleep):
         self.daemon = daemon
@@ -185,7 +185,7 @@ class Runner:
         self.metrics = metrics
         self.log = log
         self.signals = signals
-        self.hooks = hooks or TestHooks()
+        self.hooks = hooks or HangTestHook()
         self.child = child
         self.mono = monotonic
         self.sleep = sleep

@@ -1,0 +1,41 @@
+"""``safetyd run`` refuses bad input with one line and exit 2, before starting anything."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from safetyd.cli import main
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_run_without_sim_is_refused_in_one_line_with_exit_2(capsys):
+    assert main(["run", "--config", str(ROOT / "zones" / "lab.yaml")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["safetyd: run: no hardware driver in this build; use --sim SCENARIO to drive the simulator"]
+
+
+def test_run_with_an_invalid_zone_file_names_file_line_col_and_exits_2(tmp_path, capsys):
+    bad = tmp_path / "zones.yaml"
+    bad.write_text((ROOT / "zones" / "lab.yaml").read_text().replace("fov_deg: 185", "fov_deg: 400", 1))
+    assert main(["run", "--config", str(bad), "--sim", str(ROOT / "scenarios" / "approach-front.yaml")]) == 2
+    err = capsys.readouterr().err
+    line_no = next(i for i, l in enumerate(bad.read_text().splitlines(), 1) if "fov_deg: 400" in l)
+    assert err.startswith(f"{bad}:{line_no}:")
+    assert "cameras[0].fov_deg" in err and "Traceback" not in err
+
+
+def test_run_needs_config(capsys):
+    try:
+        main(["run"])
+    except SystemExit as e:
+        assert e.code == 2
+    else:
+        raise AssertionError("argparse accepted a missing --config")
+    assert "--config" in capsys.readouterr().err
+
+
+def test_run_with_a_missing_scenario_exits_2(tmp_path, capsys):
+    assert main(["run", "--config", str(ROOT / "zones" / "lab.yaml"), "--sim", str(tmp_path / "nope.yaml")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "nope.yaml" in err[0]

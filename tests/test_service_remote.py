@@ -1,0 +1,137 @@
+"""safetyd.remote_hardware: wire format round trips and the client against a fake simulator socket."""
+
+from __future__ import annotations
+
+import math
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from safetyd.errors import HardwareError
+from safetyd.hardware import DetectionSource, Hardware
+from safetyd.remote_hardware import (PROTOCOL_VERSION, RemoteHardware, decode_command, decode_frames, decode_joints,
+                                     decode_perception, encode_command, encode_frames, encode_joints,
+                                     encode_perception, recv_msg, send_msg)
+from safetyd.types import Blob, CameraHealth, Command, CommandMode, Frame, JointState, PerceptionOutput
+
+
+def test_joints_round_trip_exactly_and_keep_nan():
+    j = JointState(1.0 / 3.0, np.array([0.1, -2.5, math.nan, 0, 1e-300, 3, 4.0]), np.arange(7) / 7.0, None)
+    back = decode_joints(encode_joints(j))
+    assert back.stamp == j.stamp
+    np.testing.assert_array_equal(back.positions, j.positions)       # NaN == NaN for assert_array_equal
+    np.testing.assert_array_equal(back.velocities, j.velocities)
+    assert back.nominal_velocities is None
+
+
+def test_frames_round_trip_bytes_shape_and_stamps():
+    rng = np.random.default_rng(3)
+    frames = [Frame("left", 7, 0.466667, rng.integers(0, 256, (48, 64, 3), dtype=np.uint8)),
+              Frame("right", 7, 0.466667, np.zeros((48, 64, 3), np.uint8))]
+    heads, parts = encode_frames(frames)
+    assert [len(p) for p in parts] == [48 * 64 * 3] * 2
+    back = decode_frames(heads, parts)
+    assert [(f.camera, f.seq, f.stamp) for f in back] == [(f.camera, f.seq, f.stamp) for f in frames]
+    assert all(np.array_equal(a.image, b.image) for a, b in zip(back, frames))
+
+
+def test_perception_and_commands_round_trip():
+    out = PerceptionOutput(CameraHealth("left", 2.0, 30, True, rebuilding=False, frozen=True, dark=False),
+                           (Blob("left", 2.0, -1.2, 0.3, 1.1, 812, (10, 20, 30, 40), (25.5, 40.25), 4, 0.9),))
+    assert decode_perception(encode_perception([out])) == [out]
+    c = Command(3.25, CommandMode.REORIENT, 0.5, reorient_azimuth=-0.75, max_joint_speed=0.52)
+    assert decode_command(encode_command(c)) == c
+    assert decode_command(encode_command(Command.hold(1.0))) == Command.hold(1.0)
+
+
+class FakeSim:
+    """Answers hello and poll on a Unix socket; records commands and poll times."""
+
+    def __init__(self, path: str, t0: float):
+        self.lsock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        self.lsock.bind(path)
+        self.lsock.listen(1)
+        self.t0 = t0
+        self.commands: list[Command] = []
+        self.poll_ts: list[float] = []
+        self.conn = None
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+        self.thread.start()
+
+    def _serve(self):
+        self.conn, _ = self.lsock.accept()
+        while True:
+            try:
+                head, _ = recv_msg(self.conn)
+            except (EOFError, OSError):
+                return
+            if head["op"] == "hello":
+                send_msg(self.conn, {"op": "hello", "version": PROTOCOL_VERSION, "cameras": ["left"],
+                                     "t0_monotonic": self.t0, "dead_man_s": 0.25, "fidelity": "detections",
+                                     "scenario": "fake"})
+            elif head["op"] == "poll":
+                self.poll_ts.append(head["t"])
+                j = JointState(head["t"], np.zeros(7), np.ones(7))
+                out = PerceptionOutput(CameraHealth("left", head["t"] - 0.05, 1, True))
+                send_msg(self.conn, {"op": "poll", "t": head["t"], "frames": [], "joints": encode_joints(j),
+                                     "perception": encode_perception([out])})
+            elif head["op"] == "command":
+                self.commands.append(decode_command(head))
+
+    def close(self):
+        if self.conn is not None:
+            self.conn.shutdown(socket.SHUT_RDWR)
+            self.conn.close()
+        self.lsock.close()
+
+
+def test_client_polls_at_the_cycle_time_and_delivers_each_output_once(tmp_path):
+    path = str(tmp_path / "s.sock")
+    sim = FakeSim(path, t0=time.monotonic() - 10.0)
+    hw = RemoteHardware(path, connect_timeout_s=5)
+    try:
+        assert isinstance(hw, Hardware) and isinstance(hw, DetectionSource)
+        assert hw.camera_names == ("left",) and hw.fidelity == "detections"
+        now = hw.clock.now()
+        assert 10.0 <= now < 11.0                         # the simulator's time, from CLOCK_MONOTONIC
+        time.sleep(0.02)
+        assert hw.read_frames() == []
+        assert sim.poll_ts == [now]                       # readings up to the cycle's now, not later
+        assert hw.read_joints().stamp == now
+        assert len(hw.read_perception()) == 1 and hw.read_perception() == []
+        hw.send(Command.hold(now))
+        deadline = time.monotonic() + 2
+        while not sim.commands and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert sim.commands == [Command.hold(now)]
+    finally:
+        hw.close()
+        sim.close()
+
+
+def test_a_lost_link_raises_on_read_and_never_on_send(tmp_path):
+    path = str(tmp_path / "s.sock")
+    sim = FakeSim(path, t0=time.monotonic())
+    hw = RemoteHardware(path, connect_timeout_s=5)
+    hw.clock.now()
+    hw.read_frames()
+    sim.close()
+    sim.thread.join(2)
+    with pytest.raises(HardwareError, match="simulator link"):
+        hw.read_frames()
+    for _ in range(3):
+        hw.send(Command.hold(1.0))                        # must not raise: the dead-man holds the arm
+    assert hw.send_errors >= 1 and hw.last_error
+    hw.close()
+
+
+def test_connecting_gives_up_when_the_simulator_process_died(tmp_path):
+    with pytest.raises(HardwareError, match="exited before"):
+        RemoteHardware(str(tmp_path / "never.sock"), connect_timeout_s=5, is_alive=lambda: False)
+    t = time.monotonic()
+    with pytest.raises(HardwareError, match="cannot connect"):
+        RemoteHardware(str(tmp_path / "never.sock"), connect_timeout_s=0.3)
+    assert time.monotonic() - t < 2

@@ -1,0 +1,237 @@
+"""safetyd.service.runner with a fake daemon, a fake clock and a recording notifier (no processes)."""
+
+from __future__ import annotations
+
+import io
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from prometheus_client import CollectorRegistry
+
+from safetyd.arm_model import ArmModel
+from safetyd.config import load_zones_with_hash
+from safetyd.daemon import CycleResult
+from safetyd.service.http import ServiceMetrics
+from safetyd.service.runner import LineLog, Runner, SignalFlags, HangTestHook, event_line
+from safetyd.types import CameraHealth, Command, Event, JointState, Reason, State
+
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+class FakeTime:
+    def __init__(self):
+        self.t = 100.0
+
+    def monotonic(self) -> float:
+        return self.t
+
+    def sleep(self, dt: float) -> None:
+        self.t += max(dt, 0.0)
+
+
+class RecordingNotifier:
+    enabled = True
+    name = "fake"
+
+    def __init__(self, interval: float | None, clock: FakeTime):
+        self.watchdog_interval_s = interval
+        self.clock = clock
+        self.sent: list[tuple[float, str, tuple]] = []
+
+    def __getattr__(self, what):
+        if what in ("ready", "status", "watchdog", "reloading", "stopping"):
+            return lambda *a: self.sent.append((self.clock.t, what, a)) or True
+        raise AttributeError(what)
+
+    def times(self, what: str) -> list[float]:
+        return [t for t, w, _ in self.sent if w == what]
+
+
+class FakeHardware:
+    def __init__(self):
+        self.commands: list[Command] = []
+
+    def read_joints(self) -> JointState:
+        return JointState(0.0, np.zeros(7), np.zeros(7))
+
+    def send(self, c: Command) -> None:
+        self.commands.append(c)
+
+
+class FakeDaemon:
+    """Steps in the runner's fake time; after request_reload, the next step
+    reports the config event a real Daemon would."""
+
+    def __init__(self, cfg, time_: FakeTime, stop_after_s: float, signals: SignalFlags, script=None):
+        self.cfg = cfg
+        self.time = time_
+        self.clock = SimpleNamespace(now=lambda: time_.t - 100.0)
+        self.arm = ArmModel.load("pa10")
+        self.camera_health = {c.name: None for c in cfg.cameras}
+        self.camera_last_stamp = {c.name: None for c in cfg.cameras}
+        self.sup_state = SimpleNamespace(state=State.STARTUP)
+        self.stop_at = time_.t + stop_after_s
+        self.signals = signals
+        self.script = script or {}
+        self.steps = 0
+        self.reloads: list = []
+        self.shutdowns = 0
+        self._pending = None
+
+    def request_reload(self, cfg) -> None:
+        self._pending = cfg
+
+    def shutdown(self) -> None:
+        self.shutdowns += 1
+
+    def step(self) -> CycleResult:
+        now = self.clock.now()
+        events = []
+        if self._pending is not None:
+            self.cfg, self._pending = self._pending, None
+            self.reloads.append(self.cfg)
+            events.append(Event(now, "config", "RUN", "RUN", Reason.CONFIG_RELOADED.value))
+        self.steps += 1
+        for c in self.cfg.cameras:
+            self.camera_health[c.name] = CameraHealth(c.name, now, self.steps, ready=True)
+            self.camera_last_stamp[c.name] = now
+        if self.steps == 2:
+            events.append(Event(now, "transition", "STARTUP", "RUN", "clear"))
+            self.sup_state = SimpleNamespace(state=State.RUN)
+        action = self.script.get(self.steps)
+        if action:
+            action()
+        if self.time.t >= self.stop_at:
+            self.signals.stop = "SIGTERM"
+        return CycleResult(now=now, state=self.sup_state.state, reason="clear", command=Command.hold(now), tracks=(),
+                           separation_m=math.inf, protective_distance_m=0.8, warning_distance_m=1.8, speed_scale=1.0,
+                           latency_s=0.05, pose_error_m=None, compute_s=0.002, events=tuple(events))
+
+
+def _runner(tmp_path, interval=0.5, stop_after_s=3.0, script=None, zones_text=None):
+    zpath = tmp_path / "zones.yaml"
+    zpath.write_text(zones_text or (ROOT / "zones" / "lab.yaml").read_text())
+    zones = load_zones_with_hash(zpath)
+    ft = FakeTime()
+    signals = SignalFlags()             # not installed: the test sets the flags itself
+    daemon = FakeDaemon(zones.config, ft, stop_after_s, signals, script)
+    notifier = RecordingNotifier(interval, ft)
+    out = io.StringIO()
+    log = LineLog(out, journald=False)
+    metrics = ServiceMetrics(CollectorRegistry(), [c.name for c in zones.config.cameras])
+    closed = []
+    r = Runner(daemon, FakeHardware(), zones, event_log=SimpleNamespace(close=lambda: closed.append(1)),
+               notifier=notifier, metrics=metrics, log=log, signals=signals, monotonic=ft.monotonic, sleep=ft.sleep)
+    return SimpleNamespace(runner=r, daemon=daemon, notifier=notifier, out=out, metrics=metrics, zpath=zpath,
+                           signals=signals, closed=closed, time=ft)
+
+
+def test_watchdog_schedule_is_anchored_to_half_watchdog_usec(tmp_path):
+    h = _runner(tmp_path, interval=0.5, stop_after_s=5.0)
+    assert h.runner.run() == 0
+    pings = h.notifier.times("watchdog")
+    gaps = np.diff(pings)
+    assert len(pings) >= 10
+    # pings fall on cycle boundaries (30 Hz): each gap within one cycle of 0.5 s, no drift
+    assert np.all(np.abs(gaps - 0.5) <= 1 / 30 + 1e-9), gaps
+    assert (pings[-1] - pings[0]) / len(gaps) == pytest.approx(0.5, abs=1 / 30 / len(gaps) + 1e-9)
+
+
+def test_no_watchdog_usec_means_no_pings(tmp_path):
+    h = _runner(tmp_path, interval=None, stop_after_s=1.0)
+    h.runner.run()
+    assert h.notifier.times("watchdog") == []
+
+
+def test_ready_once_cameras_stream_then_stop_sequence_on_sigterm(tmp_path):
+    h = _runner(tmp_path, stop_after_s=1.0)
+    assert h.runner.run() == 0
+    kinds = [w for _, w, _ in h.notifier.sent if w != "watchdog"]
+    assert kinds[0] == "ready" and kinds.count("ready") == 1
+    assert kinds[-1] == "stopping"
+    assert h.daemon.shutdowns == 1 and h.closed == [1]
+    assert h.runner.events_total == 2              # STARTUP -> RUN and the shutdown stop
+    text = h.out.getvalue()
+    assert "SIGTERM received: protective stop (RUN -> STOP, reason shutdown)" in text
+    assert "arm at rest (0.0000 m/s)" in text
+    assert "\x1b[" not in text                     # no colours
+
+
+def test_good_reload_is_applied_at_the_next_cycle_and_logged_with_sha256(tmp_path):
+    holder = {}
+    good = (ROOT / "zones" / "lab.yaml").read_text().replace("warning_margin_m: 1.0", "warning_margin_m: 0.7")
+
+    def hup():
+        holder["h"].zpath.write_text(good)
+        holder["h"].signals.reload = True
+
+    h = holder["h"] = _runner(tmp_path, stop_after_s=1.0, script={5: hup})
+    h.runner.run()
+    assert [c.ssm.warning_margin_m for c in h.daemon.reloads] == [0.7]
+    import hashlib
+    sha = hashlib.sha256(good.encode()).hexdigest()
+    assert f"config reloaded: {h.zpath} sha256={sha}" in h.out.getvalue()
+    kinds = [w for _, w, _ in h.notifier.sent if w not in ("watchdog", "status")]
+    assert kinds[:3] == ["ready", "reloading", "ready"]
+    assert h.runner.status_document()["config"]["sha256"] == sha
+
+
+def test_bad_reload_is_refused_with_file_line_col_and_the_last_good_config_kept(tmp_path):
+    holder = {}
+    bad = (ROOT / "zones" / "lab.yaml").read_text().replace("radius_px: 235", "radius_px: -3", 1)
+
+    def hup():
+        holder["h"].zpath.write_text(bad)
+        holder["h"].signals.reload = True
+
+    h = holder["h"] = _runner(tmp_path, stop_after_s=1.0, script={5: hup})
+    first_sha = h.runner.zones.sha256
+    h.runner.run()
+    assert h.daemon.reloads == []
+    text = h.out.getvalue()
+    line_no = next(i for i, l in enumerate(bad.splitlines(), 1) if "radius_px: -3" in l)
+    assert f"error: reload refused: {h.zpath}:{line_no}:" in text
+    assert "cameras[0].radius_px" in text
+    assert f"keeping the last good configuration sha256={first_sha}" in text
+    assert h.runner.zones.sha256 == first_sha
+    assert h.daemon.steps >= 29                    # kept cycling for the whole second
+
+
+def test_a_notify_failure_is_logged_not_raised(tmp_path):
+    from safetyd.service.notify import NotifyError
+    h = _runner(tmp_path, stop_after_s=0.5)
+
+    def fail(*a):
+        raise NotifyError("/run/nowhere", "WATCHDOG=1", "ConnectionRefusedError: Connection refused")
+
+    h.notifier.watchdog = fail
+    assert h.runner.run() == 0
+    assert "error: notify 'WATCHDOG=1' to '/run/nowhere': ConnectionRefusedError" in h.out.getvalue()
+    assert h.metrics.notify_errors._value.get() >= 1
+
+
+def test_event_lines_are_one_line_key_value_with_microsecond_time():
+    ev = Event(12.3456789, "transition", "RUN", "SLOW", "warning_distance", terms={"S_p": 0.812345, "v_h": 1.6},
+               person=3, link="e2", detail="two\nlines")
+    line = event_line(ev)
+    assert "\n" not in line
+    assert line.startswith("event t=12.345679 kind=transition from=RUN to=SLOW reason=warning_distance person=3 link=e2")
+    assert " S_p=0.812345 v_h=1.6 " in line and line.endswith('detail="two\\nlines"')
+
+
+def test_journald_lines_carry_syslog_priorities():
+    out = io.StringIO()
+    log = LineLog(out, journald=True)
+    log.info("a")
+    log.warning("b")
+    log.error("c\nd")
+    assert out.getvalue() == "<6>a\n<4>warning: b\n<3>error: c d\n"
+
+
+def test_test_hooks_are_off_unless_asked_for():
+    assert HangTestHook.from_environ({}) == HangTestHook(False, None)
+    assert HangTestHook.from_environ({"SAFETYD_TEST_HOOKS": "1", "SAFETYD_TEST_HANG_AFTER_S": "2.5"}) == HangTestHook(True, 2.5)
