@@ -146,15 +146,15 @@ def test_summary_is_the_same_whatever_the_job_count(small, tmp_path):
                (out / "scenarios" / f"c{SEED_SMALL}-{i:04d}.yaml").read_text()
 
 
-def test_saved_worst_case_replays_to_the_same_metrics(small):
-    from safetyd import simulator
+def test_saved_worst_case_replays_to_the_same_metrics(small, tmp_path):
     from safetyd.campaign.run import TIMING_KEYS
+    from safetyd.cli import main
 
     out, summary, records = small
     case = next(c for c in summary["worst_cases"] if c["why"] == "worst-min-separation-while-moving")
-    loaded = load_scenario(out / case["file"])
-    res = simulator.load().run_scenario(loaded, keep_cycles=False)
-    got = {k: v for k, v in res.metrics.items() if k not in TIMING_KEYS}
+    assert main(["replay", str(out / case["file"]), "--out", str(tmp_path), "--quiet"]) in (0, 1)
+    got = json.loads((tmp_path / "result.json").read_text())["metrics"]
+    got = {k: v for k, v in got.items() if k not in TIMING_KEYS}
     assert got == records[case["run"]].metrics
     assert got["min_separation_while_moving_m"] == case["value"]
 

@@ -3,6 +3,7 @@
     OUT/zones/<zone file>          copy of the zone file every scenario names
     OUT/scenarios/<name>.yaml      the generated scenarios (``safetyd replay`` reruns each)
     OUT/events/<name>.events.jsonl each run's event log
+    OUT/records/<name>.json        each run's record, written as it finishes
     OUT/runs.json                  one record per run (metrics, diagnosis), index order
     OUT/summary.json               pooled metrics and goals (a function of the seed alone)
     OUT/timing.json                wall-clock figures (machine-dependent, kept apart)
@@ -85,8 +86,15 @@ def execute(n: int, seed: int, zones_path: str | Path, out: str | Path, *, durat
 
     out = Path(out)
     files = write_scenarios(n, seed, zones_path, out, duration_s, fidelity)
+    (out / "records").mkdir(exist_ok=True)
+
+    def done(k: int, total: int, rec) -> None:     # each record on disk as it comes in (a long campaign may be cut short)
+        (out / "records" / f"{rec.name}.json").write_text(json.dumps(rec.to_json(), indent=1) + "\n")
+        if progress is not None:
+            progress(k, total, rec)
+
     t0 = time.perf_counter()
-    records = run_campaign(files, jobs=jobs, events_dir=str(out / "events"), progress=progress)
+    records = run_campaign(files, jobs=jobs, events_dir=str(out / "events"), progress=done)
     wall = time.perf_counter() - t0
     for r in records:                      # paths relative to OUT: the summary does not depend on where OUT is
         r.file = str(Path(r.file).relative_to(out))

@@ -48,8 +48,10 @@ def _pick(records, key, smallest: bool):
 
 
 def _round(v):
-    if isinstance(v, float):
-        return round(v, 9)
+    """Values are kept exact (floats summed in run order are reproducible);
+    only infinities become None, as in result.json."""
+    if isinstance(v, float) and math.isinf(v):
+        return None
     return v
 
 
