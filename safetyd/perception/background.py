@@ -57,7 +57,7 @@ class GaussianBackground:
     """Per-pixel Gaussian background over a (h, w) crop of BGR frames."""
 
     def __init__(self, shape: tuple[int, int], k_sigma: float, learning_rate: float,
-                 sigma_floor: float, n_bands: int = 4):
+                 sigma_floor: float, n_bands: int = 8):
         h, w = shape
         self.shape = (h, w)
         self.k = float(k_sigma)

@@ -42,7 +42,7 @@ class ArmMask:
     """Draws the arm's predicted silhouette into a (h, w) uint8 crop mask."""
 
     def __init__(self, camera: FisheyeCamera, roi: Roi, margin_m: float = 0.01, margin_px: int = 3,
-                 tool_radius_m: float = 0.105, samples_per_link: int = 6):
+                 tool_radius_m: float = 0.105, samples_per_link: int = 5):
         self.camera = camera
         self.roi = roi
         self.margin_m = float(margin_m)

@@ -129,10 +129,12 @@ def changed_share(crop: np.ndarray, prev: np.ndarray, grid: tuple[np.ndarray, np
 
 
 def identical(crop: np.ndarray, prev: np.ndarray) -> bool:
-    """The same image twice (a frozen source)?  Checked on a sparse grid
-    first; sensor noise makes live frames differ almost everywhere."""
-    if not np.array_equal(crop[::7, ::7], prev[::7, ::7]):
-        return False
+    """The same image twice (a frozen source)?  Checked on three rows first;
+    sensor noise makes live frames differ almost everywhere."""
+    h = crop.shape[0]
+    for r in (h // 4, h // 2, 3 * h // 4):
+        if not np.array_equal(crop[r], prev[r]):
+            return False
     return cv2.norm(crop, prev, cv2.NORM_INF) == 0
 
 

@@ -29,7 +29,7 @@ class Phase(str, enum.Enum):
 class SignalCheck:
     """Dark and frozen tests on a (h, w, 3) crop, sampled on a sparse grid."""
 
-    def __init__(self, roi_mask: np.ndarray, dark_level: float = 12.0, dark_spread: float = 6.0, step: int = 8):
+    def __init__(self, roi_mask: np.ndarray, dark_level: float = 12.0, dark_spread: float = 6.0, step: int = 16):
         self.step = int(step)
         self._mask = np.ascontiguousarray(roi_mask[::step, ::step])
         self.dark_level = float(dark_level)

@@ -16,7 +16,9 @@ on the frames right after one, the appearance gate is relaxed and position
 carries more of the match.
 
 Matching (scipy ``linear_sum_assignment``) between the blobs of this frame
-and the objects known (seen, or lost for at most ``memory`` frames):
+and the objects known (seen, or lost for at most ``memory`` frames); a blob
+alone in the gate of one object seen in the last frame is matched by
+position alone, without unwarping it (see ``match``):
 
     cost = d_B(h_obj, h_blob) + w_pos |wrap(theta_blob - theta_hat)| / gate
 
@@ -36,6 +38,7 @@ its id, when they reappear.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import cv2
@@ -46,6 +49,7 @@ from safetyd.camera.panorama import PanoramaMaps
 
 H_BINS = 18
 S_BINS = 4
+REFRESH_EVERY = 10         # frames between pattern refreshes of an object matched by position
 V_MIN = 24                 # darker pixels have no reliable hue
 _INF = 1e6
 
@@ -147,15 +151,14 @@ class PatternTracker:
         k = o.lost + 1
         return self.gate0 + self.gate_rate * (k - 1) + 0.5 * abs(o.omega) * k
 
-    def cost_matrix(self, obs: list[PatternObservation], max_appearance: float | None = None) -> np.ndarray:
+    def cost_matrix(self, objects: list[TrackedPattern], obs: list[PatternObservation],
+                    max_appearance: float | None = None) -> np.ndarray:
+        """(len(objects), len(obs)) matching costs, _INF where not allowed."""
         max_app = self.max_appearance if max_appearance is None else max_appearance
-        C = np.full((len(self.objects), len(obs)), _INF)
-        for i, o in enumerate(self.objects):
-            k = o.lost + 1
-            theta_hat = o.azimuth + o.omega * k
-            gate = self._gate(o)
+        C = np.full((len(objects), len(obs)), _INF)
+        for i, o in enumerate(objects):
             for j, b in enumerate(obs):
-                d_pos = abs(wrap(b.azimuth - theta_hat)) / gate
+                d_pos = self._d_pos(o, b.azimuth)
                 if d_pos > 1.0:
                     continue
                 d_app = float(cv2.compareHist(o.hist, b.hist, cv2.HISTCMP_BHATTACHARYYA))
@@ -164,43 +167,79 @@ class PatternTracker:
                 C[i, j] = d_app + self.w_pos * d_pos
         return C
 
-    def match(self, obs: list[PatternObservation], alpha_tops: list[float], relaxed: bool = False) -> list[int]:
-        """Assign an object id to every observation (creating objects as
-        needed), update the objects, age the unmatched ones.  Returns the ids
-        in the order of ``obs``.  ``relaxed``: the light just changed, so
-        appearance is trusted less (gate ``max_appearance_relaxed``)."""
-        ids = [0] * len(obs)
-        matched_obj: set[int] = set()
-        if self.objects and obs:
-            C = self.cost_matrix(obs, self.max_appearance_relaxed if relaxed else self.max_appearance)
-            rows, cols = linear_sum_assignment(C)
-            for i, j in zip(rows, cols):
-                if C[i, j] >= _INF:
-                    continue
-                o = self.objects[i]
-                k = o.lost + 1
-                step = wrap(obs[j].azimuth - o.azimuth) / k
-                o.omega = step if o.age < 2 else 0.6 * o.omega + 0.4 * step
-                o.azimuth = obs[j].azimuth
-                o.incidence_top = alpha_tops[j]
-                # the pattern follows slow appearance changes
-                o.hist = 0.7 * o.hist + 0.3 * obs[j].hist
-                o.patch, o.patch_col = obs[j].patch, obs[j].col0
-                o.lost = 0
-                o.age += 1
-                ids[j] = o.id
-                matched_obj.add(i)
+    def _d_pos(self, o: TrackedPattern, azimuth: float) -> float:
+        k = o.lost + 1
+        return abs(wrap(azimuth - (o.azimuth + o.omega * k))) / self._gate(o)
+
+    def match(self, azimuths: list[float], alpha_tops: list[float],
+              observe: Callable[[int], PatternObservation], relaxed: bool = False) -> list[int]:
+        """Assign an object id to every blob (creating objects as needed),
+        update the objects, age the unmatched ones.  Returns the ids in the
+        order of the blobs.
+
+        ``observe(j)`` unwarps blob j to the panorama; it is called only when
+        appearance is needed: a blob that is the only one in the gate of a
+        single object seen in the last frame, and in no other object's gate,
+        is matched by position alone (its pattern is refreshed every
+        ``REFRESH_EVERY`` frames); everything else (new objects, objects
+        coming back from an occlusion, crossings) is matched on appearance.
+        ``relaxed``: the light just changed, appearance is trusted less."""
+        n = len(azimuths)
+        ids = [0] * n
+        cache: dict[int, PatternObservation] = {}
+
+        def obs(j: int) -> PatternObservation:
+            if j not in cache:
+                cache[j] = observe(j)
+            return cache[j]
+
+        gate = [[self._d_pos(o, az) <= 1.0 for az in azimuths] for o in self.objects]
+        matched: set[int] = set()
         for i, o in enumerate(self.objects):
-            if i not in matched_obj:
+            js = [j for j in range(n) if gate[i][j]]
+            if o.lost == 0 and len(js) == 1 and sum(g[js[0]] for g in gate) == 1:
+                j = js[0]
+                self._update(o, azimuths[j], alpha_tops[j], obs(j) if o.age % REFRESH_EVERY == 0 else None)
+                ids[j] = o.id
+                matched.add(i)
+        rest_o = [i for i in range(len(self.objects)) if i not in matched]
+        rest_b = [j for j in range(n) if ids[j] == 0]
+        if rest_o and rest_b:
+            C = self.cost_matrix([self.objects[i] for i in rest_o], [obs(j) for j in rest_b],
+                                 self.max_appearance_relaxed if relaxed else self.max_appearance)
+            for r, c in zip(*linear_sum_assignment(C)):
+                if C[r, c] >= _INF:
+                    continue
+                i, j = rest_o[r], rest_b[c]
+                o = self.objects[i]
+                self._update(o, azimuths[j], alpha_tops[j], obs(j))
+                ids[j] = o.id
+                matched.add(i)
+        for i, o in enumerate(self.objects):
+            if i not in matched:
                 o.lost += 1
-        for j, b in enumerate(obs):
+        for j in range(n):
             if ids[j] == 0:
+                b = obs(j)
                 o = TrackedPattern(self._next_id, b.azimuth, 0.0, alpha_tops[j], b.hist.copy(), 0, 1, b.patch, b.col0)
                 self._next_id += 1
                 self.objects.append(o)
                 ids[j] = o.id
         self.objects = [o for o in self.objects if o.lost <= self.memory]
         return ids
+
+    @staticmethod
+    def _update(o: TrackedPattern, azimuth: float, alpha_top: float, ob: PatternObservation | None) -> None:
+        k = o.lost + 1
+        step = wrap(azimuth - o.azimuth) / k
+        o.omega = step if o.age < 2 else 0.6 * o.omega + 0.4 * step
+        o.azimuth = azimuth
+        o.incidence_top = alpha_top
+        if ob is not None:
+            o.hist = 0.7 * o.hist + 0.3 * ob.hist            # the pattern follows slow appearance changes
+            o.patch, o.patch_col = ob.patch, ob.col0
+        o.lost = 0
+        o.age += 1
 
     def forget(self, pattern_id: int) -> None:
         self.objects = [o for o in self.objects if o.id != pattern_id]

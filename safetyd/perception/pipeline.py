@@ -84,8 +84,8 @@ class CameraPerception:
         self._arm_prev = np.zeros(shape, np.uint8)
         self._provisional = np.zeros(shape, np.uint8)
         self._provisional_count = 0
-        gy, gx = np.nonzero(self.roi.mask[::6, ::6])
-        self._grid = (gy * 6, gx * 6)
+        gy, gx = np.nonzero(self.roi.mask[::12, ::12])
+        self._grid = (gy * 12, gx * 12)
         self._dilate = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (KNOWN_DILATE_PX, KNOWN_DILATE_PX))
         self._full_shape = (camera.height, camera.width)
 
@@ -237,9 +237,12 @@ class CameraPerception:
             azimuth = self._azimuth(b)
             a_top, a_bot, _, _ = cv2.minMaxLoc(roi.incidence[b.y:b.y + b.h, b.x:b.x + b.w], b.mask)
             geo.append((b, azimuth, a_top, a_bot, self._half_width(b, azimuth)))
-        obs = [self.patterns.observe(frame.image, (self._fg, roi.x0, roi.y0), az, hw, at, ab)
-               for b, az, at, ab, hw in geo]
-        ids = self.patterns.match(obs, [g[2] for g in geo], relaxed=self.phase == Phase.REBUILDING)
+        def observe(j: int):
+            b, az, at, ab, hw = geo[j]
+            return self.patterns.observe(frame.image, (self._fg, roi.x0, roi.y0), az, hw, at, ab)
+
+        ids = self.patterns.match([g[1] for g in geo], [g[2] for g in geo], observe,
+                                  relaxed=self.phase == Phase.REBUILDING)
         out = []
         for (b, az, a_top, a_bot, _), pid in zip(geo, ids):
             o = self.patterns.get(pid)
@@ -271,11 +274,11 @@ class CameraPerception:
     def _half_width(self, b: RawBlob, azimuth: float) -> float:
         """Half the azimuth span of a blob, from its bounding box corners."""
         cam, roi = self.camera, self.roi
-        xs = np.array([b.x, b.x + b.w, b.x, b.x + b.w], dtype=float) + roi.x0 - cam.cx
-        ys = np.array([b.y, b.y, b.y + b.h, b.y + b.h], dtype=float) + roi.y0 - cam.cy
-        if xs.min() <= 0 <= xs.max() and ys.min() <= 0 <= ys.max():
+        x0, x1 = b.x + roi.x0 - cam.cx, b.x + b.w + roi.x0 - cam.cx
+        y0, y1 = b.y + roi.y0 - cam.cy, b.y + b.h + roi.y0 - cam.cy
+        if x0 <= 0 <= x1 and y0 <= 0 <= y1:
             return math.pi                                      # the box holds the principal point
-        return max(abs(wrap(math.atan2(y, x) - azimuth)) for x, y in zip(xs, ys))
+        return max(abs(wrap(math.atan2(y, x) - azimuth)) for x in (x0, x1) for y in (y0, y1))
 
     def _confidence(self, b: RawBlob) -> float:
         """Grows with the blob's size (saturating at 4 x min area); halved
