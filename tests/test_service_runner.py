@@ -136,9 +136,9 @@ def test_watchdog_schedule_is_anchored_to_half_watchdog_usec(tmp_path):
     pings = h.notifier.times("watchdog")
     gaps = np.diff(pings)
     assert len(pings) >= 10
-    # pings fall on cycle boundaries (30 Hz): each gap within one cycle of 0.5 s, no drift
-    assert np.all(np.abs(gaps - 0.5) <= 1 / 30 + 1e-9), gaps
-    assert (pings[-1] - pings[0]) / len(gaps) == pytest.approx(0.5, abs=1 / 30 / len(gaps) + 1e-9)
+    # sent between cycles when due, not at the next cycle boundary: exact on a perfect clock, no drift
+    assert np.all(np.abs(gaps - 0.5) <= 1e-9), gaps
+    assert h.daemon.steps >= 5 * 30 - 1           # and the cycles still ran at 30 Hz
 
 
 def test_no_watchdog_usec_means_no_pings(tmp_path):

@@ -6,7 +6,8 @@
         daemon.step()     sense -> decide -> events fsync'ed -> command
         publish           metrics, status document, one log line per event
         READY=1           once every required camera streams
-        WATCHDOG=1        from this loop, every WATCHDOG_USEC/2: a hung loop stops the pings
+        WATCHDOG=1        from this loop (between cycles, on time), every WATCHDOG_USEC/2:
+                          a hung loop stops the pings
 
 Signal handlers only set flags (``SignalFlags``); all work happens in the
 loop, between cycles.
@@ -243,9 +244,23 @@ class Runner:
             if now > next_t + period:          # more than a whole period late: count it, re-anchor
                 self.metrics.overruns.inc()
                 next_t = now
-            elif next_t > now:
-                self.sleep(next_t - now)
+            else:
+                self._sleep_until(next_t)
         return code
+
+    def _sleep_until(self, t_wake: float) -> None:
+        """Sleep to the next cycle; a watchdog ping due before it is sent on
+        time from here (still this loop: a hung cycle never gets here)."""
+        while True:
+            now = self.mono()
+            if self.notifier.watchdog_interval_s is not None and self._next_ping <= t_wake:
+                if self._next_ping > now:
+                    self.sleep(self._next_ping - now)
+                self._watchdog()
+                continue
+            if t_wake > now:
+                self.sleep(t_wake - now)
+            return
 
     # --------------------------------------------------------------------
     def _publish(self, res) -> None:
@@ -334,7 +349,7 @@ class Runner:
         now = self.mono()
         if now >= self._next_ping:
             self._notify("watchdog")
-            # anchored schedule: the mean interval is exactly iv, each one within a cycle of it
+            # anchored schedule: the mean interval is exactly iv
             self._next_ping = self._next_ping + iv if math.isfinite(self._next_ping) else now + iv
             if self._next_ping <= now:
                 self._next_ping = now + iv
