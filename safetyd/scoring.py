@@ -60,13 +60,16 @@ def _dt(samples: list[TruthSample], i: int) -> float:
 
 def tracking_metrics(samples: list[TruthSample]) -> dict:
     """Recall, identity switches and position RMSE with motmetrics, on
-    position distances (its IoU helper is not used)."""
+    position distances (its IoU helper is not used).  Cycles in STARTUP
+    (background models still being built) are not scored."""
     import motmetrics as mm
 
     acc = mm.MOTAccumulator(auto_id=True)
     any_obj = False
     oid: dict = {}            # motmetrics wants numeric ids
     for s in samples:
+        if s.state == "STARTUP":
+            continue
         objs = [k for k, p in s.person_xy.items() if math.hypot(p[0], p[1]) <= TRACK_RANGE_M]
         hyps = list(s.tracks_xy)
         if not objs and not hyps:
