@@ -132,36 +132,18 @@ def animation(result, cfg, path: Path, fps: float = 8.0) -> Path:
     return path
 
 
-def camera_frames(result, cfg, out: Path) -> list[Path]:
-    """Annotated fisheye frames (foreground in red, blob boxes and ids) and
-    their panoramas, for each snapshot the replay kept."""
-    from safetyd.camera import FisheyeCamera, PanoramaMaps
-
+def camera_frames(result, out: Path) -> list[Path]:
+    """Write the annotated fisheye frames, their panoramas and the pattern
+    strips that the replay kept (pixel fidelity only)."""
     written = []
-    cams = {c.name: FisheyeCamera.from_config(c) for c in cfg.cameras}
-    try:
-        from safetyd.perception.annotate import annotate_frame, panorama_image
-    except ImportError:
-        annotate_frame = panorama_image = None
     for t, per_cam in sorted(result.snapshots.items()):
-        cyc = min(result.cycles, key=lambda c: abs(c.now - t)) if result.cycles else None
-        for name, (frame, fg) in per_cam.items():
-            cam = cams[name]
-            blobs = []
-            if cyc is not None:
-                blobs = [b for o in cyc.outputs if o.health.camera == name for b in o.blobs]
-            if annotate_frame is not None:
-                img = annotate_frame(frame.image, fg, blobs)
-                pano = panorama_image(cam, img)
-            else:
-                img = frame.image.copy()
-                maps = PanoramaMaps.build(cam)
-                pano = cv2.remap(img, maps.map_x, maps.map_y, cv2.INTER_LINEAR)
-            p1 = out / f"t{t:05.1f}_{name}_fisheye.png"
-            p2 = out / f"t{t:05.1f}_{name}_panorama.png"
-            cv2.imwrite(str(p1), img)
-            cv2.imwrite(str(p2), pano)
-            written += [p1, p2]
+        for name, images in per_cam.items():
+            for kind, img in images.items():
+                if img is None or img.size == 0:
+                    continue
+                p = out / f"t{t:05.1f}_{name}_{kind}.png"
+                cv2.imwrite(str(p), img)
+                written.append(p)
     return written
 
 
@@ -181,7 +163,7 @@ def write_report(result, cfg, out: str | Path) -> Path:
     timeline_plot(result, out / "timeline.png")
     topdown_plot(result, cfg, out / "topdown.png")
     animation(result, cfg, out / "animation.gif")
-    frames = camera_frames(result, cfg, out / "frames")
+    frames = camera_frames(result, out / "frames")
     lines = [f"# {result.scenario} - {'PASS' if result.passed else 'FAIL'}", "",
              f"seed {result.seed}, fidelity {result.fidelity}", "", "## Expectations", "",
              "| expectation | value | |", "|---|---|---|"]

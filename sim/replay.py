@@ -260,7 +260,7 @@ def run_scenario(loaded: LoadedScenario, *, fidelity: str | None = None, seed: i
             recorder.cycle(res)
         if snaps_due and t >= snaps_due[0] and res.frames:
             snaps_due.pop(0)
-            snapshots[t] = {f.camera: (f, _foreground(daemon, f.camera)) for f in res.frames}
+            snapshots[t] = _annotated(daemon, hw, res)
         if keep_cycles:
             cycles.append(_light(res))
         if progress is not None and (k % 10 == 0 or k == n - 1):
@@ -283,10 +283,23 @@ def run_scenario(loaded: LoadedScenario, *, fidelity: str | None = None, seed: i
     return result
 
 
-def _foreground(daemon: Daemon, camera: str):
-    p = daemon.perception.get(camera) if hasattr(daemon, "perception") else None
-    fg = getattr(p, "last_foreground", None)
-    return None if fg is None else np.array(fg, copy=True)
+def _annotated(daemon: Daemon, hw, res: CycleResult) -> dict:
+    """{camera: {"fisheye", "panorama", "patterns": BGR images}} of this
+    cycle's frames, annotated as in the paper's Figs. 2, 10 and 11
+    (foreground red, arm mask cyan, true person outline yellow, blob ids)."""
+    from safetyd.perception.annotate import annotate_fisheye, annotate_panorama, pattern_strip
+
+    truth = {c.frame.camera: c.person_mask for c in getattr(hw, "last_captures", [])}
+    outs = {o.health.camera: o for o in res.outputs}
+    snap = {}
+    for f in res.frames:
+        P = daemon.perception.get(f.camera)
+        out = outs.get(f.camera)
+        if P is None or out is None or P.last_foreground is None:
+            continue
+        snap[f.camera] = {"fisheye": annotate_fisheye(f.image, P, out, truth=truth.get(f.camera)),
+                          "panorama": annotate_panorama(f.image, P, out), "patterns": pattern_strip(P)}
+    return snap
 
 
 def _light(res: CycleResult) -> CycleResult:
