@@ -388,9 +388,11 @@ def test_a_hung_loop_stops_watchdog_pings_and_the_dead_man_holds_the_arm(tmp_pat
         assert d.proc.poll() is None                                   # hung, not dead
         tripped = [t for t, a in samples if a["dead_man_tripped"]]
         assert tripped, "the dead-man never tripped"
-        # the world runs up to 50 ms behind real time between polls, plus 1/30 s of signal latency
-        assert tripped[0] - t_usr1 <= DEAD_MAN_S + 0.05 + 0.1
+        # the signal is seen at the next cycle boundary (<= 1/30 s), the status file is rewritten every 20 ms
+        print(f"hang: dead-man tripped {tripped[0] - t_usr1:.3f} s after SIGUSR1")
+        assert tripped[0] - t_usr1 <= DEAD_MAN_S + 0.15
         at_rest = [t for t, a in samples if a["max_link_speed_mps"] < 0.01 and a["held"]]
+        print(f"hang: arm at rest {at_rest[0] - t_usr1:.3f} s after SIGUSR1" if at_rest else "hang: never at rest")
         assert at_rest and at_rest[0] - t_usr1 <= DEAD_MAN_S + 0.15 + 0.3 * 1.5 + 0.2   # + stopping time T_s
         with pytest.raises(OSError):
             d.get("/healthz")   # 503 -> urllib raises HTTPError (an OSError)
@@ -420,8 +422,10 @@ def test_sigkill_the_arm_stops_within_the_dead_man_time_and_acknowledged_events_
             time.sleep(0.005)
         assert d.proc.wait(5) == -signal.SIGKILL
         held = [a["monotonic"] for a in samples if a["held"]]
+        print(f"kill: held {held[0] - t_kill:.3f} s after SIGKILL" if held else "kill: never held")
         assert held and held[0] - t_kill <= DEAD_MAN_S, held[:1]
         at_rest = [a["monotonic"] for a in samples if a["held"] and a["max_link_speed_mps"] < 0.01]
+        print(f"kill: at rest {at_rest[0] - t_kill:.3f} s after SIGKILL" if at_rest else "kill: never at rest")
         assert at_rest and at_rest[0] - t_kill <= DEAD_MAN_S + 0.3 * 1.5 + 0.2     # + stopping time T_s
         d._reader.join(5)
         acknowledged = d.event_lines()            # everything it printed before it died
