@@ -14,6 +14,7 @@ import numpy as np
 
 from safetyd import geometry
 from safetyd.arm_model import ArmModel
+from safetyd.scoring import segment_distance  # noqa: F401  (one closed form for all ground truth)
 from safetyd.types import FloatArray, LinkState
 
 
@@ -69,74 +70,12 @@ def person_truth(pid: str, xy, v, height: float, radius: float, in_room: bool) -
                        np.array([x, y, 0.0]), np.array([x, y, height]), bool(in_room))
 
 
-def arm_link_states(model: ArmModel, q, qdot, poses: dict | None = None) -> list[LinkState]:
-    """The same capsules and end-point velocities as ``model.link_states(q,
-    qdot)``, with one forward-kinematics pass instead of one per end point
-    (~5x faster; equal to 1e-12, see tests/test_sim_world.py).
-
-        v(p) = sum_i [z_i x (p - o_i)] qdot_i   over the joints i that move p
-    """
-    q = np.asarray(q, dtype=float)
-    qd = np.asarray(qdot, dtype=float)
-    poses = model.link_poses(q) if poses is None else poses
-    frames = [(poses[j.child][:3, 3], poses[j.child][:3, :3] @ j.axis) for j in model.revolute]
-    chains = _chains(model)
-    out = []
-    for c in model.capsules:
-        if c.link == model.root:
-            continue
-        X = poses[c.link]
-        a = geometry.transform_points(X, c.a_L)
-        b = geometry.transform_points(X, c.b_L)
-        va, vb = np.zeros(3), np.zeros(3)
-        for i, (o, z) in enumerate(frames):
-            if model.revolute[i].name in chains[c.link]:
-                va += np.cross(z, a - o) * qd[i]
-                vb += np.cross(z, b - o) * qd[i]
-        out.append(LinkState(c.link, a, b, c.radius, va, vb))
-    return out
-
-
-_CHAIN_CACHE: dict = {}
-
-
-def _chains(model: ArmModel) -> dict:
-    key = id(model)
-    if key not in _CHAIN_CACHE:
-        _CHAIN_CACHE[key] = {c.link: model._chain_of(c.link) for c in model.capsules}
-    return _CHAIN_CACHE[key]
-
-
 def link_speeds(links) -> dict:
     out: dict[str, float] = {}
     for l in links:
         s = max(float(np.linalg.norm(l.va)), float(np.linalg.norm(l.vb)))
         out[l.name] = max(out.get(l.name, 0.0), s)
     return out
-
-
-def segment_distance(p0, p1, q0, q1) -> float:
-    """Minimum distance between segments p0-p1 and q0-q1 (3,)."""
-    d1, d2, r = p1 - p0, q1 - q0, p0 - q0
-    a, e, f = d1 @ d1, d2 @ d2, d2 @ r
-    if a <= 1e-12 and e <= 1e-12:
-        return float(np.linalg.norm(r))
-    if a <= 1e-12:
-        s, t = 0.0, np.clip(f / e, 0, 1)
-    else:
-        c = d1 @ r
-        if e <= 1e-12:
-            s, t = np.clip(-c / a, 0, 1), 0.0
-        else:
-            b = d1 @ d2
-            den = a * e - b * b
-            s = np.clip((b * f - c * e) / den, 0, 1) if den > 1e-12 else 0.0
-            t = (b * s + f) / e
-            if t < 0:
-                s, t = np.clip(-c / a, 0, 1), 0.0
-            elif t > 1:
-                s, t = np.clip((b - c) / a, 0, 1), 1.0
-    return float(np.linalg.norm(p0 + d1 * s - (q0 + d2 * t)))
 
 
 def segment_distances(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:

@@ -31,7 +31,7 @@ from safetyd.types import Command, Frame, JointState
 from sim.arm import ArmController, make_task
 from sim.faults import Faults
 from sim.fisheye_render import FisheyeRenderer
-from sim.ground_truth import GroundTruth, arm_link_states, link_speeds, person_truth
+from sim.ground_truth import GroundTruth, link_speeds, person_truth
 from sim.lighting import SensorModel, level_at
 from sim.people import People
 from sim.room import build_room, load_arm
@@ -225,7 +225,7 @@ class World:
             return self._cache["truth"]
         q, qd = self._true_joints()
         poses = self.model.link_poses(q)
-        links = tuple(arm_link_states(self.model, q, qd, poses))
+        links = tuple(self.model.link_states(q, qd))
         people = tuple(person_truth(b.spec.id, b.xy, b.v, b.spec.height_m, b.spec.radius_m, b.in_room)
                        for b in self.people.bodies)
         tool = poses["tool"][:3, 3].copy()
