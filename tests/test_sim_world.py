@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from safetyd.arm_model import ArmModel
 from safetyd.config import load_zones
 from safetyd.types import Command, CommandMode
 from sim.ground_truth import min_separation
