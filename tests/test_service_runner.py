@@ -79,11 +79,15 @@ class FakeDaemon:
         self.script = script or {}
         self.steps = 0
         self.reloads: list = []
+        self.resets: list[int] = []
         self.shutdowns = 0
         self._pending = None
 
     def request_reload(self, cfg) -> None:
         self._pending = cfg
+
+    def request_reset(self) -> None:
+        self.resets.append(self.steps)
 
     def shutdown(self) -> None:
         self.shutdowns += 1
@@ -235,3 +239,15 @@ def test_journald_lines_carry_syslog_priorities():
 def test_test_hooks_are_off_unless_asked_for():
     assert HangTestHook.from_environ({}) == HangTestHook(False, None)
     assert HangTestHook.from_environ({"SAFETYD_TEST_HOOKS": "1", "SAFETYD_TEST_HANG_AFTER_S": "2.5"}) == HangTestHook(True, 2.5)
+
+
+def test_sigusr2_asks_the_daemon_for_an_operator_reset_at_the_next_cycle(tmp_path):
+    holder = {}
+
+    def usr2():
+        holder["h"].signals.reset = True
+
+    h = holder["h"] = _runner(tmp_path, stop_after_s=0.5, script={4: usr2})
+    h.runner.run()
+    assert h.daemon.resets == [4]                   # requested before step 5, exactly once
+    assert "SIGUSR2: operator reset requested" in h.out.getvalue()

@@ -96,8 +96,6 @@ def run(args) -> int:
             log.error(f"{e}")
             return 1
         event_log = EventLog(ev_path)
-        if not hasattr(event_log, "append"):       # Daemon calls append(); EventLog spells it write()
-            event_log.append = event_log.write
         log.info(f"event log {ev_path}")
         daemon = Daemon(cfg, hw, hw.clock, event_log, use_detections=(fidelity == "detections"))
         metrics = ServiceMetrics(CollectorRegistry(), [c.name for c in cfg.cameras])

@@ -3,6 +3,7 @@
     every 1/cycle_hz seconds (anchored, so the rate does not drift):
         pending SIGHUP?   reload the zone file (applied by the daemon at the cycle boundary)
         pending SIGTERM?  protective stop, flush the event log, STOPPING=1, exit 0
+        pending SIGUSR2?  operator reset request (the supervisor decides)
         daemon.step()     sense -> decide -> events fsync'ed -> command
         publish           metrics, status document, one log line per event
         READY=1           once every required camera streams
@@ -137,19 +138,25 @@ class HangTestHook:
 
 
 class SignalFlags:
-    """SIGHUP -> reload, SIGTERM/SIGINT -> stop, SIGUSR1 -> hang (test hook only)."""
+    """SIGHUP -> reload, SIGTERM/SIGINT -> stop, SIGUSR2 -> operator reset request,
+    SIGUSR1 -> hang (test hook only)."""
 
     def __init__(self):
         self.reload = False
         self.stop: str | None = None
         self.hang = False
+        self.reset = False
 
     def install(self, hooks: HangTestHook) -> "SignalFlags":
         signal.signal(signal.SIGHUP, self._on_hup)
         signal.signal(signal.SIGTERM, self._on_stop)
         signal.signal(signal.SIGINT, self._on_stop)
+        signal.signal(signal.SIGUSR2, self._on_usr2)
         signal.signal(signal.SIGUSR1, self._on_usr1 if hooks.hang_on_sigusr1 else signal.SIG_IGN)
         return self
+
+    def _on_usr2(self, *_):
+        self.reset = True
 
     def _on_hup(self, *_):
         self.reload = True
@@ -232,6 +239,11 @@ class Runner:
             if self.signals.reload:
                 self.signals.reload = False
                 self._reload()
+            if self.signals.reset:
+                self.signals.reset = False
+                self.log.info("SIGUSR2: operator reset requested (the supervisor accepts it only when inputs "
+                              "are healthy and nobody is within protective distance)")
+                self.daemon.request_reset()
             res = self.daemon.step()
             self._publish(res)
             self._watchdog()
