@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import hashlib
 import io
 import math
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
-import pytest
 from prometheus_client import CollectorRegistry
 
 from safetyd.arm_model import ArmModel
@@ -16,8 +17,6 @@ from safetyd.daemon import CycleResult
 from safetyd.service.http import ServiceMetrics
 from safetyd.service.runner import LineLog, Runner, SignalFlags, HangTestHook, event_line
 from safetyd.types import CameraHealth, Command, Event, JointState, Reason, State
-
-from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -176,7 +175,6 @@ def test_good_reload_is_applied_at_the_next_cycle_and_logged_with_sha256(tmp_pat
     h = holder["h"] = _runner(tmp_path, stop_after_s=1.0, script={5: hup})
     h.runner.run()
     assert [c.ssm.warning_margin_m for c in h.daemon.reloads] == [0.7]
-    import hashlib
     sha = hashlib.sha256(good.encode()).hexdigest()
     assert f"config reloaded: {h.zpath} sha256={sha}" in h.out.getvalue()
     kinds = [w for _, w, _ in h.notifier.sent if w not in ("watchdog", "status")]

@@ -229,7 +229,6 @@ class Runner:
                       + (f"ping every {wd:.3f} s" if wd else "off (no WATCHDOG_USEC)")
                       + ("; notify socket " + str(self.notifier.name) if self.notifier.enabled else "; not under systemd"))
         next_t = self.mono()
-        code = 0
         while True:
             if self.signals.hang or (self.hooks.hang_after_s is not None
                                      and self.mono() - self._started >= self.hooks.hang_after_s):
@@ -258,7 +257,6 @@ class Runner:
                 next_t = now
             else:
                 self._sleep_until(next_t)
-        return code
 
     def _sleep_until(self, t_wake: float) -> None:
         """Sleep to the next cycle; a watchdog ping due before it is sent on
