@@ -80,31 +80,37 @@ class Daemon:
 
     # ------------------------------------------------------------------
     def _configure(self, cfg: ZoneConfig) -> None:
+        """Build every stage for ``cfg`` first, then swap them in together, so
+        a configuration that cannot be built leaves the running one intact."""
         from safetyd.localisation import Localiser
+        from safetyd.pose_check import JointHistory
         from safetyd.supervisor import Supervisor
         from safetyd.tracking import Tracker
 
         old = getattr(self, "cfg", None)
-        self.cfg = cfg
-        self.arm = ArmModel.load(cfg.robot.model)
-        self.cameras = [FisheyeCamera.from_config(c) for c in cfg.cameras]
-        self.camera_by_name = {c.name: c for c in self.cameras}
+        arm = ArmModel.load(cfg.robot.model)
+        cameras = [FisheyeCamera.from_config(c) for c in cfg.cameras]
         cameras_changed = old is None or [c.model_dump() for c in old.cameras] != [c.model_dump() for c in cfg.cameras] \
             or old.perception != cfg.perception
+        new: dict = {"cfg": cfg, "arm": arm, "supervisor": Supervisor(cfg, arm), "_pose_check": None,
+                     "_joint_history": JointHistory()}
         if cameras_changed:
-            self.perception = {}
-            if not self.use_detections:
-                from safetyd.perception.pipeline import CameraPerception
-                self.perception = {c.name: CameraPerception(c, cfg.perception) for c in self.cameras}
-            self.camera_health: dict[str, CameraHealth | None] = {c.name: None for c in self.cameras}
-            self.camera_last_stamp: dict[str, float | None] = {c.name: None for c in self.cameras}
-            self.localiser = Localiser(self.cameras, cfg.tracking)
+            new["cameras"] = cameras
+            new["camera_by_name"] = {c.name: c for c in cameras}
+            new["perception"] = self._build_perception(cameras, cfg)
+            new["camera_health"] = {c.name: None for c in cameras}
+            new["camera_last_stamp"] = {c.name: None for c in cameras}
+            new["localiser"] = Localiser(cameras, cfg.tracking)
         if old is None or old.tracking != cfg.tracking or cameras_changed:
-            self.tracker = Tracker(cfg.tracking, room_size_m=tuple(cfg.room_size_m))
-        self.supervisor = Supervisor(cfg, self.arm)
-        self._pose_check = None
-        from safetyd.pose_check import JointHistory
-        self._joint_history = JointHistory()
+            new["tracker"] = Tracker(cfg.tracking, room_size_m=tuple(cfg.room_size_m))
+        for k, v in new.items():
+            setattr(self, k, v)
+
+    def _build_perception(self, cameras: list[FisheyeCamera], cfg: ZoneConfig) -> dict:
+        if self.use_detections:
+            return {}
+        from safetyd.perception.pipeline import CameraPerception
+        return {c.name: CameraPerception(c, cfg.perception) for c in cameras}
 
     def request_reload(self, cfg: ZoneConfig) -> None:
         """Take a new, already validated configuration at the next cycle boundary."""
@@ -115,7 +121,9 @@ class Daemon:
         self._reset_requested = True
 
     # ------------------------------------------------------------------
-    def step(self) -> CycleResult:
+    def step(self, cycle_overrun: bool = False) -> CycleResult:
+        """One cycle.  cycle_overrun: the caller's real-time loop missed this
+        cycle's deadline (a FAULT input); replay never overruns."""
         t_wall = time.perf_counter()
         now = self.clock.now()
         events: list[Event] = []
@@ -163,7 +171,7 @@ class Daemon:
             links = ()
             traceback.print_exc()
         reset, self._reset_requested = self._reset_requested, False
-        decision = self._decide(now, tracks, links, joints, pose_error, latency, error, reset)
+        decision = self._decide(now, tracks, links, joints, pose_error, latency, error, reset, cycle_overrun)
         events.extend(decision.events)
         if events:                 # written and fsync'ed before the command takes effect
             self.log.write_all(events)
@@ -181,13 +189,13 @@ class Daemon:
         self.last = res
         return res
 
-    def _decide(self, now, tracks, links, joints, pose_error, latency, error, reset):
+    def _decide(self, now, tracks, links, joints, pose_error, latency, error, reset, overrun):
         from safetyd.supervisor import SupervisorInputs
 
         inp = SupervisorInputs(
             now=now, tracks=tracks, links=tuple(links), camera_health=dict(self.camera_health),
             camera_last_stamp=dict(self.camera_last_stamp), joints=joints, pose_error_m=pose_error,
-            latency_s=latency, cycle_overrun=False, reset_requested=reset, internal_error=error)
+            latency_s=latency, cycle_overrun=overrun, reset_requested=reset, internal_error=error)
         return self.supervisor.step(self.sup_state, inp)
 
     # ------------------------------------------------------------------
