@@ -76,6 +76,8 @@ class FakeDaemon:
         self.stop_at = time_.t + stop_after_s
         self.signals = signals
         self.script = script or {}
+        self.overrun_inputs: list[bool] = []
+        self.slow_steps: set[int] = set()
         self.steps = 0
         self.reloads: list = []
         self.resets: list[int] = []
@@ -91,8 +93,9 @@ class FakeDaemon:
     def shutdown(self) -> None:
         self.shutdowns += 1
 
-    def step(self) -> CycleResult:
+    def step(self, cycle_overrun: bool = False) -> CycleResult:
         now = self.clock.now()
+        self.overrun_inputs.append(cycle_overrun)
         events = []
         if self._pending is not None:
             self.cfg, self._pending = self._pending, None
@@ -112,7 +115,8 @@ class FakeDaemon:
             self.signals.stop = "SIGTERM"
         return CycleResult(now=now, state=self.sup_state.state, reason="clear", command=Command.hold(now), tracks=(),
                            separation_m=math.inf, protective_distance_m=0.8, warning_distance_m=1.8, speed_scale=1.0,
-                           latency_s=0.05, pose_error_m=None, compute_s=0.002, events=tuple(events))
+                           latency_s=0.05, pose_error_m=None, compute_s=0.5 if self.steps in self.slow_steps else 0.002,
+                           events=tuple(events))
 
 
 def _runner(tmp_path, interval=0.5, stop_after_s=3.0, script=None, zones_text=None):
@@ -249,3 +253,11 @@ def test_sigusr2_asks_the_daemon_for_an_operator_reset_at_the_next_cycle(tmp_pat
     h.runner.run()
     assert h.daemon.resets == [4]                   # requested before step 5, exactly once
     assert "SIGUSR2: operator reset requested" in h.out.getvalue()
+
+
+def test_a_cycle_slower_than_max_cycle_s_is_an_overrun_input_of_the_next_cycle(tmp_path):
+    h = _runner(tmp_path, stop_after_s=0.5)
+    h.daemon.slow_steps = {3}                       # step 3 takes 0.5 s > health.max_cycle_s (0.10)
+    h.runner.run()
+    assert h.daemon.overrun_inputs[:5] == [False, False, False, True, False]
+    assert "cycle overrun: 500 ms" in h.out.getvalue()

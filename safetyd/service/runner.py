@@ -229,6 +229,7 @@ class Runner:
                       + (f"ping every {wd:.3f} s" if wd else "off (no WATCHDOG_USEC)")
                       + ("; notify socket " + str(self.notifier.name) if self.notifier.enabled else "; not under systemd"))
         next_t = self.mono()
+        self._overran = False
         while True:
             if self.signals.hang or (self.hooks.hang_after_s is not None
                                      and self.mono() - self._started >= self.hooks.hang_after_s):
@@ -243,7 +244,11 @@ class Runner:
                 self.log.info("SIGUSR2: operator reset requested (the supervisor accepts it only when inputs "
                               "are healthy and nobody is within protective distance)")
                 self.daemon.request_reset()
-            res = self.daemon.step()
+            # a cycle that took longer than health.max_cycle_s is an input of the next one (FAULT)
+            res = self.daemon.step(cycle_overrun=self._overran)
+            self._overran = res.compute_s > self.zones.config.health.max_cycle_s
+            if self._overran:
+                self.log.warning(f"cycle overrun: {res.compute_s * 1e3:.0f} ms > health.max_cycle_s")
             self._publish(res)
             self._watchdog()
             if self.child is not None and not self.child.alive():
