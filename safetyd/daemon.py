@@ -148,9 +148,12 @@ class Daemon:
             joints = self.hw.read_joints()
             q = joints.positions
             self._joint_history.add(joints.stamp, q)
-            qd_nom = joints.nominal_velocities if joints.nominal_velocities is not None else None
-            links_now = self.arm.link_states(q, joints.velocities)
-            outputs = self._perceive(frames, links_now)
+            # link capsules at the encoder pose, with the velocities the task would have at full
+            # speed (the supervisor assumes the worst case when the controller publishes no plan);
+            # perception uses only their positions (egomotion mask)
+            qd = joints.nominal_velocities if joints.nominal_velocities is not None else joints.velocities
+            links = tuple(self.arm.link_states(q, qd))
+            outputs = self._perceive(frames, links)
             newest = None
             for out in outputs:
                 h = out.health
@@ -163,9 +166,9 @@ class Daemon:
                 self.tracker.update(self.localiser.locate(blobs), now=newest)
             tracks = self.tracker.tracks_at(now)
             pose_error = self._check_pose(frames)
-            links = tuple(self.arm.link_states(q, qd_nom)) if qd_nom is not None else tuple(links_now)
+            # pipeline latency (added to T_r): age of the oldest camera's newest frame at decision time
             stamps = [s for s in self.camera_last_stamp.values() if s is not None]
-            latency = max(0.0, self.clock.now() - max(stamps)) if stamps else 0.0
+            latency = max(0.0, self.clock.now() - min(stamps)) if stamps else 0.0
         except Exception as e:
             error = f"{type(e).__name__}: {e}"
             links = ()
