@@ -38,7 +38,9 @@ pixels with the background; a pixel there differs from the model by a share
 of the full contrast.  ``trim_edges`` keeps an outline pixel only if its
 difference D (grey of |n - mu|) is at least ``HALF_CONTRAST`` of the largest
 D among its 3x3 neighbours, which puts the outline where the object covers
-about half of the pixel.
+about half of the pixel.  Only outline pixels are trimmed: inside an object
+D varies with the model's texture behind it, and a hole there would be
+"background" and leak the object into the model.
 """
 
 from __future__ import annotations
@@ -112,7 +114,8 @@ class GaussianBackground:
         """Edge placement on one blob's box (in place on ``fg``): a pixel on an
         object's blended outline stays foreground only if it differs from the
         model by at least ``HALF_CONTRAST`` of its most different neighbour,
-        i.e. D >= c max_3x3 D with D the grey of |n - mu|."""
+        i.e. D >= c max_3x3 D with D the grey of |n - mu|.  Interior pixels
+        (all 8 neighbours foreground) are never trimmed."""
         H, W = fg.shape
         x0, y0, x1, y1 = max(x - 1, 0), max(y - 1, 0), min(x + w + 1, W), min(y + h + 1, H)
         d3 = cv2.absdiff(crop[y0:y1, x0:x1], self.mu_u8[y0:y1, x0:x1])
@@ -120,7 +123,15 @@ class GaussianBackground:
         Dmax = cv2.dilate(D, _K3)
         keep = cv2.compare(cv2.addWeighted(D, 1.0 / HALF_CONTRAST, Dmax, -1.0, 0.0), 0, cv2.CMP_GT)
         sub = fg[y0:y1, x0:x1]
+        # only the outline is trimmed: inside an object D varies with the model's texture behind it
+        # (a dark grout line, a lamp), and holes there would leak the object into the model
+        cv2.bitwise_or(keep, cv2.erode(sub, _K3), keep)
         cv2.bitwise_and(sub, keep, sub)
+
+    @property
+    def next_rows(self) -> slice:
+        """The rows the next ``update`` reads (its band)."""
+        return self.bands[self._next_band]
 
     def update(self, crop: np.ndarray, bg: np.ndarray, rate: float | None = None) -> None:
         """Selective update of one band from the pixels where ``bg`` is set."""

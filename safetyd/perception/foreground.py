@@ -174,11 +174,11 @@ def merge(a: RawBlob, b: RawBlob) -> RawBlob:
 
 
 def border_contrast(crop: np.ndarray, mu_u8: np.ndarray, blob: RawBlob,
-                    arm: np.ndarray | None = None) -> tuple[float, float]:
-    """Mean Sobel gradient magnitude on the blob's outline in the frame and
-    in the background model: (g_frame, g_model).  Outline points next to the
-    arm's mask are left out (the arm's own edge is in the frame, not in the
-    model)."""
+                    arm: np.ndarray | None = None, reduce=np.mean) -> tuple[float, float]:
+    """Mean (or ``reduce``) Sobel gradient magnitude on the blob's outline in
+    the frame and in the background model: (g_frame, g_model).  Outline
+    points next to the arm's mask are left out (the arm's own edge is in the
+    frame, not in the model)."""
     pad = 2
     H, W = crop.shape[:2]
     x0, y0 = max(blob.x - pad, 0), max(blob.y - pad, 0)
@@ -190,8 +190,8 @@ def border_contrast(crop: np.ndarray, mu_u8: np.ndarray, blob: RawBlob,
         pts = pts[near[pts[:, 1], pts[:, 0]] == 0]
     if len(pts) < 8:
         return 0.0, 0.0
-    g_frame = _gradient_on(cv2.cvtColor(np.ascontiguousarray(crop[y0:y1, x0:x1]), cv2.COLOR_BGR2GRAY), pts)
-    g_model = _gradient_on(cv2.cvtColor(np.ascontiguousarray(mu_u8[y0:y1, x0:x1]), cv2.COLOR_BGR2GRAY), pts)
+    g_frame = _gradient_on(cv2.cvtColor(np.ascontiguousarray(crop[y0:y1, x0:x1]), cv2.COLOR_BGR2GRAY), pts, reduce)
+    g_model = _gradient_on(cv2.cvtColor(np.ascontiguousarray(mu_u8[y0:y1, x0:x1]), cv2.COLOR_BGR2GRAY), pts, reduce)
     return g_frame, g_model
 
 
@@ -217,10 +217,60 @@ def looks_like_object(crop: np.ndarray, mu_u8: np.ndarray, blob: RawBlob, arm: n
     return g_frame >= max(ratio * g_model, min_gradient)
 
 
-def _gradient_on(grey: np.ndarray, pts: np.ndarray) -> float:
+def revealed_background(crop: np.ndarray, mu_u8: np.ndarray, blob: RawBlob, arm: np.ndarray | None = None,
+                        edge_ratio: float = 0.5, min_explained: float = 0.9, gap_px: int = 2,
+                        ring_px: int = 6) -> bool:
+    """Evidence, from the current frame, that a still blob is background the
+    model got wrong (a ghost: an absorbed or initial-model object that left),
+    not an object.  Both must hold:
+
+    1. its outline is an edge of the model, not of the frame: the median
+       Sobel magnitude on the outline, m_frame < edge_ratio * m_model (the
+       median, because a textured background such as ceiling tiles crosses
+       any outline with a few strong lines; a real object's outline is an
+       edge of the frame along most of its length);
+    2. what the frame shows inside it is what the model shows around it: at
+       least ``min_explained`` of its pixels have a colour (16 levels a
+       channel, +-1 level of tolerance) that the model has in the ring
+       ``gap_px`` to ``gap_px + ring_px`` outside it.  A person's clothes
+       and skin are not colours of the ceiling and walls around them.
+
+    Pixels next to the arm's mask are left out of both."""
+    pad = gap_px + ring_px + 1
+    H, W = crop.shape[:2]
+    x0, y0 = max(blob.x - pad, 0), max(blob.y - pad, 0)
+    x1, y1 = min(blob.x + blob.w + pad, W), min(blob.y + blob.h + pad, H)
+    inside = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    inside[blob.y - y0:blob.y - y0 + blob.h, blob.x - x0:blob.x - x0 + blob.w] = blob.mask
+    near = cv2.dilate(inside, cv2.getStructuringElement(cv2.MORPH_RECT, (2 * gap_px + 1,) * 2))
+    ring = cv2.subtract(cv2.dilate(inside, cv2.getStructuringElement(cv2.MORPH_RECT, (2 * pad - 1,) * 2)), near)
+    if arm is not None:
+        arm_near = cv2.dilate(np.ascontiguousarray(arm[y0:y1, x0:x1]), _NEAR_ARM)
+        cv2.subtract(ring, arm_near, ring)
+        cv2.subtract(inside, arm_near, inside)
+    n_in = cv2.countNonZero(inside)
+    if n_in < 8 or cv2.countNonZero(ring) < 8:
+        return False
+    # 2. colours of the model in the ring, 16 levels a channel, dilated by one level
+    q_ring = mu_u8[y0:y1, x0:x1][ring > 0] >> 4
+    occ = np.zeros((18, 18, 18), bool)
+    for d0 in (0, 1, 2):
+        for d1 in (0, 1, 2):
+            for d2 in (0, 1, 2):
+                occ[q_ring[:, 0] + d0, q_ring[:, 1] + d1, q_ring[:, 2] + d2] = True
+    q_in = (crop[y0:y1, x0:x1][inside > 0] >> 4) + 1
+    explained = np.count_nonzero(occ[q_in[:, 0], q_in[:, 1], q_in[:, 2]]) / n_in
+    if explained < min_explained:
+        return False
+    # 1. the outline: an edge of the model, not of the frame
+    g_frame, g_model = border_contrast(crop, mu_u8, blob, arm, reduce=np.median)
+    return g_frame < edge_ratio * g_model
+
+
+def _gradient_on(grey: np.ndarray, pts: np.ndarray, reduce=np.mean) -> float:
     gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3)
     gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)
-    return float(np.hypot(gx[pts[:, 1], pts[:, 0]], gy[pts[:, 1], pts[:, 0]]).mean())
+    return float(reduce(np.hypot(gx[pts[:, 1], pts[:, 0]], gy[pts[:, 1], pts[:, 0]])))
 
 
 _NEAR_ARM = cv2.getStructuringElement(cv2.MORPH_RECT, (5, 5))
@@ -233,5 +283,8 @@ def _densify(poly: np.ndarray) -> np.ndarray:
     a = poly
     b = np.roll(poly, -1, axis=0)
     n = np.maximum(np.abs(b - a).max(axis=1), 1)
-    pts = [a[i] + np.outer(np.arange(n[i]) / n[i], b[i] - a[i]) for i in range(len(a))]
-    return np.rint(np.concatenate(pts)).astype(int)
+    # edge i contributes a_i + (k / n_i)(b_i - a_i), k = 0 .. n_i - 1: all edges at once
+    edge = np.repeat(np.arange(len(a)), n)
+    k = np.arange(len(edge)) - np.repeat(np.cumsum(n) - n, n)
+    pts = a[edge] + (k / n[edge])[:, None] * (b - a)[edge]
+    return np.rint(pts).astype(int)

@@ -92,6 +92,7 @@ class TrackedPattern:
     moved: bool = False                # ever seen moving (frame differencing)
     still: int = 0                     # consecutive frames seen without moving
     is_object: bool = False            # its outline was found to be an image edge
+    ghost: int = 0                     # consecutive still frames that showed revealed background
 
 
 @dataclass

@@ -24,8 +24,8 @@ from safetyd.camera.panorama import PanoramaMaps
 from safetyd.config import PerceptionConfig
 from safetyd.perception.background import GaussianBackground
 from safetyd.perception.egomotion import ArmMask
-from safetyd.perception.foreground import (FrameLevel, RawBlob, border_contrast, changed_share, extract_blobs, identical,
-                                          looks_like_object, merge)
+from safetyd.perception.foreground import (FrameLevel, RawBlob, changed_share, extract_blobs, identical, looks_like_object,
+                                          merge, revealed_background)
 from safetyd.perception.health import Phase, SignalCheck
 from safetyd.perception.illumination import IlluminationMonitor, relight
 from safetyd.perception.initial import MedianInitialiser
@@ -38,11 +38,12 @@ INIT_EVERY = 3             # frames between samples: ready after (16 - 1) * 3 + 
 SETTLE_FRAMES = 6          # frames the camera reports "rebuilding" after a light change
 SETTLE_RATE = 0.25         # learning rate while settling
 KNOWN_DILATE_PX = 11       # the previous foreground and the arm, dilated, are not trusted when rebuilding
+UPDATE_MARGIN_PX = 3       # the model learns only from pixels at least this far from foreground
 GHOST_STILL_FRAMES = 2     # frames without motion before a blob can be absorbed as a ghost
 MOTION_SUPPORT = 0.01      # share of a blob's pixels that must move for it to be moving
 JOIN_GAP = math.radians(3.0)   # azimuth gap across which the arm's cut parts of a blob are joined
 GHOST_RATIO_NEW = 1.25     # never moved: ghost unless g_frame >= 1.25 g_model
-GHOST_RATIO_MOVED = 0.8    # moved before: ghost only if g_frame < 0.8 g_model
+GHOST_EVIDENCE_FRAMES = 2  # an object is absorbed as a ghost after this many frames showing background
 
 
 class CameraPerception:
@@ -87,6 +88,7 @@ class CameraPerception:
         gy, gx = np.nonzero(self.roi.mask[::12, ::12])
         self._grid = (gy * 12, gx * 12)
         self._dilate = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (KNOWN_DILATE_PX, KNOWN_DILATE_PX))
+        self._margin = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * UPDATE_MARGIN_PX + 1, 2 * UPDATE_MARGIN_PX + 1))
         self._full_shape = (camera.height, camera.width)
 
     # ------------------------------------------------------------------
@@ -157,7 +159,7 @@ class CameraPerception:
         for x, y, w, h in self.frame_level.refine(raw, fg):
             self.model.trim_edges(crop, fg, x, y, w, h)
         settling = self.phase == Phase.REBUILDING
-        self.model.update(crop, cv2.subtract(valid, fg, self._bg), rate=SETTLE_RATE if settling else None)
+        self.model.update(crop, self._background(valid, fg), rate=SETTLE_RATE if settling else None)
         blobs = extract_blobs(fg, self.cfg.min_blob_area_px)
         if not light_changed:                                 # across a light switch nothing is "motion"
             for b in blobs:
@@ -170,6 +172,20 @@ class CameraPerception:
         return self._output(frame, out)
 
     # ------------------------------------------------------------------
+    def _background(self, valid: np.ndarray, fg: np.ndarray) -> np.ndarray:
+        """The pixels the model learns from, in the band the next update
+        reads: valid and at least UPDATE_MARGIN_PX from any foreground.  An
+        object's blended outline and the pixels next to it are not
+        background; learning them would grow the object into the model a
+        ring per band pass (a person standing still for long would be
+        absorbed from the outside in, and leave a ghost when they go)."""
+        rows = self.model.next_rows
+        m = UPDATE_MARGIN_PX
+        r0, r1 = max(rows.start - m, 0), min(rows.stop + m, fg.shape[0])
+        near = cv2.dilate(fg[r0:r1], self._margin)
+        cv2.subtract(valid[rows], near[rows.start - r0:rows.stop - r0], self._bg[rows])
+        return self._bg
+
     def _set_provisional(self, mask: np.ndarray) -> None:
         cv2.bitwise_and(mask, self.roi.mask, self._provisional)
         self._provisional_count = cv2.countNonZero(self._provisional)
@@ -247,21 +263,21 @@ class CameraPerception:
         for (b, az, a_top, a_bot, _), pid in zip(geo, ids):
             o = self.patterns.get(pid)
             if b.motion >= max(3, MOTION_SUPPORT * b.area):
-                o.moved, o.still = True, 0
+                o.moved, o.still, o.ghost = True, 0, 0
             else:
                 o.still += 1
-                if not o.moved or o.still >= GHOST_STILL_FRAMES:
-                    if o.moved:
-                        g_frame, g_model = border_contrast(crop, self.model.mu_u8, b, self.arm.mask)
-                        ghost = g_frame < GHOST_RATIO_MOVED * g_model
-                    else:
-                        o.is_object = o.is_object or looks_like_object(crop, self.model.mu_u8, b, self.arm.mask,
-                                                                       ratio=GHOST_RATIO_NEW)
-                        ghost = not o.is_object
-                    if ghost:
+                if not (o.moved or o.is_object):
+                    # never moved: shown only once its outline says it is an object
+                    o.is_object = looks_like_object(crop, self.model.mu_u8, b, self.arm.mask, ratio=GHOST_RATIO_NEW)
+                    if not o.is_object:
                         if o.still >= GHOST_STILL_FRAMES:
-                            self.model.absorb(crop, b.mask, b.x, b.y)
-                            self.patterns.forget(pid)
+                            self._absorb(crop, b, pid)
+                        continue
+                elif o.still >= GHOST_STILL_FRAMES:
+                    # an object standing still stays; only the frame's own evidence of background heals it
+                    o.ghost = o.ghost + 1 if revealed_background(crop, self.model.mu_u8, b, self.arm.mask) else 0
+                    if o.ghost >= GHOST_EVIDENCE_FRAMES:
+                        self._absorb(crop, b, pid)
                         continue
             out.append(Blob(
                 camera=cam.name, stamp=frame.stamp, azimuth=az,
@@ -270,6 +286,11 @@ class CameraPerception:
                 centroid_px=(roi.x0 + b.cx, roi.y0 + b.cy), pattern_id=pid,
                 confidence=self._confidence(b)))
         return tuple(out)
+
+    def _absorb(self, crop: np.ndarray, b: RawBlob, pid: int) -> None:
+        """A ghost: its pixels become background, its pattern is forgotten."""
+        self.model.absorb(crop, b.mask, b.x, b.y)
+        self.patterns.forget(pid)
 
     def _half_width(self, b: RawBlob, azimuth: float) -> float:
         """Half the azimuth span of a blob, from its bounding box corners."""
