@@ -65,6 +65,20 @@ def write_scenarios(n: int, seed: int, zones_path: str | Path, out: Path, durati
     return files
 
 
+def code_version() -> str:
+    """``git describe --always --dirty`` of the checkout safetyd runs from
+    (a case reruns exactly on the same code), or the package version."""
+    import subprocess
+
+    from safetyd import __version__
+    try:
+        r = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=Path(__file__).resolve().parent,
+                           capture_output=True, text=True, timeout=5)
+        return r.stdout.strip() or __version__
+    except (OSError, subprocess.SubprocessError):
+        return __version__
+
+
 def sp_full_speed(zones_path) -> tuple[float, float]:
     """(S_min = C + Z_r, true S_p at full speed without track uncertainty)."""
     from safetyd import ssm
@@ -101,7 +115,7 @@ def execute(n: int, seed: int, zones_path: str | Path, out: str | Path, *, durat
     summary = summarise(records, seed=seed, fidelity=fidelity, zones=Path(zones_path).name, duration_s=duration_s)
     (out / "runs.json").write_text(json.dumps([r.to_json() | {"timing": None} for r in records], indent=1) + "\n")
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    (out / "timing.json").write_text(json.dumps({"wall_s": round(wall, 2), "jobs": jobs,
+    (out / "timing.json").write_text(json.dumps({"wall_s": round(wall, 2), "jobs": jobs, "code": code_version(),
                                                  "runs": {r.name: r.timing for r in records}}, indent=1) + "\n")
     for r in records:
         r.file = str(out / r.file)

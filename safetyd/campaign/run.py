@@ -115,55 +115,69 @@ def diagnose_violation(samples, cycles, a: int, b: int) -> dict:
             "supervisor_protective_m": _f(c.protective_distance_m if c else None), "stage": stage, "why": why}
 
 
+def _ghosts(s, c) -> list[dict]:
+    """The supervisor's tracks (tentative ones too: it acts on them) with no
+    true person within TRACK_MATCH_M."""
+    out = []
+    for t in (c.tracks if c is not None else ()):
+        d = min((math.hypot(t.xy[0] - p[0], t.xy[1] - p[1]) for p in s.person_xy.values()), default=math.inf)
+        if d > TRACK_MATCH_M:
+            out.append({"track": int(t.id), "status": t.status.value, "xy": [_f(t.xy[0]), _f(t.xy[1])],
+                        "z_d_m": _f(t.z_d), "nearest_person_m": _f(d)})
+    return out
+
+
 def diagnose_false_stop(samples, cycles, a: int) -> dict:
     """A STOP begun at samples[a] with every true person beyond the warning
     distance: what the supervisor believed."""
     s, c = samples[a], cycles[a] if cycles else None
-    ghosts = []
-    for tid, txy in s.tracks_xy.items():
-        d = min((math.hypot(txy[0] - p[0], txy[1] - p[1]) for p in s.person_xy.values()), default=math.inf)
-        if d > TRACK_MATCH_M:
-            ghosts.append({"track": int(tid), "xy": [_f(txy[0]), _f(txy[1])], "nearest_person_m": _f(d)})
-    if s.reason in ("protective_zone", "protective_distance", "no_safe_speed") and ghosts:
-        stage = "localisation/tracking"
-        why = f"confirmed track(s) with no person within {TRACK_MATCH_M} m: {ghosts}"
-    elif s.reason in ("protective_distance", "no_safe_speed") and c is not None:
+    ghosts = _ghosts(s, c)
+    if ghosts:
+        kinds = sorted({g["status"] for g in ghosts})
+        stage = "tracking" if "tentative" not in kinds else "perception/tracking (tentative track acted on)"
+        far = [g for g in ghosts if g["nearest_person_m"] is None or g["nearest_person_m"] > 2.0]
+        why = (f"{s.reason}: track(s) where nobody is ({', '.join(kinds)}): {ghosts}"
+               + ("; during an injected fault or light step" if s.recent_disturbance else "")
+               + ("; nobody in the room" if not s.person_xy else ""))
+        if far and all(g["status"] == "coasting" for g in ghosts):
+            stage = "tracking (coasting track never deleted)"
+    elif c is not None:
         stage = "ssm/proximity"
         why = (f"supervisor separation {c.separation_m:.2f} m <= its S_p {c.protective_distance_m:.2f} m, "
                f"true separation {s.min_separation_m:.2f} m > true warning distance {s.warning_distance_m:.2f} m")
     else:
-        stage = "supervisor"
-        why = f"STOP for {s.reason}"
+        stage, why = "supervisor", f"STOP for {s.reason}"
     return {"t": round(s.t, 4), "reason": s.reason, "true_separation_m": _f(s.min_separation_m),
             "true_warning_m": _f(s.warning_distance_m), "supervisor_separation_m": _f(c.separation_m if c else None),
             "supervisor_protective_m": _f(c.protective_distance_m if c else None),
+            "recent_disturbance": bool(s.recent_disturbance),
             "people": {k: [_f(v[0]), _f(v[1])] for k, v in s.person_xy.items()},
-            "tracks": {str(k): [_f(v[0]), _f(v[1])] for k, v in s.tracks_xy.items()}, "ghost_tracks": ghosts,
-            "stage": stage, "why": why}
+            "ghost_tracks": ghosts, "stage": stage, "why": why}
 
 
 def diagnose_lost(samples, cycles, a: int, b: int) -> dict:
     """Full speed owed (nobody truly within warning distance, no recent
     fault or light step) but not in RUN over samples[a..b]: why."""
     s, c = samples[a], cycles[a] if cycles else None
-    ghosts = []
-    for t in (c.tracks if c is not None else ()):
-        if t.status.value == "tentative":
-            continue
-        d = min((math.hypot(t.xy[0] - p[0], t.xy[1] - p[1]) for p in s.person_xy.values()), default=math.inf)
-        if d > TRACK_MATCH_M:
-            ghosts.append({"track": int(t.id), "status": t.status.value, "xy": [_f(t.xy[0]), _f(t.xy[1])],
-                           "z_d_m": _f(t.z_d), "nearest_person_m": _f(d)})
+    ghosts = _ghosts(s, c)
     if s.state == "FAULT":
         stage, why = "fault latch", f"FAULT ({s.reason}) still latched 2 s after the fault ended (reset refused or late)"
     elif s.reason == "warning_zone":
         stage, why = "metric", "SLOW inside a warning zone (specified); the true warning distance ignores zones"
     elif ghosts:
         stage, why = "tracking", f"{s.state} {s.reason} held by track(s) where nobody is: {ghosts}"
-    elif c is not None and s.state == "SLOW":
-        stage = "ssm margin/hysteresis"
-        why = (f"SLOW: supervisor separation {c.separation_m:.2f} m vs its warning distance {c.warning_distance_m:.2f} m "
-               f"(true {s.min_separation_m:.2f} m vs {s.warning_distance_m:.2f} m)")
+    elif c is not None and s.state in ("SLOW", "STOP"):
+        thr, what = (c.warning_distance_m, "warning distance") if s.state == "SLOW" else \
+            (c.protective_distance_m, "protective distance")
+        z_d = max((t.z_d for t in c.tracks), default=0.0)
+        numbers = (f"supervisor separation {c.separation_m:.2f} m vs its {what} {thr:.2f} m (largest Z_d {z_d:.2f} m); "
+                   f"true separation {s.min_separation_m:.2f} m vs true warning distance {s.warning_distance_m:.2f} m")
+        if c.separation_m <= thr:
+            stage = "ssm margin"
+            why = f"{s.state}: inside the supervisor's own {what} (Z_d, measured latency), outside the true one: {numbers}"
+        else:
+            stage = "release hysteresis/dwell"
+            why = f"{s.state}: past the entry threshold, waiting out restart.hysteresis_m and release_dwell_s: {numbers}"
     else:
         stage, why = "supervisor", f"{s.state} {s.reason}"
     return {"t": round(s.t, 4), "duration_s": round(samples[b].t - s.t + _dt_of(samples), 4), "state": s.state,
