@@ -253,11 +253,17 @@ def revealed_background(crop: np.ndarray, mu_u8: np.ndarray, blob: RawBlob, arm:
         return False
     # 2. colours of the model in the ring, 16 levels a channel, dilated by one level
     q_ring = mu_u8[y0:y1, x0:x1][ring > 0] >> 4
+    seen = np.zeros(16 * 16 * 16, bool)
+    seen[(q_ring[:, 0].astype(np.intp) << 8) | (q_ring[:, 1].astype(np.intp) << 4) | q_ring[:, 2]] = True
     occ = np.zeros((18, 18, 18), bool)
-    for d0 in (0, 1, 2):
-        for d1 in (0, 1, 2):
-            for d2 in (0, 1, 2):
-                occ[q_ring[:, 0] + d0, q_ring[:, 1] + d1, q_ring[:, 2] + d2] = True
+    occ[1:17, 1:17, 1:17] = seen.reshape(16, 16, 16)
+    # colour c present -> c + d present for d in {0, 1, 2}^3, i.e. (c + 1) +- 1 per channel: a 3x3x3 dilation
+    occ[1:] |= occ[:-1]
+    occ[:-1] |= occ[1:].copy()
+    occ[:, 1:] |= occ[:, :-1]
+    occ[:, :-1] |= occ[:, 1:].copy()
+    occ[:, :, 1:] |= occ[:, :, :-1]
+    occ[:, :, :-1] |= occ[:, :, 1:].copy()
     q_in = (crop[y0:y1, x0:x1][inside > 0] >> 4) + 1
     explained = np.count_nonzero(occ[q_in[:, 0], q_in[:, 1], q_in[:, 2]]) / n_in
     if explained < min_explained:
