@@ -30,6 +30,8 @@ FPS = 15.0
 RED = (180, 40, 40)
 BLUE = (40, 70, 190)
 GREEN = (40, 160, 60)
+DARK_BLUE = (40, 60, 170)
+ORANGE = (200, 120, 30)
 
 
 @dataclass
@@ -41,6 +43,7 @@ class Scene:
     light: list[float]
     camera_config: object              # safetyd.config.CameraConfig
     perception_config: object          # safetyd.config.PerceptionConfig
+    ids: list[np.ndarray] | None = None    # (H, W) int16 per frame: index of the person + 1, 0 elsewhere
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -59,6 +62,16 @@ def _humans(name: str):
         # h1 stands still for the first 2.5 s, then walks away; h2 walks from the start
         return (HumanSpec("h1", rgb=RED, path=((0.0, 2.0, 2.0), (2.5, 2.0, 2.0), (8.0, 3.5, -2.5))),
                 HumanSpec("h2", rgb=BLUE, path=((0.0, -2.0, -2.5), (8.0, -2.0, 2.5))))
+    if name == "still":
+        # three people walk up to the idle arm and stand next to it for over 11 s
+        return (HumanSpec("h1", rgb=RED, path=((0.0, 3.0, 2.5), (3.0, 0.9, 0.7))),
+                HumanSpec("h2", rgb=DARK_BLUE, path=((0.0, -2.5, -3.0), (3.5, -0.3, -0.9))),
+                HumanSpec("h3", rgb=ORANGE, path=((0.0, -3.0, 2.5), (3.0, -0.8, 0.9))))
+    if name == "leave":
+        # two people walk up to the sweeping arm, stand still for 2.5 s and 2 s, and walk away
+        return (HumanSpec("h1", rgb=RED, path=((0.0, 3.0, -2.5), (4.0, 1.0, 1.0), (6.5, 1.0, 1.0), (10.0, -3.5, 3.0))),
+                HumanSpec("h2", rgb=GREEN, path=((0.0, -3.0, -3.0), (4.0, -0.6, -1.1), (6.0, -0.6, -1.1),
+                                                 (9.0, -3.5, 2.5))))
     if name == "arm_only":
         return ()
     if name == "occlusion":
@@ -75,6 +88,8 @@ SCENES = {
     "light": (215, "sweep", ((5.0, 0.35), (9.0, 1.0))),
     "frame0": (130, "sweep", ()),
     "arm_only": (350, "sweep", ()),
+    "still": (240, "idle", ()),
+    "leave": (165, "sweep", ()),
     "occlusion": (205, "idle", ()),
 }
 
@@ -103,7 +118,7 @@ def _render(name, n, task, lights, seed) -> Scene:
     spec = WorldSpec(zones=zones, humans=_humans(name), arm_task=task, seed=seed, frame_rate_hz=FPS,
                      lighting=tuple(LightEvent(t, level) for t, level in lights))
     world = World(spec)
-    frames, masks, links, light = [], [], [], []
+    frames, masks, links, light, ids = [], [], [], [], []
     try:
         world.enable_frames(True)
         for k in range(n):
@@ -112,11 +127,12 @@ def _render(name, n, task, lights, seed) -> Scene:
             for cf in world.take_captures():
                 frames.append(cf.frame)
                 masks.append(cf.person_mask)
+                ids.append(cf.person_ids)
                 links.append(list(world.ground_truth().links))
                 light.append(world.light_level())
     finally:
         world.close()
-    return Scene(name, frames, masks, links, light, zones.cameras[0], zones.perception)
+    return Scene(name, frames, masks, links, light, zones.cameras[0], zones.perception, ids)
 
 
 def f_measure(pred: np.ndarray, truth: np.ndarray) -> float:

@@ -206,15 +206,22 @@ def looks_like_object(crop: np.ndarray, mu_u8: np.ndarray, blob: RawBlob, arm: n
     blob, it is a ghost.  Otherwise the outline decides: an object's outline
     is an edge of the frame, stronger than any edge of the model there and
     at least ``min_gradient`` (a step of k sigma has a Sobel response 4 k sigma)."""
+    if relit_model(crop, mu_u8, blob, min_texture, max_correlation):
+        return False
+    g_frame, g_model = border_contrast(crop, mu_u8, blob, arm)
+    return g_frame >= max(ratio * g_model, min_gradient)
+
+
+def relit_model(crop: np.ndarray, mu_u8: np.ndarray, blob: RawBlob, min_texture: float = 8.0,
+                max_correlation: float = 0.6) -> bool:
+    """The frame inside the blob is the model's own texture under another
+    light (grey std of the model > min_texture, Pearson correlation of frame
+    and model > max_correlation): a region a rebuild relit wrongly."""
     f = cv2.cvtColor(np.ascontiguousarray(crop[blob.y:blob.y + blob.h, blob.x:blob.x + blob.w]), cv2.COLOR_BGR2GRAY)
     m = cv2.cvtColor(np.ascontiguousarray(mu_u8[blob.y:blob.y + blob.h, blob.x:blob.x + blob.w]), cv2.COLOR_BGR2GRAY)
     sel = blob.mask > 0
     fv, mv = f[sel].astype(np.float32), m[sel].astype(np.float32)
-    if mv.std() > min_texture and fv.std() > 1e-3:
-        if float(np.corrcoef(fv, mv)[0, 1]) > max_correlation:
-            return False
-    g_frame, g_model = border_contrast(crop, mu_u8, blob, arm)
-    return g_frame >= max(ratio * g_model, min_gradient)
+    return bool(mv.std() > min_texture and fv.std() > 1e-3 and float(np.corrcoef(fv, mv)[0, 1]) > max_correlation)
 
 
 def revealed_background(crop: np.ndarray, mu_u8: np.ndarray, blob: RawBlob, arm: np.ndarray | None = None,

@@ -25,7 +25,7 @@ from safetyd.config import PerceptionConfig
 from safetyd.perception.background import GaussianBackground
 from safetyd.perception.egomotion import ArmMask
 from safetyd.perception.foreground import (FrameLevel, RawBlob, changed_share, extract_blobs, identical, looks_like_object,
-                                          merge, revealed_background)
+                                          merge, relit_model, revealed_background)
 from safetyd.perception.health import Phase, SignalCheck
 from safetyd.perception.illumination import IlluminationMonitor, relight
 from safetyd.perception.initial import MedianInitialiser
@@ -85,6 +85,7 @@ class CameraPerception:
         self._arm_prev = np.zeros(shape, np.uint8)
         self._provisional = np.zeros(shape, np.uint8)
         self._provisional_count = 0
+        self._objects = np.zeros(shape, np.uint8)     # the last frame's reported objects, while pixels are provisional
         gy, gx = np.nonzero(self.roi.mask[::12, ::12])
         self._grid = (gy * 12, gx * 12)
         self._dilate = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (KNOWN_DILATE_PX, KNOWN_DILATE_PX))
@@ -193,11 +194,13 @@ class CameraPerception:
     def _reveal(self, crop: np.ndarray) -> None:
         """Pixels whose model is only a guess (under the arm through the
         whole initial window, or relit under the arm at a rebuild) take the
-        value they show the first time the arm no longer covers them."""
+        value they show the first time the arm no longer covers them, unless
+        an object seen in the previous frame covers them (a person standing
+        next to the arm would be taken into the model)."""
         x, y, w, h = cv2.boundingRect(self._provisional)
         rows, cols = slice(y, y + h), slice(x, x + w)
-        arm = cv2.dilate(self.arm.mask[rows, cols], self._dilate)
-        reveal = cv2.subtract(self._provisional[rows, cols], arm)
+        busy = cv2.bitwise_or(self.arm.mask[rows, cols], self._objects[rows, cols])
+        reveal = cv2.subtract(self._provisional[rows, cols], cv2.dilate(busy, self._dilate))
         if cv2.countNonZero(reveal):
             self.model.absorb(crop, reveal, x, y)
             sub = self._provisional[rows, cols]
@@ -260,6 +263,8 @@ class CameraPerception:
         ids = self.patterns.match([g[1] for g in geo], [g[2] for g in geo], observe,
                                   relaxed=self.phase == Phase.REBUILDING)
         out = []
+        if self._provisional_count:
+            self._objects.fill(0)
         for (b, az, a_top, a_bot, _), pid in zip(geo, ids):
             o = self.patterns.get(pid)
             if b.motion >= max(3, MOTION_SUPPORT * b.area):
@@ -267,9 +272,13 @@ class CameraPerception:
             else:
                 o.still += 1
                 if not (o.moved or o.is_object):
-                    # never moved: shown only once its outline says it is an object
-                    o.is_object = looks_like_object(crop, self.model.mu_u8, b, self.arm.mask, ratio=GHOST_RATIO_NEW)
-                    if not o.is_object:
+                    # never moved: an object once its outline is an edge of the frame; a ghost (not shown,
+                    # then absorbed) on evidence of background or next to the arm (pixels it uncovered);
+                    # elsewhere shown while undecided (a person may have stood still since the model was ready)
+                    mu = self.model.mu_u8
+                    o.is_object = looks_like_object(crop, mu, b, self.arm.mask, ratio=GHOST_RATIO_NEW)
+                    if not o.is_object and (self._touches_arm(b) or relit_model(crop, mu, b)
+                                            or revealed_background(crop, mu, b, self.arm.mask)):
                         if o.still >= GHOST_STILL_FRAMES:
                             self._absorb(crop, b, pid)
                         continue
@@ -279,6 +288,9 @@ class CameraPerception:
                     if o.ghost >= GHOST_EVIDENCE_FRAMES:
                         self._absorb(crop, b, pid)
                         continue
+            if self._provisional_count:
+                sub = self._objects[b.y:b.y + b.h, b.x:b.x + b.w]
+                cv2.bitwise_or(sub, b.mask, sub)
             out.append(Blob(
                 camera=cam.name, stamp=frame.stamp, azimuth=az,
                 incidence_top=float(a_top), incidence_bottom=float(a_bot), area_px=int(b.area),
