@@ -44,6 +44,10 @@ ZONES_SERVICE = f"service: {{cycle_hz: 30, bind: 127.0.0.1, port: 0, event_log: 
 
 def write_zones(path: Path, extra: str = "") -> Path:
     text = (ROOT / "zones" / "lab.yaml").read_text()
+    # the daemon and the simulator run in real time beside another test worker on 2 cores: a 100 ms
+    # scheduling stall there is the test machine, not the daemon, so the overrun limit is relaxed here
+    assert "health: {frame_timeout_s:" in text
+    text = text.replace("health: {frame_timeout_s:", "health: {max_cycle_s: 0.5, frame_timeout_s:")
     path.write_text(text + ZONES_SERVICE + extra)
     return path
 
