@@ -64,13 +64,16 @@ class Daemon:
 
     def __init__(self, cfg: ZoneConfig, hardware: Hardware, clock: Clock, event_log,
                  *, use_detections: bool = False, keep_frames: bool = False,
-                 pose_check_every: int = 1):
+                 pose_check_every: int = 1, perception_workers: int = 1):
         self.hw = hardware
         self.clock = clock
         self.log = event_log
         self.use_detections = use_detections
         self.keep_frames = keep_frames
         self.pose_check_every = pose_check_every
+        # perception_workers > 1: the cameras of a cycle on that many threads (same outputs as serial)
+        from safetyd.perception.parallel import ParallelPerception
+        self._perception_pool = ParallelPerception(perception_workers)
         self._pending_cfg: ZoneConfig | None = None
         self._reset_requested = False
         self._cycle = 0
@@ -206,12 +209,7 @@ class Daemon:
         if self.use_detections:
             assert isinstance(self.hw, DetectionSource)
             return list(self.hw.read_perception())
-        outs = []
-        for f in frames:
-            p = self.perception.get(f.camera)
-            if p is not None:
-                outs.append(p.process(f, links))
-        return outs
+        return self._perception_pool.process(self.perception, frames, links)
 
     def _check_pose(self, frames: list[Frame]) -> float | None:
         """Distance (m) between the tool position from the encoders and from
