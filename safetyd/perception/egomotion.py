@@ -53,6 +53,10 @@ class ArmMask:
         self.not_arm = np.full(roi.shape, 255, np.uint8)
         self._s = np.linspace(0.0, 1.0, self.n)
         self._c_B = camera.X_BC[:3, 3].copy()
+        self._R_BC = np.ascontiguousarray(camera.X_BC[:3, :3])
+        self._k = 2.0 * camera.radius_px / math.pi
+        self._last: tuple[np.ndarray, np.ndarray] | None = None     # (segments, radii) of the last mask drawn
+        self._last_mask = np.zeros(roi.shape, np.uint8)
 
     def _to_px(self, p_B: np.ndarray) -> np.ndarray:
         """(..., 3) base-frame points -> (..., 2) crop pixel coordinates."""
@@ -66,24 +70,37 @@ class ArmMask:
         """The arm's mask (h, w) uint8 (255 on the arm) for these link
         capsules; also fills ``not_arm`` (its complement)."""
         m = self.mask
-        m.fill(0)
-        if links:
-            self._draw(links)
+        if not links:
+            m.fill(0)
+            self._last = None
+        else:
+            ab = np.array([(l.a, l.b) for l in links], dtype=float)                    # (L, 2, 3)
+            radii = np.array([l.radius for l in links], dtype=float)
+            last = self._last
+            if last is not None and np.array_equal(ab, last[0]) and np.array_equal(radii, last[1]):
+                np.copyto(m, self._last_mask)                 # the arm has not moved: the same silhouette
+            else:
+                m.fill(0)
+                self._draw(ab, radii)
+                np.copyto(self._last_mask, m)
+                self._last = (ab, radii)
         cv2.bitwise_not(m, self.not_arm)
         return m
 
-    def _draw(self, links: Sequence[LinkState]) -> None:
-        rho = np.fromiter((l.radius for l in links), dtype=float, count=len(links)) + self.margin_m
+    def _draw(self, ab: np.ndarray, radii: np.ndarray) -> None:
+        """Fill the silhouette of capsules ab (L, 2, 3) (segment ends, base
+        frame) with radii (L,) into ``mask``: every link's outline and end
+        points projected in one pass, then one fillPoly, one polylines and
+        a disc per end."""
+        rho = radii + self.margin_m
         rho[-1] = max(rho[-1], self.tool_radius_m)
-        ab = np.empty((len(links), 2, 3))
-        for i, l in enumerate(links):
-            ab[i, 0] = l.a
-            ab[i, 1] = l.b
         a, b = ab[:, 0], ab[:, 1]
         seg = b - a
         length = np.sqrt(np.einsum("ij,ij->i", seg, seg))
         d = seg / np.maximum(length, 1e-9)[:, None]
-        d[length < 1e-9] = (0.0, 0.0, 1.0)
+        short = length < 1e-9
+        if short.any():
+            d[short] = (0.0, 0.0, 1.0)
         P = a[:, None, :] + self._s[None, :, None] * seg[:, None, :]              # (L, n, 3) samples
         sight = P - self._c_B
         if np.any(np.einsum("lnk,lnk->ln", sight, sight) <= (rho * rho)[:, None]):
@@ -91,34 +108,54 @@ class ArmMask:
             return
         e = _cross(np.broadcast_to(d[:, None, :], sight.shape), sight)            # (L, n, 3)
         en = np.sqrt(np.einsum("lnk,lnk->ln", e, e))[..., None]
-        helper = np.where(np.abs(d[:, 2:3]) < 0.9, np.array([[0.0, 0.0, 1.0]]), np.array([[1.0, 0.0, 0.0]]))
-        fallback = _cross(d, helper)
-        fallback /= np.sqrt(np.einsum("ij,ij->i", fallback, fallback))[:, None]
-        e = np.where(en > 1e-9, e / np.maximum(en, 1e-12), fallback[:, None, :])
+        if (en > 1e-9).all():
+            e = e / en
+        else:                               # the line of sight runs along the axis: any perpendicular
+            helper = np.where(np.abs(d[:, 2:3]) < 0.9, np.array([[0.0, 0.0, 1.0]]), np.array([[1.0, 0.0, 0.0]]))
+            fallback = _cross(d, helper)
+            fallback /= np.sqrt(np.einsum("ij,ij->i", fallback, fallback))[:, None]
+            e = np.where(en > 1e-9, e / np.maximum(en, 1e-12), fallback[:, None, :])
         r3 = rho[:, None, None] * e
-        # polygon per link: cap a, left side a->b, cap b, right side b->a
-        outline = np.concatenate([(a - rho[:, None] * d)[:, None], P + r3,
-                                  (b + rho[:, None] * d)[:, None], (P - r3)[:, ::-1]], axis=1)   # (L, 2n+2, 3)
-        ends = np.concatenate([a, b], axis=0)                                     # (2L, 3) sphere centres
-        px = self._to_px(np.concatenate([outline.reshape(-1, 3), ends], axis=0))
+        # polygon per link: cap a, left side a->b, cap b, right side b->a; then the 2L sphere centres
+        L, n = P.shape[0], P.shape[1]
+        m_pts = 2 * n + 2
+        pts = np.empty((L * m_pts + 2 * L, 3))
+        outline = pts[:L * m_pts].reshape(L, m_pts, 3)
+        outline[:, 0] = a - rho[:, None] * d
+        outline[:, 1:n + 1] = P + r3
+        outline[:, n + 1] = b + rho[:, None] * d
+        outline[:, n + 2:] = (P - r3)[:, ::-1]
+        ends = pts[L * m_pts:]
+        ends[:L] = a
+        ends[L:] = b
+        # to the camera frame, bearings, equidistant radius r = (2R/pi) alpha
+        p_C = (pts - self._c_B) @ self._R_BC
+        x, y, z = p_C[:, 0], p_C[:, 1], p_C[:, 2]
+        theta = np.arctan2(y, x)
+        hxy = np.hypot(x, y)
+        alpha = np.arctan2(hxy, z)
+        r = self._k * alpha
+        cam = self.camera
+        px = np.empty((len(pts), 2))
+        px[:, 0] = cam.cx + r * np.cos(theta) - self.roi.x0
+        px[:, 1] = cam.cy + r * np.sin(theta) - self.roi.y0
         px = np.rint(np.clip(px, -20000, 20000)).astype(np.int32)
-        L, m_pts = outline.shape[0], outline.shape[1]
         polys = list(px[:L * m_pts].reshape(L, m_pts, 2))
         c_px = px[L * m_pts:]
         # end discs: beta = asin(rho / dist), radius (2R/pi) beta max(1, alpha / sin alpha)
-        sight_e = (ends - self._c_B) @ self.camera.X_BC[:3, :3]
+        sight_e = p_C[L * m_pts:]
         dist = np.sqrt(np.einsum("ij,ij->i", sight_e, sight_e))
         rho2 = np.concatenate([rho, rho])
         beta = np.arcsin(np.clip(rho2 / dist, 0.0, 1.0))
-        alpha = np.arctan2(np.hypot(sight_e[:, 0], sight_e[:, 1]), sight_e[:, 2])
-        stretch = np.clip(alpha / np.maximum(np.sin(alpha), 1e-6), 1.0, 4.0)
-        r_px = np.ceil((2.0 * self.camera.radius_px / math.pi) * beta * stretch).astype(np.int32) + self.margin_px
+        alpha_e = alpha[L * m_pts:]
+        stretch = np.clip(alpha_e / np.maximum(np.sin(alpha_e), 1e-6), 1.0, 4.0)
+        r_px = np.ceil(self._k * beta * stretch).astype(np.int32) + self.margin_px
         m = self.mask
         cv2.fillPoly(m, polys, 255)
         if self.margin_px > 0:
             cv2.polylines(m, polys, True, 255, thickness=2 * self.margin_px + 1)
-        for (u, v), r in zip(c_px.tolist(), r_px.tolist()):
-            cv2.circle(m, (u, v), r, 255, thickness=cv2.FILLED)
+        for (u, v), rr in zip(c_px.tolist(), r_px.tolist()):
+            cv2.circle(m, (u, v), rr, 255, thickness=cv2.FILLED)
 
 
 def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
