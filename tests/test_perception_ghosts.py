@@ -18,6 +18,7 @@ is now.
 from __future__ import annotations
 
 import functools
+import math
 
 import cv2
 import numpy as np
@@ -135,3 +136,36 @@ def test_a_ghost_of_a_person_the_model_took_in_heals_within_a_second():
     for k in range(t0, t1 + 1):
         truth = scene.ids[k] == 2
         assert max((_in_box(truth, b.bbox_px) for b in outs[k].blobs), default=0) >= 0.5 * np.count_nonzero(truth)
+
+
+def test_a_person_stopping_over_a_lined_ceiling_is_not_learned_from_inside_or_the_outline():
+    """The lab's trap on synthetic frames: a flat-coloured person stands 20 s
+    over a bright background crossed by dark lines (ceiling tiles); the
+    difference to the model inside them jumps at every line.  The model must
+    stay what it was under and around them, and their pixels foreground."""
+    from test_perception_units import Synth, camera
+    cam = camera()
+    s = Synth(cam, seed=5)
+    s.bg[::14, :] = 60                                     # dark grout lines, 2 px
+    s.bg[1::14, :] = 60
+    s.bg[:, ::14] = 60
+    s.bg[~s.circle] = 0
+    tan = (130, 160, 200)
+    P = CameraPerception(cam, ps.load_zones(str(ps.ZONES)).perception)
+    while not P.ready:
+        P.process(s.frame()[0], [])
+    mu0 = P.model.mu.copy()
+    at = lambda k: (-1.0 + 0.03 * min(k, 10), math.radians(55), math.radians(88), math.radians(5), tan)
+    recall = []
+    for k in range(310):
+        f, truth = s.frame([at(k)])
+        out = P.process(f, [])
+        n = np.count_nonzero(truth)
+        assert max((_in_box(truth, b.bbox_px) for b in out.blobs), default=0) >= 0.5 * n, k
+        recall.append(np.count_nonzero(P.last_foreground & truth) / n)
+    grown = P.roi.crop(cv2.dilate(truth.astype(np.uint8), np.ones((5, 5), np.uint8))[:, :, None])[:, :, 0] > 0
+    drift = np.abs(P.model.mu - mu0).max(axis=2)[grown]
+    print(f"lined ceiling: recall after 20 s {recall[-1]:.3f} (min {min(recall[20:]):.3f}), "
+          f"model drift under and 2 px around the person: max {drift.max():.1f}, 99th pct {np.percentile(drift, 99):.1f}")
+    assert min(recall[20:]) >= 0.97
+    assert np.percentile(drift, 99) < 8.0
