@@ -88,3 +88,13 @@ class _SwapDecisions:
             res = dataclasses.replace(res, reason="tampered")
         self.rec.cycle(res)
         self.k += 1
+
+
+def test_cli_records_and_replays_a_recording(tmp_path):
+    rec = tmp_path / "short.mcap"
+    r = _cli("replay", str(DATA / "short.yaml"), "--out", str(tmp_path / "o"), "--record", str(rec), "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert rec.stat().st_size > 1000
+    r = _cli("replay", str(rec))
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "reproduced exactly" in r.stdout
