@@ -258,26 +258,30 @@ def revealed_background(crop: np.ndarray, mu_u8: np.ndarray, blob: RawBlob, arm:
     n_in = cv2.countNonZero(inside)
     if n_in < 8 or cv2.countNonZero(ring) < 8:
         return False
-    # 2. colours of the model in the ring, 16 levels a channel, dilated by one level
-    q_ring = mu_u8[y0:y1, x0:x1][ring > 0] >> 4
-    seen = np.zeros(16 * 16 * 16, bool)
-    seen[(q_ring[:, 0].astype(np.intp) << 8) | (q_ring[:, 1].astype(np.intp) << 4) | q_ring[:, 2]] = True
-    occ = np.zeros((18, 18, 18), bool)
-    occ[1:17, 1:17, 1:17] = seen.reshape(16, 16, 16)
-    # colour c present -> c + d present for d in {0, 1, 2}^3, i.e. (c + 1) +- 1 per channel: a 3x3x3 dilation
+    # 2. colours of the model in the ring, 16 levels a channel, dilated by one level: a colour is the
+    #    code (c0 >> 4) << 8 | (c1 >> 4) << 4 | (c2 >> 4); ``occ`` holds the ring's codes grown by +-1 level
+    #    in every channel (a 3x3x3 dilation of the 16^3 occupancy, clipped at the ends)
+    occ = np.zeros((16, 16, 16), bool)
+    occ.reshape(-1)[_colour_codes(mu_u8[y0:y1, x0:x1])[ring > 0]] = True
     occ[1:] |= occ[:-1]
     occ[:-1] |= occ[1:].copy()
     occ[:, 1:] |= occ[:, :-1]
     occ[:, :-1] |= occ[:, 1:].copy()
     occ[:, :, 1:] |= occ[:, :, :-1]
     occ[:, :, :-1] |= occ[:, :, 1:].copy()
-    q_in = (crop[y0:y1, x0:x1][inside > 0] >> 4) + 1
-    explained = np.count_nonzero(occ[q_in[:, 0], q_in[:, 1], q_in[:, 2]]) / n_in
+    explained = np.count_nonzero(occ.reshape(-1)[_colour_codes(crop[y0:y1, x0:x1])[inside > 0]]) / n_in
     if explained < min_explained:
         return False
     # 1. the outline: an edge of the model, not of the frame
     g_frame, g_model = border_contrast(crop, mu_u8, blob, arm, reduce=np.median)
     return g_frame < edge_ratio * g_model
+
+
+def _colour_codes(bgr: np.ndarray) -> np.ndarray:
+    """(h, w) intp colour code of a (h, w, 3) uint8 patch at 16 levels a channel:
+    (c0 >> 4) << 8 | (c1 >> 4) << 4 | (c2 >> 4)."""
+    q = (bgr >> 4).astype(np.intp)
+    return (q[..., 0] << 8) | (q[..., 1] << 4) | q[..., 2]
 
 
 def _gradient_on(grey: np.ndarray, pts: np.ndarray, reduce=np.mean) -> float:
