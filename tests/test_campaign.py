@@ -90,7 +90,7 @@ def _rec(i, **m) -> RunRecord:
     return RunRecord(index=i, name=f"r{i}", file=f"scenarios/r{i}.yaml", seed=i, duration_s=10.0, description="",
                      passed=not (base["protective_violations"] or base["false_stops"]), failed_expectations=[],
                      metrics=base, owed_full_speed_s=m.pop("owed", 0.0) if "owed" in m else 8.0,
-                     run_s=8.0 if i != 1 else 2.0, owed_lost_s={}, stop_times_s=[], lost_episodes=[],
+                     run_s=8.0 if i != 1 else 2.0, owed_lost_s={}, stop_times_s=[], brake_times_s=[0.2] * i, lost_episodes=[],
                      false_stops=[{"t": 3.0, "reason": "protective_distance", "stage": "x", "why": "y"}] * base["false_stops"])
 
 
@@ -110,6 +110,7 @@ def test_summary_sums_worst_cases_and_pools_full_speed():
     why = {c["why"]: c["run"] for c in s["worst_cases"]}
     assert why == {"worst-min-separation-while-moving": 1, "worst-time-to-stop": 2, "false-stop": 1}  # ties: lowest run
     assert [f["run"] for f in s["failed_runs"]] == [1]
+    assert s["braking"] == {"episodes": 3, "max_s": 0.2, "true_entries_while_moving": 0}
 
 
 # ----------------------------------------------------------------------

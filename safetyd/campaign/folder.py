@@ -127,3 +127,12 @@ def execute(n: int, seed: int, zones_path: str | Path, out: str | Path, *, durat
         write_report(summary, records, out, command or f"safetyd campaign --n {n} --seed {seed} --fidelity {fidelity}",
                      s_min, sp)
     return summary, records
+
+
+def load_records(out: str | Path) -> list:
+    """The records a campaign folder holds so far (OUT/records/*.json, in
+    run order): a campaign cut short can still be summarised."""
+    from safetyd.campaign.run import RunRecord
+
+    recs = [RunRecord(**json.loads(p.read_text())) for p in sorted(Path(out, "records").glob("*.json"))]
+    return sorted(recs, key=lambda r: r.index)

@@ -43,11 +43,17 @@ def _figures(records, out: Path, s_min: float | None, sp_full: float | None) -> 
     save(fig, "min_separation.png")
 
     stops = [t for r in records for t in r.stop_times_s]
+    brakes = [t for r in records for t in r.brake_times_s]
     fig, ax = plt.subplots(figsize=(5.5, 3.2))
+    top = max(stops + brakes, default=0.5)
+    bins = [top * k / 30 for k in range(31)]
+    if brakes:
+        ax.hist(brakes, bins=bins, color="#88ccee", label=f"STOP/FAULT decided while moving -> at rest ({len(brakes)})")
     if stops:
-        ax.hist(stops, bins=30, color="#228833")
-    ax.set_xlabel("time to stop after a true protective-distance entry (s)")
-    ax.set_ylabel("entries")
+        ax.hist(stops, bins=bins, color="#228833", alpha=0.8, label=f"true protective-distance entry -> at rest ({len(stops)})")
+    ax.set_xlabel("time to stop (s)")
+    ax.set_ylabel("episodes")
+    ax.legend(fontsize=7)
     save(fig, "time_to_stop.png")
 
     fs = [len(r.false_stops) for r in records]

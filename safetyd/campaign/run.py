@@ -47,6 +47,7 @@ class RunRecord:
     run_s: float                    # of which in RUN
     owed_lost_s: dict               # owed time spent outside RUN, by "STATE reason"
     stop_times_s: list[float]       # time to stop from each true protective-distance entry while moving
+    brake_times_s: list[float] = field(default_factory=list)   # STOP/FAULT decided while moving -> arm at rest
     violations: list[dict] = field(default_factory=list)
     false_stops: list[dict] = field(default_factory=list)
     lost_episodes: list[dict] = field(default_factory=list)     # full speed owed but not in RUN, diagnosed
@@ -223,6 +224,11 @@ def record_of(index: int, file: str, loaded, res, wall_s: float) -> RunRecord:
             continue
         stop_t = next((s.t for s in samples[a:] if s.arm_speed_mps <= MOVING_MPS), samples[-1].t)
         stop_times.append(round(stop_t - samples[a].t, 4))
+    brake_times = []           # from each STOP/FAULT decision taken while the arm moved to the arm at rest
+    for a, _ in _episodes(samples, lambda s: s.state in ("STOP", "FAULT")):
+        if a > 0 and samples[a - 1].arm_speed_mps > MOVING_MPS:
+            rest = next((s.t for s in samples[a:] if s.arm_speed_mps <= MOVING_MPS), samples[-1].t)
+            brake_times.append(round(rest - samples[a].t, 4))
     violations = [diagnose_violation(samples, cycles, a, b) for a, b in
                   _episodes(samples, lambda s: s.arm_speed_mps > MOVING_MPS and s.min_separation_m < s_min)]
     false_stops = [diagnose_false_stop(samples, cycles, a) for a, _ in _episodes(samples, lambda s: s.state == "STOP")
@@ -235,6 +241,7 @@ def record_of(index: int, file: str, loaded, res, wall_s: float) -> RunRecord:
         failed_expectations=[e["expect"] for e in res.expectations if not e["passed"]],
         metrics=metrics, owed_full_speed_s=round(owed, 6), run_s=round(run, 6),
         owed_lost_s={k: round(v, 6) for k, v in sorted(lost.items())}, stop_times_s=stop_times,
+        brake_times_s=brake_times,
         violations=violations, false_stops=false_stops, lost_episodes=lost_episodes, transitions=res.transitions,
         timing={"wall_s": round(wall_s, 3), **{k: res.metrics.get(k) for k in TIMING_KEYS}})
 

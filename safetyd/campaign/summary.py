@@ -92,6 +92,9 @@ def summarise(records, *, seed: int | None = None, fidelity: str | None = None, 
     out["longest_lost_episodes"] = sorted(
         ({"run": r.index, "name": r.name, **e} for r in records for e in r.lost_episodes),
         key=lambda e: (-e["duration_s"], e["run"], e["t"]))[:10]
+    brakes = [t for r in records for t in r.brake_times_s]
+    out["braking"] = {"episodes": len(brakes), "max_s": max(brakes, default=None),
+                      "true_entries_while_moving": sum(len(r.stop_times_s) for r in records)}
     out["runs_with_fault_stops"] = sum(1 for r in records if (r.metrics.get("fault_stops") or 0) > 0)
     return out
 
@@ -169,7 +172,9 @@ def summary_lines(s: dict) -> list[str]:
         f"{s['simulated_hours'] * 3600:.0f} s simulated ({s['simulated_hours']:.3f} h)",
         f"  protective violations     {m['protective_violations']}",
         f"  min separation (moving)   {_fmt(m['min_separation_while_moving_m'], ' m')}",
-        f"  max time to stop          {_fmt(m['max_time_to_stop_s'], ' s')}",
+        f"  max time to stop          {_fmt(m['max_time_to_stop_s'], ' s')} "
+        f"({s['braking']['true_entries_while_moving']} true protective-distance entries while moving; "
+        f"{s['braking']['episodes']} stops decided while moving, longest braking {_fmt(s['braking']['max_s'], ' s')})",
         f"  false stops               {m['false_stops']} ({_fmt(s['false_stops_per_hour'], ' per hour', 2)})",
         f"  fault stops               {m['fault_stops']} (in {s['runs_with_fault_stops']} runs)",
         f"  blind stops               {m['blind_stops']} ({_fmt(m['blind_stop_time_s'], ' s', 1)})",
