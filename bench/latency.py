@@ -235,7 +235,8 @@ class RunResult:
     stages: dict[str, np.ndarray]      # stage -> (timed cycles,) seconds
     decisions: list[tuple]             # every cycle's decision (for the parallel identity check)
     states: dict[str, int]             # timed cycles per state
-    internal_errors: int               # timed cycles decided FAULT / internal_error
+    internal_errors: int               # internal_error fault events in the timed cycles (FAULT then latches)
+    ready: float                       # share of the timed camera frames whose model was ready
     tracks: float                      # mean confirmed tracks per timed cycle
     blobs: float                       # mean blobs per camera per timed cycle
 
@@ -258,7 +259,7 @@ def run_config(rec: Recording, n_cameras: int, workers: int = 1, stages: bool = 
         patch = _ModulePatch(timer)
     rows: dict[str, list[float]] = {s: [] for s in STAGES}
     decisions, states, errors = [], {}, 0
-    n_tracks, n_blobs = [], []
+    n_tracks, n_blobs, n_ready = [], [], []
     try:
         for k in range(len(rec.frames)):
             hw.k = k
@@ -272,7 +273,8 @@ def run_config(rec: Recording, n_cameras: int, workers: int = 1, stages: bool = 
             if k < WARMUP:
                 continue
             states[res.state.name] = states.get(res.state.name, 0) + 1
-            errors += res.reason == "internal_error"
+            errors += sum(e.reason == "internal_error" for e in res.events)
+            n_ready.extend(o.health.ready for o in res.outputs)
             n_tracks.append(sum(t.status.value == "confirmed" for t in res.tracks))
             n_blobs.append(np.mean([len(o.blobs) for o in res.outputs]) if res.outputs else 0.0)
             c = timer.cycle
@@ -289,7 +291,7 @@ def run_config(rec: Recording, n_cameras: int, workers: int = 1, stages: bool = 
         log.close()
         tmp.cleanup()
     return RunResult({s: np.array(v) for s, v in rows.items()}, decisions, states, errors,
-                     float(np.mean(n_tracks)) if n_tracks else 0.0, float(np.mean(n_blobs)) if n_blobs else 0.0)
+                     float(np.mean(n_ready)) if n_ready else 0.0, float(np.mean(n_tracks)) if n_tracks else 0.0, float(np.mean(n_blobs)) if n_blobs else 0.0)
 
 
 def summarise(runs: list[RunResult], stage: str) -> tuple[float, float]:
@@ -328,14 +330,15 @@ def fmt(m: float, p: float) -> str:
 
 def stage_table(results: dict[tuple[int, int], list[RunResult]]) -> list[str]:
     cols = [s for s in STAGES]
-    lines = ["| cameras | people | " + " | ".join(cols) + " | states (timed cycles) |",
-             "|---:|---:|" + "---:|" * len(cols) + "---|"]
+    lines = ["| cameras | people | " + " | ".join(cols) + " | cameras ready | tracks | states (timed cycles, run 1) |",
+             "|---:|---:|" + "---:|" * len(cols) + "---:|---:|---|"]
     for (nc, npp), runs in sorted(results.items()):
         cells = [fmt(*summarise(runs, s)) for s in cols]
-        st = ", ".join(f"{k} {v}" for k, v in sorted(runs[0].states.items()))
-        if runs[0].internal_errors:
-            st += f" (internal_error {runs[0].internal_errors})"
-        lines.append(f"| {nc} | {npp} | " + " | ".join(cells) + f" | {st} |")
+        r0 = runs[0]
+        st = ", ".join(f"{k} {v}" for k, v in sorted(r0.states.items()))
+        if r0.internal_errors:
+            st += f" ({r0.internal_errors} internal_error fault event{'s' if r0.internal_errors > 1 else ''}, then latched)"
+        lines.append(f"| {nc} | {npp} | " + " | ".join(cells) + f" | {r0.ready:.0%} | {r0.tracks:.1f} | {st} |")
     return lines
 
 
@@ -364,7 +367,7 @@ def plot(results, path: Path, pixels: list[tuple[int, float, float]]) -> None:
     stages = [s for s in STAGES if s not in ("end to end", "end to end CPU")]
     for nc in CAMERAS:
         xs = [npp for npp in PEOPLE if (nc, npp) in results]
-        ax[1].plot(xs, [summarise(results[(nc, npp)], "end to end")[0] for nc in xs], "o-", label=f"{nc} cameras")
+        ax[1].plot(xs, [summarise(results[(nc, npp)], "end to end")[0] for npp in xs], "o-", label=f"{nc} cameras")
     ax[1].set(xlabel="people", ylabel="ms per cycle", title="end to end median against people")
     ax[1].legend()
     if (2, 5) in results:
