@@ -166,6 +166,8 @@ class TrackingConfig(Strict):
     coast_after_s: Pos = 0.15          # no detection for this long: confirmed -> coasting
     tentative_timeout_s: Pos = 0.30    # a tentative track unseen this long is dropped
     coast_max_zd_m: Pos = 2.0          # a coasting track with a larger Z_d is meaningless
+    coast_max_s: Pos = 3.0             # a track last seen away from the arm is dropped after coasting this long
+    coast_keep_near_m: NonNeg = 1.0    # ... "away" = beyond arm reach + person radius + this
 
 
 class ServiceConfig(Strict):

@@ -90,6 +90,7 @@ class _Track:
     hits: int
     h0: float
     confirmed: bool = False
+    last_xy: tuple[float, float] = (0.0, 0.0)   # filtered position at the last detection
 
 
 class Tracker:
@@ -223,6 +224,7 @@ class Tracker:
         _schmidt_update(tr.kf, z, H, R)
         tr.t = t
         tr.t_last_hit = t
+        tr.last_xy = (float(tr.kf.x[0, 0]), float(tr.kf.x[1, 0]))
         tr.hits += 1
         if tr.hits >= self.cfg.confirm_hits:
             tr.confirmed = True
@@ -241,7 +243,8 @@ class Tracker:
                         self.cfg.height_sigma_m**2])
         _schmidt_update(kf, z, H, R)
         self._tracks.append(_Track(id=self._next_id, kf=kf, t=t, t_first=t, t_last_hit=t, hits=1,
-                                   h0=h0, confirmed=self.cfg.confirm_hits <= 1))
+                                   h0=h0, confirmed=self.cfg.confirm_hits <= 1,
+                                   last_xy=(float(kf.x[0, 0]), float(kf.x[1, 0]))))
         self._next_id += 1
         self.stats["births"] += 1
 
@@ -267,7 +270,16 @@ class Tracker:
         z_d = _z_d(P[:2, :2])
         meaningless = z_d > self.cfg.coast_max_zd_m
         cannot_reach = float(np.hypot(x[0], x[1])) - z_d > self.arm_reach_m + self.cfg.person_radius_m
-        return meaningless and cannot_reach
+        if meaningless and cannot_reach:
+            return True
+        # Negative evidence: the cameras cover the whole cell except the arm's own shadow, so a person
+        # last seen away from the arm who came closer would have been seen again.  Such a track is
+        # dropped after coast_max_s (its Z_d grows without bound, so the rule above alone would keep it
+        # forever, covering the cell).  A person last seen near the arm (possibly hidden behind its
+        # column) is kept, coasting, until seen again: fail-safe.
+        last_range = math.hypot(*tr.last_xy)
+        near = self.arm_reach_m + self.cfg.person_radius_m + self.cfg.coast_keep_near_m
+        return unseen > self.cfg.coast_max_s and last_range > near
 
     def _outside_room(self, xy: FloatArray, cov: FloatArray) -> bool:
         """The 3-sigma ellipse lies wholly beyond one of the room's walls."""

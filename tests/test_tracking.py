@@ -311,3 +311,17 @@ def test_top_down_plot_draws_tracks_with_their_3_sigma_ellipses(tmp_path):
     out = plot_top_down(tmp_path / "top.png", cameras=cameras("zones/lab.yaml"),
                         truth={"p": np.array([[3.0, 1.0], [2.0, 1.0]])}, tracks=[(t, trk.tracks_at(t))])
     assert out.stat().st_size > 10_000
+
+
+def test_a_track_last_seen_far_from_the_arm_is_dropped_after_coast_max_s_whatever_its_z_d():
+    # walking about 3 m out, then unseen: its Z_d never makes it "meaningless and unreachable"
+    # in time, but negative evidence (the cameras cover the cell) drops it after coast_max_s
+    trk = Tracker(CFG)
+    t_last = feed(trk, lambda t: (2.9, 0.3 * t), 0.0, 1.0)
+    alive = []
+    for k in range(1, 8 * 15):
+        t = t_last + k / 15
+        trk.update([], now=t)
+        alive.append((t - t_last, len(trk.tracks_at(t))))
+    assert all(n == 1 for dt, n in alive if dt < CFG.coast_max_s - 0.1)
+    assert all(n == 0 for dt, n in alive if dt > CFG.coast_max_s + 0.1)
