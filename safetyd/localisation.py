@@ -86,6 +86,7 @@ GN_ITERATIONS = 12
 GN_TOLERANCE_M = 1e-5
 MAX_RANGE_M = 30.0
 HEIGHT_BOUNDS_M = (0.5, 2.5)
+SIGMA_FLOOR_INFO = 1e-6     # 1/m^2: at most 1000 m of standard deviation along an unobserved direction
 
 
 @dataclass(frozen=True)
@@ -236,8 +237,10 @@ class Localiser:
         n_meas = 0
         for _ in range(GN_ITERATIONS):
             A, e, n_meas = self._linearise(members, q, t_mean)
-            # dq = argmin |A dq - e|^2 = (A^T A)^-1 A^T e   (A^T A is (3, 3), positive definite by the prior row)
-            dq = np.linalg.solve(A.T @ A, A.T @ e)
+            # dq = argmin |A dq - e|^2 = (A^T A)^-1 A^T e.  The prior row fixes h only: with a degenerate
+            # bearing (a person right over a camera) x, y can be undetermined, so solve by least squares
+            # (minimum-norm step), never by inverting a singular matrix
+            dq = np.linalg.lstsq(A, e, rcond=None)[0]
             step = float(np.linalg.norm(dq[:2]))
             if step > 2.0:                       # trust region: at most 2 m per step
                 dq = dq * (2.0 / step)
@@ -248,10 +251,9 @@ class Localiser:
         A, e, n_meas = self._linearise(members, q, t_mean)
         AtA = A.T @ A
         Am = A[:-1]                               # without the prior row
-        try:
-            Sigma = np.linalg.inv(AtA)
-        except np.linalg.LinAlgError:
-            Sigma = np.full((3, 3), np.nan)
+        # Sigma = (A^T A)^-1; a direction the measurements do not fix gets a huge, honest variance
+        # (the person's Z_d then covers the cell and the supervisor stops) instead of an exception
+        Sigma = np.linalg.inv(AtA + SIGMA_FLOOR_INFO * np.eye(3))
         return _Fit(q=q, Sigma=Sigma, JtWJ=Am.T @ Am, chi2=float(e @ e), n_meas=n_meas)
 
     def _linearise(self, members: list[Blob], q: FloatArray, t_mean: float

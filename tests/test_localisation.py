@@ -162,3 +162,21 @@ def test_blobs_of_unknown_cameras_and_nan_bearings_are_ignored(lab):
     bad = [replace(good[0], camera="nowhere"), replace(good[1], azimuth=float("nan"))]
     dets = Localiser(lab, CFG).locate(bad + good[:1])
     assert len(dets) == 1 and dets[0].cameras == ("left",)
+
+
+def test_a_person_right_over_a_camera_gives_a_huge_uncertainty_not_an_exception():
+    # degenerate bearing: the head straight above the lens (incidence ~0, azimuth meaningless)
+    from safetyd.config import load_zones
+    from safetyd.camera import FisheyeCamera
+    from safetyd.localisation import Localiser
+    from safetyd.types import Blob
+    cfg = load_zones("zones/one_camera.yaml")
+    cam = FisheyeCamera.from_config(cfg.cameras[0])
+    loc = Localiser([cam], cfg.tracking)
+    b = Blob(camera=cam.name, stamp=1.0, azimuth=0.3, incidence_top=0.0, incidence_bottom=1.6, area_px=5000,
+             bbox_px=(200, 150, 240, 180), centroid_px=(320.0, 240.0), pattern_id=1)
+    dets = loc.locate([b])
+    assert len(dets) == 1
+    d = dets[0]
+    assert np.all(np.isfinite(d.cov)) and np.all(np.isfinite(d.xy))
+    assert np.hypot(*(d.xy - cam.position_B[:2])) < 1.0          # over the camera, not somewhere else
