@@ -139,6 +139,7 @@ class HealthConfig(Strict):
     max_pose_error_m: Pos = 0.05
     encoder_timeout_s: Pos = 0.10
     max_cycle_s: Pos = 0.10
+    startup_settle_s: NonNeg = 0.5     # every input healthy this long before STARTUP is left
 
 
 class PerceptionConfig(Strict):

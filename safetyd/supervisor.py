@@ -199,8 +199,9 @@ class Supervisor:
 
         if cur == State.STARTUP and first is not None and all(f.reason in health.STARTUP_TOLERATED
                                                              for f in verdict.faults):
-            # still coming up: stale/absent cameras or encoder only hold the arm
+            # still coming up: stale/absent cameras or encoder only hold the arm (and restart the settle)
             detail = "; ".join(f.detail for f in verdict.faults)
+            release_since = None
             if inp.reset_requested:
                 ev("reset", cur, Reason.RESET_REFUSED, text="starting up: " + detail)
         elif first is not None:
@@ -209,10 +210,12 @@ class Supervisor:
                 nxt, reason, fault, fault_detail = State.FAULT, first.reason, first.reason, first.detail
                 ev("fault", nxt, reason, text="; ".join(f.detail for f in verdict.faults))
             else:
+                # another fault while latched is logged once per reason, not once per cycle
+                # (its detail, e.g. how long a camera has been frozen, changes every cycle)
                 new = [f for f in verdict.faults if f.reason != st.fault]
-                if new and new[0].detail != st.fault_detail:
+                if new and not st.fault_detail.startswith(new[0].reason.value + ": "):
                     ev("fault", cur, new[0].reason, text=new[0].detail)
-                    fault_detail = new[0].detail
+                    fault_detail = f"{new[0].reason.value}: {new[0].detail}"
                 if inp.reset_requested:
                     ev("reset", cur, Reason.RESET_REFUSED, text="inputs unhealthy: " + first.detail)
             release_since, needs_reset = None, False
@@ -229,11 +232,23 @@ class Supervisor:
                     ev("reset", cur, Reason.RESET_REFUSED, world.held,
                        f"{world.held.reason.value}: within protective distance (+ hysteresis) or blind")
         elif cur == State.STARTUP:
+            # Leaving STARTUP needs every input healthy for health.startup_settle_s: the first ready
+            # frame of a camera may not show yet a person standing next to the arm (the tracker has not
+            # integrated a single detection), and "no track" is not "nobody there".
+            settle = cfg.health.startup_settle_s
             if verdict.all_ready:
-                nxt, reason = world.held.state, world.held.reason
-                needs_reset = manual and nxt == State.STOP and world.stop_by_person
-                ev("transition", nxt, reason, world.held)
+                release_since = st.release_since if st.release_since is not None else now
+                if now - release_since >= settle:
+                    nxt, reason = world.held.state, world.held.reason
+                    needs_reset = manual and nxt == State.STOP and world.stop_by_person
+                    ev("transition", nxt, reason, world.held)
+                    release_since = None
+                else:
+                    detail = f"cameras ready: settling {now - release_since:.2f} of {settle} s"
+                    if inp.reset_requested:
+                        ev("reset", cur, Reason.RESET_REFUSED, text=detail)
             else:
+                release_since = None
                 detail = "waiting for cameras: ready " + ", ".join(verdict.ready_cameras)
                 if inp.reset_requested:
                     ev("reset", cur, Reason.RESET_REFUSED, text=detail)

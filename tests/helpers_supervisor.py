@@ -20,6 +20,8 @@ Z_D = 0.05
 def cfg_from(path: str = "zones/lab.yaml", **sections) -> ZoneConfig:
     """The zone file with whole sections replaced or updated: cfg_from(restart={"after_stop": "manual"})."""
     doc = _plain(load_yaml(ROOT / path).data)
+    # the machine's logic is tested from the first ready cycle on; the start-up settle has its own test
+    doc.setdefault("health", {}).setdefault("startup_settle_s", 0.0)
     for key, val in sections.items():
         if isinstance(val, dict) and isinstance(doc.get(key), dict):
             doc[key] = {**doc[key], **val}

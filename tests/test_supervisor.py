@@ -68,6 +68,19 @@ def test_startup_holds_until_every_required_camera_is_ready_then_runs():
     assert [(e.from_state, e.to_state, e.reason) for e in d.events] == [("STARTUP", "RUN", "clear")]
 
 
+def test_startup_is_left_only_after_the_inputs_settle_for_startup_settle_s():
+    r = Driver(health={"startup_settle_s": 0.5})
+    states = [r.step(dt=0.05).state.state for _ in range(12)]     # every input healthy from the first cycle
+    assert states[:10] == [State.STARTUP] * 10                      # 0.05 .. 0.50 s: still settling
+    assert states[11] == State.RUN
+    r = Driver(health={"startup_settle_s": 0.5})
+    for _ in range(6):
+        r.step(dt=0.05)
+    d = r.step(cams={"left": CameraHealth("left", 0.35, 7, False, rebuilding=True)})  # a camera drops back
+    assert d.state.state == State.STARTUP
+    assert [r.step(dt=0.05).state.state for _ in range(9)] == [State.STARTUP] * 9     # the settle restarts
+
+
 def test_startup_with_invalid_input_faults_and_with_a_close_person_stops():
     r = Driver()
     assert r.step(tracks=(person(float("nan")),)).state.state == State.FAULT
@@ -332,3 +345,14 @@ def test_step_is_pure_and_the_supervisor_immutable():
     with pytest.raises(AttributeError):
         r.sup.cfg = None
     assert len(a.pairs) == 1 and a.pairs[0].link == "pole"
+
+
+def test_a_second_fault_while_latched_is_logged_once_not_every_cycle():
+    r = started()
+    d = r.step(stamps={"left": r.t - 0.95})                 # left's newest frame is 1 s old: FAULT
+    assert d.state.state == State.FAULT and d.reason.value == "stale_camera"
+    n0 = len(r.events)
+    for k in range(20):                                     # and right is frozen on top, its age growing
+        r.step(stamps={"left": r.t - 0.95}, cams={"right": CameraHealth("right", r.t + 0.05, 5, True, frozen=True)})
+    extra = [e for e in r.events[n0:] if e.kind == "fault"]
+    assert len(extra) == 1 and extra[0].reason == "frozen_camera"
