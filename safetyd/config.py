@@ -86,10 +86,6 @@ class CylinderZone(Strict):
     height_m: Pos = 3.0
     speed_scale: Annotated[Number, Field(gt=0, le=1)] = 0.5
 
-    def contains_disc(self, xy, r: float) -> bool:
-        """True when a disc of radius r at xy overlaps the zone's footprint."""
-        return math.hypot(xy[0] - self.center_m[0], xy[1] - self.center_m[1]) <= self.radius_m + r
-
 
 class BoxZone(Strict):
     name: StrictStr
@@ -104,11 +100,6 @@ class BoxZone(Strict):
         if any(a >= b for a, b in zip(self.min_m, self.max_m)):
             raise ValueError(f"min_m {self.min_m} must be below max_m {self.max_m} on every axis")
         return self
-
-    def contains_disc(self, xy, r: float) -> bool:
-        dx = max(self.min_m[0] - xy[0], 0.0, xy[0] - self.max_m[0])
-        dy = max(self.min_m[1] - xy[1], 0.0, xy[1] - self.max_m[1])
-        return math.hypot(dx, dy) <= r
 
 
 Zone = Annotated[Union[CylinderZone, BoxZone], Field(discriminator="shape")]

@@ -31,6 +31,7 @@ class TruthSample:
     warning_distance_m: float             # true S_p at full speed + warning margin
     recent_disturbance: bool              # a fault or light step injected in the last 2 s
     compute_s: float = 0.0
+    in_zone: bool = False                 # a true person is inside a fixed warning or protective zone
     person_xy: dict = field(default_factory=dict)    # id -> (2,) true floor positions of people in the room
     tracks_xy: dict = field(default_factory=dict)    # track id -> (2,) confirmed tracks
     nearest_person_azimuth: float | None = None      # true azimuth of the nearest person from the base axis
@@ -125,7 +126,9 @@ def score(samples: list[TruthSample], s_min_m: float) -> dict:
         started = started or s.state != "STARTUP"
         if not started or s.state == "STARTUP":
             continue
-        if s.min_separation_m > s.warning_distance_m and not s.recent_disturbance:
+        # owed: nobody within the warning distance, nobody in a fixed zone (SPEC section 3 requires SLOW
+        # or STOP there), no fault or light step in the last 2 s
+        if s.min_separation_m > s.warning_distance_m and not s.recent_disturbance and not s.in_zone:
             dt = _dt(samples, i)
             owed += dt
             run += dt if s.state == "RUN" else 0.0

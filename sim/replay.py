@@ -24,6 +24,7 @@ from safetyd.daemon import CycleResult, Daemon
 from safetyd.scenario import FinalStateExpect, LoadedScenario, MetricExpect, NeverStateExpect, ReasonSeenExpect, StateAtExpect
 from safetyd.scoring import RECENT_EVENT_S, TruthSample, capsule_distance, score
 from safetyd.types import Command, Event
+from safetyd.zones import footprint_overlaps
 from sim.spec import FaultSpec, HumanSpec, LightEvent, WorldSpec
 
 FIDELITIES = ("pixels", "detections")
@@ -127,10 +128,12 @@ def truth_sample(world, cfg, res: CycleResult, windows) -> TruthSample:
     sep = math.inf
     nearest_az = None
     people_xy = {}
+    in_zone = False
     for p in gt.people:
         if not p.in_room:
             continue
         people_xy[p.id] = np.asarray(p.xy, float)
+        in_zone = in_zone or any(footprint_overlaps(z, p.xy, p.radius_m) for z in cfg.zones)
         d = min(capsule_distance(l.a, l.b, l.radius, p.a, p.b, p.radius_m) for l in links)
         if d < sep:
             sep = d
@@ -143,7 +146,7 @@ def truth_sample(world, cfg, res: CycleResult, windows) -> TruthSample:
         min_separation_m=sep, arm_speed_mps=float(speed), protective_distance_m=sp_now, warning_distance_m=warn,
         recent_disturbance=any(a <= res.now < b for a, b in windows), compute_s=res.compute_s,
         person_xy=people_xy, tracks_xy=tracks, nearest_person_azimuth=nearest_az,
-        arm_azimuth=gt.tool_azimuth)
+        arm_azimuth=gt.tool_azimuth, in_zone=in_zone)
 
 
 def evaluate(expectations, samples: list[TruthSample], metrics: dict, events: list[dict]) -> list[dict]:

@@ -96,3 +96,11 @@ def test_capsule_distance_against_brute_force():
         assert segment_distance(a0, a1, b0, b1) == pytest.approx(brute, abs=0.02)
     assert capsule_distance((0, 0, 0), (0, 0, 1), 0.3, (1, 0, 0), (1, 0, 1), 0.3) == pytest.approx(0.4)
     assert capsule_distance((0, 0, 0), (0, 0, 1), 0.6, (1, 0, 0), (1, 0, 1), 0.6) == 0.0
+
+
+def test_full_speed_is_not_owed_while_a_person_is_in_a_fixed_zone():
+    s = tl(["RUN", "SLOW", "SLOW", "RUN"], [9] * 4, [0.5] * 4)
+    s[1] = s[1].__class__(**{**s[1].__dict__, "in_zone": True})
+    s[2] = s[2].__class__(**{**s[2].__dict__, "in_zone": True})
+    assert score(s, S_MIN)["full_speed_fraction"] == pytest.approx(1.0)
+    assert score(tl(["RUN", "SLOW", "SLOW", "RUN"], [9] * 4, [0.5] * 4), S_MIN)["full_speed_fraction"] == pytest.approx(0.5)
