@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from safetyd.campaign import GeneratorConfig, RunRecord, generate_scenario, run_seed, scenario_yaml, summarise
-from safetyd.campaign.folder import execute, write_scenarios
+from safetyd.campaign.folder import execute, load_records, write_scenarios
 from safetyd.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -132,6 +132,8 @@ def test_small_campaign_has_no_protective_violation(small):
     assert json.loads((out / "summary.json").read_text()) == summary
     assert (out / "report.md").is_file() and (out / "min_separation.png").stat().st_size > 1000
     assert sum(r.metrics["fault_stops"] for r in records) == summary["metrics"]["fault_stops"]
+    assert [r.to_json() for r in load_records(out)] == [r.to_json() for r in records]     # written as they came in
+    assert all((out / c["file"]).is_file() for c in summary["worst_cases"])
 
 
 def test_summary_is_the_same_whatever_the_job_count(small, tmp_path):

@@ -103,6 +103,7 @@ def execute(n: int, seed: int, zones_path: str | Path, out: str | Path, *, durat
     (out / "records").mkdir(exist_ok=True)
 
     def done(k: int, total: int, rec) -> None:     # each record on disk as it comes in (a long campaign may be cut short)
+        rec.file = str(Path(rec.file).relative_to(out))   # relative to OUT: nothing depends on where OUT is
         (out / "records" / f"{rec.name}.json").write_text(json.dumps(rec.to_json(), indent=1) + "\n")
         if progress is not None:
             progress(k, total, rec)
@@ -110,18 +111,12 @@ def execute(n: int, seed: int, zones_path: str | Path, out: str | Path, *, durat
     t0 = time.perf_counter()
     records = run_campaign(files, jobs=jobs, events_dir=str(out / "events"), progress=done)
     wall = time.perf_counter() - t0
-    for r in records:                      # paths relative to OUT: the summary does not depend on where OUT is
-        r.file = str(Path(r.file).relative_to(out))
     summary = summarise(records, seed=seed, fidelity=fidelity, zones=Path(zones_path).name, duration_s=duration_s)
     (out / "runs.json").write_text(json.dumps([r.to_json() | {"timing": None} for r in records], indent=1) + "\n")
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     (out / "timing.json").write_text(json.dumps({"wall_s": round(wall, 2), "jobs": jobs, "code": code_version(),
                                                  "runs": {r.name: r.timing for r in records}}, indent=1) + "\n")
-    for r in records:
-        r.file = str(out / r.file)
     save_cases(summary, records, out)
-    for r in records:
-        r.file = str(Path(r.file).relative_to(out))
     if report:
         s_min, sp = sp_full_speed(zones_path)
         write_report(summary, records, out, command or f"safetyd campaign --n {n} --seed {seed} --fidelity {fidelity}",

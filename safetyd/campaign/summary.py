@@ -138,7 +138,7 @@ def save_cases(summary: dict, records, out: Path) -> list[Path]:
     (out / "cases").mkdir(parents=True, exist_ok=True)
     for c in summary["worst_cases"]:
         r = by_index[c["run"]]
-        text = Path(r.file).read_text()
+        text = (out / r.file).read_text()          # r.file is relative to OUT
         val = "" if c["value"] is None else f" (value {c['value']})"
         head = f"# saved by safetyd campaign: {c['why']}{val}, run {c['run']}\n# rerun: safetyd replay {c['file']}\n"
         if c["detail"]:
