@@ -64,7 +64,7 @@ class Daemon:
 
     def __init__(self, cfg: ZoneConfig, hardware: Hardware, clock: Clock, event_log,
                  *, use_detections: bool = False, keep_frames: bool = False,
-                 pose_check_every: int = 1, perception_workers: int = 1):
+                 pose_check_every: int = 3, perception_workers: int = 1):
         self.hw = hardware
         self.clock = clock
         self.log = event_log
@@ -77,6 +77,7 @@ class Daemon:
         self._pending_cfg: ZoneConfig | None = None
         self._reset_requested = False
         self._cycle = 0
+        self._frame_sets = 0
         self._configure(cfg)
         self.sup_state = self.supervisor.initial_state(clock.now())
         self.last: CycleResult | None = None
@@ -215,7 +216,12 @@ class Daemon:
         """Distance (m) between the tool position from the encoders and from
         the mark seen by the cameras, or None when no estimate this cycle
         (no frames: the ``detections`` fidelity has none)."""
-        if not frames or self._cycle % self.pose_check_every:
+        if not frames:
+            return None
+        # every pose_check_every-th set of frames (3: 5 checks a second at 15 fps; PoseCheck reports
+        # the smallest of its last 3, so a biased encoder faults within ~0.6 s)
+        self._frame_sets += 1
+        if (self._frame_sets - 1) % self.pose_check_every:
             return None
         if self._pose_check is None:
             from safetyd.pose_check import PoseCheck
