@@ -147,7 +147,8 @@ def camera_frames(result, out: Path) -> list[Path]:
     return written
 
 
-def _fmt(v) -> str:
+def fmt_value(v) -> str:
+    """A metric or expectation value for people: '-' for none, 3 decimals for floats."""
     if v is None:
         return "-"
     if isinstance(v, float):
@@ -167,9 +168,9 @@ def write_report(result, cfg, out: str | Path) -> Path:
     lines = [f"# {result.scenario} - {'PASS' if result.passed else 'FAIL'}", "",
              f"seed {result.seed}, fidelity {result.fidelity}", "", "## Expectations", "",
              "| expectation | value | |", "|---|---|---|"]
-    lines += [f"| {e['expect']} | {_fmt(e['value'])} | {'pass' if e['passed'] else '**FAIL**'} |" for e in result.expectations]
+    lines += [f"| {e['expect']} | {fmt_value(e['value'])} | {'pass' if e['passed'] else '**FAIL**'} |" for e in result.expectations]
     lines += ["", "## Metrics (against the simulator's ground truth)", "", "| metric | value |", "|---|---|"]
-    lines += [f"| {k} | {_fmt(v)} |" for k, v in result.metrics.items()]
+    lines += [f"| {k} | {fmt_value(v)} |" for k, v in result.metrics.items()]
     lines += ["", "## Timeline", "", "![timeline](timeline.png)", "", "## Top-down", "", "![top-down](topdown.png)",
               "", "![animation](animation.gif)", "", "## Transitions", "", "| t (s) | from | to | reason |", "|---|---|---|---|"]
     lines += [f"| {tr['t']:.2f} | {tr['from']} | {tr['to']} | {tr['reason']} |" for tr in result.transitions]

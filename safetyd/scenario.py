@@ -8,14 +8,15 @@ zone files, it is validated strictly and errors name ``file:line:col``.
 
 from __future__ import annotations
 
+import operator
 from pathlib import Path
 from typing import Annotated, Literal, Union
 
-from pydantic import Field, StrictInt, StrictStr, field_validator, model_validator
+from pydantic import AfterValidator, Field, StrictInt, StrictStr, field_validator, model_validator
 
 from safetyd.config import Number, NonNeg, Pos, Strict, Vec2, Vec3, ZoneConfig, load_zones
 from safetyd.errors import ConfigError, ConfigIssue
-from safetyd.types import State
+from safetyd.types import Reason, State
 from safetyd.yamlfile import load_yaml, validate
 
 # metrics of SPEC section 6 that expectations may name
@@ -26,6 +27,23 @@ METRICS = (
     "stop_episodes", "slow_time_s", "reorient_episodes",
 )
 STATE_NAMES = tuple(s.name for s in State)
+REASON_CODES = tuple(r.value for r in Reason)
+
+
+def _state_name(v: str) -> str:
+    if v not in STATE_NAMES:
+        raise ValueError(f"unknown state {v!r} (states: {', '.join(STATE_NAMES)})")
+    return v
+
+
+def _reason_code(v: str) -> str:
+    if v not in REASON_CODES:
+        raise ValueError(f"unknown reason code {v!r} (codes: {', '.join(REASON_CODES)})")
+    return v
+
+
+StateName = Annotated[StrictStr, AfterValidator(_state_name)]
+ReasonCode = Annotated[StrictStr, AfterValidator(_reason_code)]
 
 
 class Waypoint(Strict):
@@ -93,6 +111,10 @@ class Cmd(Strict):
     command: Literal["reset"]
 
 
+OPS = {"ge": operator.ge, "gt": operator.gt, "le": operator.le, "lt": operator.lt, "eq": operator.eq}
+OP_SIGNS = {"ge": ">=", "gt": ">", "le": "<=", "lt": "<", "eq": "=="}
+
+
 class MetricExpect(Strict):
     metric: StrictStr
     ge: Number | None = None
@@ -110,65 +132,42 @@ class MetricExpect(Strict):
         return self
 
     def describe(self) -> str:
-        ops = {"ge": ">=", "gt": ">", "le": "<=", "lt": "<", "eq": "=="}
-        return " and ".join(f"{self.metric} {ops[k]} {getattr(self, k):g}" for k in ops if getattr(self, k) is not None)
+        return " and ".join(f"{self.metric} {OP_SIGNS[k]} {getattr(self, k):g}" for k in OPS if getattr(self, k) is not None)
 
     def holds(self, v: float | None) -> bool:
+        """Every bound given holds for v (a missing value holds none)."""
         if v is None:
             return False
-        checks = {"ge": v >= (self.ge or 0), "gt": v > (self.gt or 0), "le": v <= (self.le or 0),
-                  "lt": v < (self.lt or 0), "eq": v == self.eq}
-        return all(checks[k] for k in checks if getattr(self, k) is not None)
+        return all(OPS[k](v, bound) for k in OPS if (bound := getattr(self, k)) is not None)
 
 
 class StateAtExpect(Strict):
     state_at: NonNeg
-    in_: Annotated[list[StrictStr], Field(alias="in", min_length=1)]
-
-    @field_validator("in_")
-    @classmethod
-    def _states(cls, v):
-        for s in v:
-            if s not in STATE_NAMES:
-                raise ValueError(f"unknown state {s!r} (states: {', '.join(STATE_NAMES)})")
-        return v
+    in_: Annotated[list[StateName], Field(alias="in", min_length=1)]
 
     def describe(self) -> str:
         return f"state at {self.state_at:g} s in {self.in_}"
 
 
 class FinalStateExpect(Strict):
-    final_state: StrictStr
-
-    @field_validator("final_state")
-    @classmethod
-    def _state(cls, v):
-        if v not in STATE_NAMES:
-            raise ValueError(f"unknown state {v!r} (states: {', '.join(STATE_NAMES)})")
-        return v
+    final_state: StateName
 
     def describe(self) -> str:
         return f"final state {self.final_state}"
 
 
 class ReasonSeenExpect(Strict):
-    """A transition with this reason code happens (optionally into a state)."""
-    reason_seen: StrictStr
-    to: StrictStr | None = None
+    """Some logged event (a transition, a fault, a reset or a refused reset)
+    carries this reason code, optionally going to a state."""
+    reason_seen: ReasonCode
+    to: StateName | None = None
 
     def describe(self) -> str:
         return f"transition with reason {self.reason_seen}" + (f" to {self.to}" if self.to else "")
 
 
 class NeverStateExpect(Strict):
-    never_state: StrictStr
-
-    @field_validator("never_state")
-    @classmethod
-    def _state(cls, v):
-        if v not in STATE_NAMES:
-            raise ValueError(f"unknown state {v!r} (states: {', '.join(STATE_NAMES)})")
-        return v
+    never_state: StateName
 
     def describe(self) -> str:
         return f"never in {self.never_state}"

@@ -65,6 +65,8 @@ def test_valid_base(tmp_path):
     (("t: 2.0, xy", "t: 0.0, xy"), ":9:"),
     (("metric: false_stops", "metric: happiness"), ":13:"),
     (("duration_s: 5", "duration_s: five"), ":4:"),
+    (("metric: false_stops, eq: 0", "reason_seen: nonsense"), ":13:"),
+    (("metric: false_stops, eq: 0", "final_state: HAPPY"), ":13:"),
 ])
 def test_bad_scenarios_are_refused_at_their_line(tmp_path, edit, where):
     text = BASE.replace("{{", "{").replace("}}", "}").replace(*edit)

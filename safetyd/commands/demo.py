@@ -19,7 +19,7 @@ def add_parser(sub):
 def run(args) -> int:
     from safetyd import simulator
     from safetyd.progress import progress_bar
-    from safetyd.report import write_report
+    from safetyd.report import fmt_value, write_report
     from safetyd.scenario import load_scenario
 
     loaded = load_scenario(args.scenario)
@@ -35,8 +35,7 @@ def run(args) -> int:
     m = res.metrics
 
     def f(k):
-        v = m.get(k)
-        return "-" if v is None else (f"{v:.3f}" if isinstance(v, float) else str(v))
+        return fmt_value(m.get(k))
 
     print(f"{'PASS' if res.passed else 'FAIL'} {res.scenario} (seed {res.seed}, {res.fidelity})")
     print(f"  min separation while moving: {f('min_separation_while_moving_m')} m   protective violations: "

@@ -69,15 +69,9 @@ def run(args) -> int:
     return 1 if failed else 0
 
 
-def _fmt(v) -> str:
-    if v is None:
-        return "-"
-    if isinstance(v, float):
-        return f"{v:.3f}"
-    return str(v)
-
-
 def _print_result(res, path: Path) -> None:
+    from safetyd.report import fmt_value as _fmt
+
     m = res.metrics
     word = "PASS" if res.passed else "FAIL"
     print(f"{word} {res.scenario} (seed {res.seed}, {res.fidelity}): "
