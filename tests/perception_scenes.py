@@ -72,7 +72,7 @@ def _humans(name: str):
         return (HumanSpec("h1", rgb=RED, path=((0.0, 3.0, -2.5), (4.0, 1.0, 1.0), (6.5, 1.0, 1.0), (10.0, -3.5, 3.0))),
                 HumanSpec("h2", rgb=GREEN, path=((0.0, -3.0, -3.0), (4.0, -0.6, -1.1), (6.0, -0.6, -1.1),
                                                  (9.0, -3.5, 2.5))))
-    if name == "arm_only":
+    if name in ("arm_only", "resume"):
         return ()
     if name == "occlusion":
         # back and forth behind the arm as the camera sees it (the arm's base is at azimuth pi)
@@ -91,7 +91,15 @@ SCENES = {
     "still": (240, "idle", ()),
     "leave": (165, "sweep", ()),
     "occlusion": (205, "idle", ()),
+    "resume": (240, "sweep", ()),      # nobody; the arm held through the initial window and for 3 s later
 }
+
+# scenes whose arm is held (CommandMode.HOLD) in intervals [t0, t1): the daemon holds the arm through
+# STARTUP and in STOP, and the sweep resumes afterwards (in SLOW: speed_scale 0.3)
+HOLDS = {
+    "resume": ((0.0, 3.5), (6.5, 9.5)),
+}
+SPEED = {"resume": 0.3}                # speed_scale of MOVE, 1.0 unless given
 
 
 def render_scene(name: str, n_frames: int | None = None, seed: int = 3) -> Scene:
@@ -114,6 +122,7 @@ def render_scene(name: str, n_frames: int | None = None, seed: int = 3) -> Scene
 def _render(name, n, task, lights, seed) -> Scene:
     from sim.spec import LightEvent, WorldSpec
     from sim.world import World
+    holds = HOLDS.get(name, ())
     zones = load_zones(str(ZONES))
     spec = WorldSpec(zones=zones, humans=_humans(name), arm_task=task, seed=seed, frame_rate_hz=FPS,
                      lighting=tuple(LightEvent(t, level) for t, level in lights))
@@ -122,7 +131,10 @@ def _render(name, n, task, lights, seed) -> Scene:
     try:
         world.enable_frames(True)
         for k in range(n):
-            world.apply(Command(world.t, CommandMode.MOVE, 1.0))
+            if any(t0 <= k / FPS < t1 for t0, t1 in holds):
+                world.apply(Command(world.t, CommandMode.HOLD, 0.0))
+            else:
+                world.apply(Command(world.t, CommandMode.MOVE, SPEED.get(name, 1.0)))
             world.step_to(k / FPS)
             for cf in world.take_captures():
                 frames.append(cf.frame)

@@ -122,7 +122,6 @@ class CameraPerception:
         self._arm_prev, self.arm.mask = self.arm.mask, self._arm_prev      # keep the previous arm mask
         self.arm.draw(links)
         valid = cv2.bitwise_and(self.roi.mask, self.arm.not_arm, self._valid)
-        valid_count = cv2.countNonZero(valid)
 
         prev = self._prev
         self._prev = crop
@@ -145,16 +144,19 @@ class CameraPerception:
             return self._output(frame, ())
 
         # pixel level
+        if self._provisional_count:
+            self._reveal(crop, valid)
+        valid_count = cv2.countNonZero(valid)
         raw = self.model.classify(crop, valid, self._raw)
         raw_count = cv2.countNonZero(raw)
         self.last_raw_fraction = raw_count / max(valid_count, 1)
         light_changed = self.illumination.is_sudden_change(raw, raw_count, valid, valid_count)
         if light_changed:
             self._rebuild(crop, valid)
+            if self._provisional_count:
+                self._reveal(crop, valid)
             raw = self.model.classify(crop, valid, self._raw)
             raw_count = cv2.countNonZero(raw)
-        if self._provisional_count:
-            self._reveal(crop)
         # frame level
         fg = self._fg
         for x, y, w, h in self.frame_level.refine(raw, fg):
@@ -191,19 +193,34 @@ class CameraPerception:
         cv2.bitwise_and(mask, self.roi.mask, self._provisional)
         self._provisional_count = cv2.countNonZero(self._provisional)
 
-    def _reveal(self, crop: np.ndarray) -> None:
+    def _reveal(self, crop: np.ndarray, valid: np.ndarray) -> None:
         """Pixels whose model is only a guess (under the arm through the
-        whole initial window, or relit under the arm at a rebuild) take the
-        value they show the first time the arm no longer covers them, unless
-        an object seen in the previous frame covers them (a person standing
-        next to the arm would be taken into the model)."""
+        whole initial window, or relit under the arm at a rebuild; the guess
+        is mostly the arm itself) take the value they show the first time
+        neither the arm nor an object seen in the previous frame is within
+        KNOWN_DILATE_PX // 2 of them (a person standing next to the arm would
+        be taken into the model, and the arm's blended outline would be).
+        Until then, where only the arm is near, they are unknown: left out of
+        ``valid`` (h, w) uint8, in place, so neither classified nor learned.
+        Classified against the guess, the strip the arm has just uncovered
+        is a blob at the arm's side in every frame it moves (campaign F3:
+        false stops at the arm's base after STARTUP).  Near an object they
+        stay classified, so a person reaching into the strip keeps their
+        whole silhouette."""
         x, y, w, h = cv2.boundingRect(self._provisional)
+        r = KNOWN_DILATE_PX // 2                  # the box grown by the dilation's reach: the arm just outside counts
+        H, W = self._provisional.shape
+        x, y, w, h = max(x - r, 0), max(y - r, 0), min(x + w + r, W) - max(x - r, 0), min(y + h + r, H) - max(y - r, 0)
         rows, cols = slice(y, y + h), slice(x, x + w)
-        busy = cv2.bitwise_or(self.arm.mask[rows, cols], self._objects[rows, cols])
-        reveal = cv2.subtract(self._provisional[rows, cols], cv2.dilate(busy, self._dilate))
+        sub = self._provisional[rows, cols]
+        near_arm = cv2.dilate(self.arm.mask[rows, cols], self._dilate)
+        near_obj = cv2.dilate(self._objects[rows, cols], self._dilate)
+        unknown = cv2.subtract(cv2.bitwise_and(sub, near_arm), near_obj)
+        v = valid[rows, cols]
+        cv2.subtract(v, unknown, v)
+        reveal = cv2.subtract(cv2.subtract(sub, near_arm), near_obj)
         if cv2.countNonZero(reveal):
             self.model.absorb(crop, reveal, x, y)
-            sub = self._provisional[rows, cols]
             cv2.subtract(sub, reveal, sub)
             self._provisional_count = cv2.countNonZero(self._provisional)
 
