@@ -181,7 +181,12 @@ class Daemon:
         decision = self._decide(now, tracks, links, joints, pose_error, latency, error, reset, cycle_overrun)
         events.extend(decision.events)
         if events:                 # written and fsync'ed before the command takes effect
-            self.log.write_all(events)
+            try:
+                self.log.write_all(events)
+            except Exception:
+                # an event that cannot be logged must not be acted on: hold the arm, then fail loudly
+                self.hw.send(Command.hold(now))
+                raise
         self.hw.send(decision.command)
         self.sup_state = decision.state
         self._cycle += 1

@@ -98,3 +98,41 @@ def test_cli_records_and_replays_a_recording(tmp_path):
     r = _cli("replay", str(rec))
     assert r.returncode == 0, r.stdout + r.stderr
     assert "reproduced exactly" in r.stdout
+
+
+def test_an_event_log_that_cannot_be_written_holds_the_arm_before_failing():
+    from safetyd.config import load_zones
+    from safetyd.daemon import Daemon
+    from safetyd.types import CommandMode
+    from sim.replay import DetectionsHardware, SimClock, world_spec
+    from sim.detections import SimDetections
+    from sim.world import World
+
+    ls = load_scenario(DATA / "short.yaml")
+    world = World(world_spec(ls))
+    sent = []
+
+    class Hw(DetectionsHardware):
+        def send(self, command):
+            sent.append(command)
+            super().send(command)
+
+    class BrokenLog:      # takes STARTUP->STOP (1.6 s) and STOP->SLOW (4.7 s), then the disk is full
+        calls = 0
+
+        def write_all(self, events):
+            BrokenLog.calls += 1
+            if BrokenLog.calls > 2:
+                raise OSError(28, "No space left on device")
+
+    hw = Hw(world, SimDetections(world))
+    clock = SimClock()
+    d = Daemon(ls.zones, hw, clock, BrokenLog(), use_detections=True)
+    with pytest.raises(OSError):
+        for k in range(12 * 30):                 # SLOW->RUN, once the person has left, cannot be logged
+            clock.t = k / 30
+            world.step_to(clock.t)
+            d.step()
+    assert any(c.mode == CommandMode.MOVE and c.speed_scale > 0 for c in sent)   # it was moving
+    assert sent[-1].mode == CommandMode.HOLD and sent[-1].speed_scale == 0.0
+    world.close()
