@@ -8,14 +8,15 @@
 ``safetyd run`` (real time, service) and ``safetyd replay`` (simulated time,
 faster than real time) both drive this same class; they differ only in the
 clock, the hardware and the event-log path they pass in (STYLE.md: the
-environment is passed in).  ``step()`` never raises: anything unexpected
-becomes a FAULT decision with a HOLD command.
+environment is passed in).  ``step()`` does not raise on bad inputs or
+stage errors: anything unexpected becomes a FAULT decision with a HOLD
+command.  The one exception is an event log that cannot be written: then
+it sends HOLD and raises (an unlogged decision is not acted on).
 """
 
 from __future__ import annotations
 
 import time
-import traceback
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -173,10 +174,9 @@ class Daemon:
             # pipeline latency (added to T_r): age of the oldest camera's newest frame at decision time
             stamps = [s for s in self.camera_last_stamp.values() if s is not None]
             latency = max(0.0, self.clock.now() - min(stamps)) if stamps else 0.0
-        except Exception as e:
+        except Exception as e:     # the supervisor turns it into a latched FAULT (its detail is logged)
             error = f"{type(e).__name__}: {e}"
             links = ()
-            traceback.print_exc()
         reset, self._reset_requested = self._reset_requested, False
         decision = self._decide(now, tracks, links, joints, pose_error, latency, error, reset, cycle_overrun)
         events.extend(decision.events)
