@@ -1,5 +1,6 @@
 version: 1
 name: camera-blackout
+fidelity: pixels
 description: The left camera's image goes black (covered lens) for 1.5 s; the supervisor faults (dark camera).
 zones: ../zones/lab.yaml
 duration_s: 10

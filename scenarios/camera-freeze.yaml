@@ -1,5 +1,6 @@
 version: 1
 name: camera-freeze
+fidelity: pixels
 description: The right camera keeps repeating one frame for 2 s; the supervisor faults (frozen camera).
 zones: ../zones/lab.yaml
 duration_s: 10

@@ -1,5 +1,6 @@
 version: 1
 name: hidden-behind-arm
+fidelity: pixels
 description: A person walks a circle around the idle arm, passing behind the arm's column from each camera's view, and is tracked throughout.
 zones: ../zones/lab.yaml
 duration_s: 20
