@@ -90,7 +90,6 @@ def run_sequence(scene: ps.Scene):
     for m in METHODS:
         rec = []
         for s in steps:
-            end = next((j for j in range(s + 1, len(scene)) if j not in steps), len(scene))
             r = next((j - s for j in range(s, len(scene)) if per_frame_f[m][j] >= 0.8), None)
             rec.append(r)
         recover[m] = rec

@@ -19,13 +19,11 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from safetyd.arm_model import ArmModel
 from safetyd.camera import FisheyeCamera
 from safetyd.config import ZoneConfig
 from safetyd.hardware import Clock, DetectionSource, Hardware
-from safetyd.types import (Blob, CameraHealth, Command, Event, Frame, JointState, PerceptionOutput, Reason,
+from safetyd.types import (Blob, Command, Event, Frame, JointState, PerceptionOutput, Reason,
                            State, Track)
 
 
@@ -77,11 +75,9 @@ class Daemon:
         self._perception_pool = ParallelPerception(perception_workers)
         self._pending_cfg: ZoneConfig | None = None
         self._reset_requested = False
-        self._cycle = 0
         self._frame_sets = 0
         self._configure(cfg)
         self.sup_state = self.supervisor.initial_state(clock.now())
-        self.last: CycleResult | None = None
 
     # ------------------------------------------------------------------
     def _configure(self, cfg: ZoneConfig) -> None:
@@ -189,7 +185,6 @@ class Daemon:
                 raise
         self.hw.send(decision.command)
         self.sup_state = decision.state
-        self._cycle += 1
         compute = time.perf_counter() - t_wall
         res = CycleResult(
             now=now, state=decision.state.state, reason=decision.reason.value if hasattr(decision.reason, "value") else str(decision.reason),
@@ -198,7 +193,6 @@ class Daemon:
             speed_scale=decision.speed_scale, latency_s=latency, pose_error_m=pose_error, compute_s=compute,
             events=tuple(events), outputs=tuple(outputs), frames=tuple(frames) if self.keep_frames else (),
             joints=joints, terms=dict(decision.terms), reset_requested=reset)
-        self.last = res
         return res
 
     def _decide(self, now, tracks, links, joints, pose_error, latency, error, reset, overrun):

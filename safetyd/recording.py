@@ -23,7 +23,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from safetyd.types import (Blob, CameraHealth, Command, CommandMode, Frame, JointState, PerceptionOutput)
+from safetyd.types import (Blob, CameraHealth, Command, Frame, JointState, PerceptionOutput)
 
 SCHEMAS = {
     "foxglove.CompressedImage": {

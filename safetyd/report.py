@@ -8,7 +8,6 @@ panoramas, and an animation of the run.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import cv2
@@ -34,7 +33,6 @@ def timeline_plot(result, path: Path) -> Path:
     t = np.array([s.t for s in result.samples])
     fig, ax = plt.subplots(3, 1, figsize=(10, 7), sharex=True, gridspec_kw={"height_ratios": [1, 1, 2]})
     names = [st.name for st in State]
-    idx = np.array([names.index(s.state) for s in result.samples])
     for name in names:
         m = np.array([s.state == name for s in result.samples])
         if m.any():

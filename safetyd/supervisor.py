@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 import traceback
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -337,7 +337,6 @@ class Supervisor:
             if z.kind == "protective":
                 person_stop = _Level(State.STOP, Reason.PROTECTIVE_ZONE, z.track_id, None, f"zone {z.zone}")
                 break
-        k_min = None
         if person_stop is None and task is not None and len(task.S):
             # S <= S_p(0) + margin, or no usable speed
             close = (task.S <= task.K + margin) | (task.s < ssm.MIN_SPEED_SCALE)

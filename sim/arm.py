@@ -254,7 +254,6 @@ class ArmController:
         q = np.asarray(q, dtype=float)
         mode = self.mode(t)
         cmd = self.command
-        n = self.model.n
         if mode == CommandMode.REORIENT:
             if self._hold_q is None:
                 self._hold_q = q.copy()

@@ -120,7 +120,6 @@ class SimDetections:
         sigma = math.radians(nz.bearing_sigma_deg) * (NOISE_FAULT_SIGMA_FACTOR if noisy else 1.0)
         p_miss = NOISE_FAULT_MISS if noisy else nz.miss_probability
         cam = w.cameras[name]
-        c = cam.position_B
         arm_occ = [(l.a, l.b, l.radius) for l in truth.links]
         people = [(i, p) for i, p in enumerate(truth.people) if p.in_room]
         blobs = []

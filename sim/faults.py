@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from sim.spec import CAMERA_FAULTS, FAULT_KINDS, FaultSpec
+from sim.spec import CAMERA_FAULTS, FAULT_KINDS
 
 DEFAULT_NOISE_SIGMA = 40.0
 

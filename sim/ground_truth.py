@@ -12,7 +12,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from safetyd import geometry
 from safetyd.scoring import segment_distance  # noqa: F401  (one closed form for all ground truth)
 from safetyd.types import FloatArray, LinkState
 

@@ -23,7 +23,6 @@ import math
 import cv2
 import numpy as np
 
-from sim.spec import LightEvent
 
 BLACK_LEVEL = 6.0
 GAIN_VARIATION = 0.35

@@ -23,7 +23,7 @@ import numpy as np
 from safetyd.daemon import CycleResult, Daemon
 from safetyd.scenario import FinalStateExpect, LoadedScenario, MetricExpect, NeverStateExpect, ReasonSeenExpect, StateAtExpect
 from safetyd.scoring import RECENT_EVENT_S, TruthSample, capsule_distance, score
-from safetyd.types import Command, Event
+from safetyd.types import Event
 from safetyd.zones import footprint_overlaps
 from sim.spec import FaultSpec, HumanSpec, LightEvent, WorldSpec
 
@@ -178,39 +178,6 @@ def evaluate(expectations, samples: list[TruthSample], metrics: dict, events: li
     return out
 
 
-def make_hardware(world, fidelity: str):
-    """The simulator behind the daemon's Hardware protocol; at ``detections``
-    fidelity it is also the DetectionSource and renders no frames."""
-    from sim.detections import SimDetections
-    from sim.hardware import SimHardware
-
-    if fidelity == "pixels":
-        return SimHardware(world)
-    return DetectionsHardware(world, SimDetections(world))
-
-
-class DetectionsHardware:
-    """Joints and commands from the world; perception outputs from
-    sim.detections instead of rendered frames."""
-
-    def __init__(self, world, detections):
-        self.world = world
-        self.camera_names = world.camera_names
-        self._det = detections
-
-    def read_frames(self):
-        return []
-
-    def read_joints(self):
-        return self.world.joint_state()
-
-    def send(self, command: Command) -> None:
-        self.world.apply(command)
-
-    def read_perception(self):
-        return self._det.read_perception()
-
-
 def run_scenario(loaded: LoadedScenario, *, fidelity: str | None = None, seed: int | None = None,
                  events_path: str | Path | None = None, progress=None, snapshot_times=(),
                  keep_cycles: bool = True, recorder=None) -> ReplayResult:
@@ -222,6 +189,7 @@ def run_scenario(loaded: LoadedScenario, *, fidelity: str | None = None, seed: i
     recorder: optional safetyd.recording.Recorder receiving every cycle.
     """
     from safetyd.eventlog import EventLog
+    from sim.hardware import SimHardware
     from sim.world import World
 
     sc = loaded.scenario
@@ -231,7 +199,7 @@ def run_scenario(loaded: LoadedScenario, *, fidelity: str | None = None, seed: i
     spec = world_spec(loaded, fid, seed)
     cfg = loaded.zones
     world = World(spec)
-    hw = make_hardware(world, fid)
+    hw = SimHardware(world, detections=(fid == "detections"))   # detections: nothing rendered
     clock = SimClock()
     tmp = None
     if events_path is None:

@@ -70,7 +70,7 @@ def test_recording_regression_replay_reproduces_and_names_the_first_difference(t
     ls2 = load_scenario(DATA / "short.yaml")
     tampered = tmp_path / "tampered.mcap"
     r2 = Recorder(tampered, ls2)
-    res2 = run_scenario(ls2, recorder=_SwapDecisions(r2, res))
+    run_scenario(ls2, recorder=_SwapDecisions(r2, res))
     r2.close()
     ok, msg = regression_replay(tampered)
     assert not ok and "first difference at cycle" in msg
@@ -101,18 +101,17 @@ def test_cli_records_and_replays_a_recording(tmp_path):
 
 
 def test_an_event_log_that_cannot_be_written_holds_the_arm_before_failing():
-    from safetyd.config import load_zones
     from safetyd.daemon import Daemon
     from safetyd.types import CommandMode
-    from sim.replay import DetectionsHardware, SimClock, world_spec
-    from sim.detections import SimDetections
+    from sim.hardware import SimHardware
+    from sim.replay import SimClock, world_spec
     from sim.world import World
 
     ls = load_scenario(DATA / "short.yaml")
     world = World(world_spec(ls))
     sent = []
 
-    class Hw(DetectionsHardware):
+    class Hw(SimHardware):
         def send(self, command):
             sent.append(command)
             super().send(command)
@@ -125,7 +124,7 @@ def test_an_event_log_that_cannot_be_written_holds_the_arm_before_failing():
             if BrokenLog.calls > 2:
                 raise OSError(28, "No space left on device")
 
-    hw = Hw(world, SimDetections(world))
+    hw = Hw(world, detections=True)
     clock = SimClock()
     d = Daemon(ls.zones, hw, clock, BrokenLog(), use_detections=True)
     with pytest.raises(OSError):

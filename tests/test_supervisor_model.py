@@ -254,8 +254,6 @@ class SupervisorMachine(RuleBasedStateMachine):
         T_r = self.cfg.robot.reaction_time_s + self.latency
         unhealthy = any(s in ("stale", "frozen", "dark") for s in self.cam.values())
         blind = all(s != "healthy" for s in self.cam.values())
-        worst_S = None
-        tight = dict(S=None, K=-math.inf, W=-math.inf)
         s_task, s_turn = 1.0, 1.0
         for (r, az, v, _), t in zip(self.people, tracks):
             S = max(r - LINK_R - PERSON_R, 0.0) if r - LINK_R - PERSON_R - Z_D > 0 else 0.0

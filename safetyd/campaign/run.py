@@ -261,7 +261,6 @@ def run_one(index: int, file: str, events_dir: str | None = None) -> RunRecord:
     ``events_dir/<name>.events.jsonl`` when given."""
     from safetyd.scenario import load_scenario
 
-    global _SIM
     if _SIM is None:
         _init_worker()
     loaded = load_scenario(file)

@@ -24,7 +24,7 @@ task is not exactly symmetric); ``SYMMETRIC_TARGET`` shows the trap.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
