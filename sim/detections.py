@@ -17,9 +17,13 @@ At every frame time of every camera the true people are turned into
 - health: ready after startup_s of frames; after a sudden light change (the
   level moves by more than light_step_threshold, relative, between frames)
   ready=False, rebuilding=True for rebuild_s; blackout: dark=True,
-  rebuilding, no blobs; noise: more misses, 5x bearing noise, an occasional
-  spurious blob; dropout: no output at all; freeze: the last output before
-  the freeze is repeated unchanged (same seq and stamp).
+  rebuilding, no blobs; noise: rebuilding, no blobs, until rebuild_s after
+  the fault ends (what the pixel pipeline does: sensor noise of 12, 20 or 40
+  grey levels makes a large share of the image change at once, which its
+  illumination monitor takes for a light step, every frame; measured in
+  tests/test_perception_noise_fault.py); dropout: no output at all; freeze:
+  the last output before the freeze is repeated unchanged (same seq and
+  stamp).
 
 Seeded per camera and frame: the same spec gives the same outputs.
 """
@@ -37,9 +41,6 @@ from safetyd.types import Blob, CameraHealth, PerceptionOutput
 from sim.ground_truth import segment_distances
 
 VISIBLE_FRACTION_MIN = 0.3
-NOISE_FAULT_MISS = 0.5
-NOISE_FAULT_SIGMA_FACTOR = 5.0
-NOISE_FAULT_SPURIOUS = 0.3
 
 
 @dataclass
@@ -92,7 +93,8 @@ class SimDetections:
                     still.append((release, o))
             st.pending = still
 
-    def _health(self, name: str, st: _CameraState, k: int, stamp: float, level: float, dark: bool) -> CameraHealth:
+    def _health(self, name: str, st: _CameraState, k: int, stamp: float, level: float, dark: bool,
+                noisy: bool = False) -> CameraHealth:
         nz = self.noise
         if st.first_frame_t is None:
             st.first_frame_t = stamp
@@ -101,7 +103,7 @@ class SimDetections:
             if abs(level - st.last_level) / ref > nz.light_step_threshold:
                 st.rebuild_until = stamp + nz.rebuild_s
         st.last_level = 0.0 if dark else level
-        if dark:
+        if dark or noisy:
             st.rebuild_until = max(st.rebuild_until, stamp + nz.rebuild_s)
         started = stamp - st.first_frame_t >= nz.startup_s
         rebuilding = stamp < st.rebuild_until
@@ -112,13 +114,12 @@ class SimDetections:
         w = self.world
         nz = self.noise
         dark = "blackout" in kinds or level <= 0.02
-        health = self._health(name, st, k, stamp, level, dark)
+        health = self._health(name, st, k, stamp, level, dark, noisy="noise" in kinds)
         if dark or not health.ready:
             return PerceptionOutput(health=health, blobs=())
         rng = np.random.default_rng([int(w.spec.seed), 0xDE7, st.index, int(k)])
-        noisy = "noise" in kinds
-        sigma = math.radians(nz.bearing_sigma_deg) * (NOISE_FAULT_SIGMA_FACTOR if noisy else 1.0)
-        p_miss = NOISE_FAULT_MISS if noisy else nz.miss_probability
+        sigma = math.radians(nz.bearing_sigma_deg)
+        p_miss = nz.miss_probability
         cam = w.cameras[name]
         arm_occ = [(l.a, l.b, l.radius) for l in truth.links]
         people = [(i, p) for i, p in enumerate(truth.people) if p.in_room]
@@ -132,16 +133,9 @@ class SimDetections:
             if vis < VISIBLE_FRACTION_MIN or u_miss < p_miss:
                 continue
             blob = self._blob(name, cam, person, stamp, 100 * (st.index + 1) + i + 1,
-                              sigma * n_bear, n_area, vis, noisy)
+                              sigma * n_bear, n_area, vis)
             if blob is not None:
                 blobs.append(blob)
-        if noisy and rng.random() < NOISE_FAULT_SPURIOUS:
-            th = rng.uniform(-math.pi, math.pi)
-            a0 = rng.uniform(0.6, 1.2)
-            px = cam.bearing_to_pixel(th, a0)
-            blobs.append(Blob(name, stamp, th, a0, min(a0 + 0.3, cam.max_incidence), 150,
-                              (int(px[0]) - 6, int(px[1]) - 6, 12, 12), (float(px[0]), float(px[1])),
-                              900 + int(rng.integers(100)), 0.3))
         return PerceptionOutput(health=health, blobs=tuple(blobs))
 
     # ------------------------------------------------------------------
@@ -179,7 +173,7 @@ class SimDetections:
         blocked = np.any(segment_distances(c, pts, q0, q1) < r[None, :], axis=1)
         return float(np.mean(in_view & ~blocked))
 
-    def _blob(self, name, cam, person, stamp, pattern_id, n_bear, n_area, vis, noisy) -> Blob | None:
+    def _blob(self, name, cam, person, stamp, pattern_id, n_bear, n_area, vis) -> Blob | None:
         x, y = float(person.xy[0]), float(person.xy[1])
         zc = float(cam.position_B[2])
         axis_mid = np.array([[x, y, zc]])
@@ -206,6 +200,6 @@ class SimDetections:
         x1 = int(math.ceil(max(p_top[0], p_bot[0]) + half_w))
         y1 = int(math.ceil(max(p_top[1], p_bot[1]) + half_w))
         cen = cam.bearing_to_pixel(theta, a_mid)
-        conf = (0.5 if noisy else 0.9) * (0.5 + 0.5 * vis)
+        conf = 0.9 * (0.5 + 0.5 * vis)
         return Blob(name, stamp, theta, a_top, a_bot, area, (x0, y0, x1 - x0, y1 - y0),
                     (float(cen[0]), float(cen[1])), pattern_id, float(conf))

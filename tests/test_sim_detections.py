@@ -102,6 +102,19 @@ def test_light_step_rebuilds_and_blackout_is_dark(lab):
     assert right[3.6].ready and not right[3.6].dark              # rebuilt 0.5 s after the light came back
 
 
+def test_noise_fault_is_a_rebuilding_camera_as_in_the_pixel_pipeline(lab):
+    """tests/test_perception_noise_fault.py measures it on rendered frames."""
+    person = HumanSpec("h", path=((0.0, -2.5, -1.0), (4.0, -2.5, 1.0)))      # in the open for the left camera
+    w, outs = _run(lab, 3.5, humans=(person,), faults=(FaultSpec(1.5, "noise", camera="left", duration_s=1.0),))
+    left = [o for o in outs if o.health.camera == "left"]
+    right = [o for o in outs if o.health.camera == "right"]
+    during = [o for o in left if 1.55 <= o.health.stamp < 2.5]
+    assert during and all(o.health.rebuilding and not o.health.ready and not o.blobs for o in during)
+    after = [o for o in left if o.health.stamp >= 3.05]            # rebuild_s = 0.5 s after the fault ends
+    assert after and all(o.health.ready for o in after) and sum(len(o.blobs) for o in after) >= len(after) - 1
+    assert all(o.health.ready for o in right if o.health.stamp > 1.2)   # the other camera is not affected
+
+
 def test_dropout_gives_no_outputs_and_freeze_repeats_the_last(lab):
     person = HumanSpec("h", path=((0.0, -1.5, 2.0), (4.0, 1.5, 2.0)))
     w, outs = _run(lab, 3.0, humans=(person,),

@@ -306,8 +306,11 @@ class CameraPerception:
                         self._absorb(crop, b, pid)
                         continue
             if self._provisional_count:
+                # only the object's pixels outside the provisional strip: a strip classified against a bad
+                # guess next to an object would otherwise count as the object and keep itself classified
                 sub = self._objects[b.y:b.y + b.h, b.x:b.x + b.w]
-                cv2.bitwise_or(sub, b.mask, sub)
+                prov = self._provisional[b.y:b.y + b.h, b.x:b.x + b.w]
+                cv2.bitwise_or(sub, cv2.subtract(b.mask, prov), sub)
             out.append(Blob(
                 camera=cam.name, stamp=frame.stamp, azimuth=az,
                 incidence_top=float(a_top), incidence_bottom=float(a_bot), area_px=int(b.area),

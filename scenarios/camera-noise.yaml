@@ -1,0 +1,21 @@
+version: 1
+name: camera-noise
+fidelity: pixels
+description: Heavy sensor noise on the left camera for 3 s while a person walks past 3.5 m away; that camera reports itself rebuilding, the right one carries on alone (min_cameras 1), and no phantom is left when the left one comes back.
+zones: ../zones/lab.yaml
+duration_s: 10
+seed: 84
+arm: {task: sweep}
+humans:
+  - id: h1
+    path:
+      - {t: 0.0, xy: [3.5, -2.0]}
+      - {t: 10.0, xy: [3.5, 2.0]}
+faults:
+  - {t: 4.0, camera: left, kind: noise, duration_s: 3.0}
+expect:
+  - {metric: false_stops, eq: 0}
+  - {metric: protective_violations, eq: 0}
+  - {never_state: STOP}
+  - {never_state: FAULT}
+  - {final_state: SLOW}
