@@ -84,6 +84,7 @@ class CameraPerception:
         self._settle = 0
         self._arm_prev = np.zeros(shape, np.uint8)
         self._provisional = np.zeros(shape, np.uint8)
+        self._open = np.zeros(shape, np.uint8)          # scratch: provisional pixels off the arm
         self._provisional_count = 0
         self._objects = np.zeros(shape, np.uint8)     # the last frame's reported objects, while pixels are provisional
         gy, gx = np.nonzero(self.roi.mask[::12, ::12])
@@ -207,21 +208,34 @@ class CameraPerception:
         false stops at the arm's base after STARTUP).  Near an object they
         stay classified, so a person reaching into the strip keeps their
         whole silhouette."""
-        x, y, w, h = cv2.boundingRect(self._provisional)
+        # provisional pixels under the arm's own mask are already out of ``valid`` and never revealed
+        # (the arm is within reach of them): only the others need the dilations, in their box
+        open_ = cv2.bitwise_and(self._provisional, self.arm.not_arm, self._open)
+        x, y, w, h = cv2.boundingRect(open_)
+        if w == 0:
+            return
         r = KNOWN_DILATE_PX // 2                  # the box grown by the dilation's reach: the arm just outside counts
-        H, W = self._provisional.shape
+        H, W = open_.shape
         x, y, w, h = max(x - r, 0), max(y - r, 0), min(x + w + r, W) - max(x - r, 0), min(y + h + r, H) - max(y - r, 0)
         rows, cols = slice(y, y + h), slice(x, x + w)
-        sub = self._provisional[rows, cols]
+        sub = open_[rows, cols]
         near_arm = cv2.dilate(self.arm.mask[rows, cols], self._dilate)
-        near_obj = cv2.dilate(self._objects[rows, cols], self._dilate)
-        unknown = cv2.subtract(cv2.bitwise_and(sub, near_arm), near_obj)
+        objects = self._objects[rows, cols]
+        if cv2.countNonZero(objects):
+            near_obj = cv2.dilate(objects, self._dilate)
+            unknown = cv2.subtract(cv2.bitwise_and(sub, near_arm), near_obj)
+            reveal = cv2.subtract(cv2.subtract(sub, near_arm), near_obj)
+        else:
+            unknown = cv2.bitwise_and(sub, near_arm)
+            reveal = cv2.subtract(sub, near_arm)
         v = valid[rows, cols]
         cv2.subtract(v, unknown, v)
-        reveal = cv2.subtract(cv2.subtract(sub, near_arm), near_obj)
         if cv2.countNonZero(reveal):
-            self.model.absorb(crop, reveal, x, y)
-            cv2.subtract(sub, reveal, sub)
+            rx, ry, rw, rh = cv2.boundingRect(reveal)
+            reveal = reveal[ry:ry + rh, rx:rx + rw]
+            self.model.absorb(crop, reveal, x + rx, y + ry)
+            prov = self._provisional[y + ry:y + ry + rh, x + rx:x + rx + rw]
+            cv2.subtract(prov, reveal, prov)
             self._provisional_count = cv2.countNonZero(self._provisional)
 
     def _rebuild(self, crop: np.ndarray, valid: np.ndarray) -> None:
