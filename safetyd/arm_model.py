@@ -87,6 +87,26 @@ class ArmModel:
         self._index = {j.name: i for i, j in enumerate(self.revolute)}
         self._moves = {name: np.array([j.name in self._chain_of(name) for j in self.revolute], bool)
                        for name in self.link_names}
+        # per joint, precomputed for link_poses: (parent, child, X_PJ, revolute index or None, K, K @ K)
+        self._fk = []
+        for j in joints:
+            K = geometry.skew(j.axis)
+            self._fk.append((j.parent, j.child, j.X_PJ, self._index.get(j.name) if j.kind == "revolute" else None,
+                             K, K @ K))
+        # link_states needs only the links that carry a capsule and those that carry a revolute joint
+        needed = {c.link for c in capsules} | {j.child for j in self.revolute}
+        keep = set()
+        parent_of = {j.child: j.parent for j in joints}
+        for name in needed:
+            while name in parent_of and name not in keep:
+                keep.add(name)
+                name = parent_of[name]
+        self._fk_moving = [f for f in self._fk if f[1] in keep]
+        self._capsule_rows = [(c, np.flatnonzero(self._moves[c.link])) for c in capsules if c.link != root]
+        self._revolute_children = [(j.child, j.axis) for j in self.revolute]
+        # (2 C, n, 1) bool: joint i moves capsule end point e (a and b of each capsule in turn)
+        self._end_moves = np.repeat(np.array([self._moves[c.link] for c, _ in self._capsule_rows], bool)
+                                    .reshape(-1, self.n), 2, axis=0)[:, :, None]
 
     # ------------------------------------------------------------------
     @staticmethod
@@ -151,13 +171,22 @@ class ArmModel:
     # ------------------------------------------------------------------
     def link_poses(self, q) -> dict[str, FloatArray]:
         """{link name: X_BL (4, 4)} for joint positions q (n,)."""
+        return self._poses(q, self._fk)
+
+    def _poses(self, q, fk) -> dict[str, FloatArray]:
+        # the same products as X_parent @ X_PJ @ _rot_axis(axis, q_i), with skew(axis) and its square
+        # precomputed (identical values, a third of the cost)
         q = np.asarray(q, dtype=float)
         poses = {self.root: np.eye(4)}
-        for j in self._joints:
-            X = poses[j.parent] @ j.X_PJ
-            if j.kind == "revolute":
-                X = X @ _rot_axis(j.axis, q[self._index[j.name]])
-            poses[j.child] = X
+        sin, cos = math.sin, math.cos
+        for parent, child, X_PJ, k, K, KK in fk:
+            X = poses[parent] @ X_PJ
+            if k is not None:
+                a = q[k]
+                R = np.eye(4)
+                R[:3, :3] += sin(a) * K + (1.0 - cos(a)) * KK
+                X = X @ R
+            poses[child] = X
         return poses
 
     def joint_frames(self, q, poses: dict | None = None) -> list[tuple[FloatArray, FloatArray]]:
@@ -208,24 +237,31 @@ class ArmModel:
     def link_states(self, q, qdot_nominal) -> list[LinkState]:
         """Every collision capsule in the base frame, with the velocity of its
         end points for joint velocities ``qdot_nominal`` (n,)."""
+        return self._link_states(self._poses(q, self._fk_moving), qdot_nominal)   # the mark's links are not needed
+
+    def link_states_and_poses(self, q, qdot) -> tuple[list[LinkState], dict[str, FloatArray]]:
+        """``(link_states(q, qdot), link_poses(q))`` from one forward-kinematics pass."""
         poses = self.link_poses(q)
-        frames = self.joint_frames(q, poses)
+        return self._link_states(poses, qdot), poses
+
+    def _link_states(self, poses, qdot_nominal) -> list[LinkState]:
+        # joint frames (as joint_frames): origin and axis of each revolute joint in the base frame
+        O = np.array([poses[child][:3, 3] for child, _ in self._revolute_children])          # (n, 3)
         qd = np.asarray(qdot_nominal, dtype=float)
-        O = np.array([o for o, _ in frames])            # (n, 3) joint origins
-        W = np.array([z for _, z in frames]) * qd[:, None]   # (n, 3) joint angular velocities z_i qd_i
-        out = []
-        for c in self.capsules:
-            if c.link == self.root:
-                continue            # the mobile base does not move relative to the base frame
+        W = np.array([poses[child][:3, :3] @ axis for child, axis in self._revolute_children]) * qd[:, None]
+        ends = []
+        for c, _ in self._capsule_rows:   # the mobile base does not move relative to the base frame
             X = poses[c.link]
-            a = geometry.transform_points(X, c.a_L)
-            b = geometry.transform_points(X, c.b_L)
-            m = self._moves[c.link]
-            # v(p) = sum_i (z_i qd_i) x (p - o_i) over the joints that move the link
-            va = geometry.cross(W[m], a - O[m]).sum(axis=0)
-            vb = geometry.cross(W[m], b - O[m]).sum(axis=0)
-            out.append(LinkState(c.link, a, b, c.radius, va, vb))
-        return out
+            R_T, p = X[:3, :3].T, X[:3, 3]
+            ends.append(c.a_L @ R_T + p)
+            ends.append(c.b_L @ R_T + p)
+        # v(p) = sum_i (z_i qd_i) x (p - o_i) over the joints that move the link (a prefix of the
+        # chain: the other joints' terms are exact zeros, added after them), all end points at once
+        P = np.array(ends)                                                   # (2 C, 3)
+        Wm = np.where(self._end_moves, W[None, :, :], 0.0)                    # (2 C, n, 3)
+        V = geometry.cross(Wm, P[:, None, :] - O[None, :, :]).sum(axis=1)    # (2 C, 3)
+        return [LinkState(c.link, ends[2 * i], ends[2 * i + 1], c.radius, V[2 * i], V[2 * i + 1])
+                for i, (c, _) in enumerate(self._capsule_rows)]
 
     def clip(self, q) -> FloatArray:
         return np.clip(np.asarray(q, dtype=float), self.lower, self.upper)
