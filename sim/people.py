@@ -3,8 +3,9 @@
 A person of height h and radius r is drawn as legs (a capsule in a darker
 shade of the clothing colour), a torso (a capsule in the clothing colour) and
 a head (a skin-coloured sphere), total height h.  The bodies are visual only
-(no collision with the arm).  A person outside the room is parked far away
-and not rendered.
+(no collision with the arm), and exist only in a world that renders (the
+``detections`` fidelity never creates them).  A person outside the room is
+parked far away and not rendered.
 
 Ground truth uses one upright capsule per person: segment from
 (x, y, r) to (x, y, h - r), radius r, i.e. the body from floor to head top.
@@ -27,8 +28,11 @@ def path_state(path, t: float) -> tuple[np.ndarray, np.ndarray]:
     """Position (2,) and velocity (2,) on a piecewise-linear path
     [(t, x, y), ...] at time t; clamped (velocity 0) outside its span."""
     P = np.asarray(path, dtype=float).reshape(-1, 3)
-    ts, xy = P[:, 0], P[:, 1:]
-    if len(P) == 1 or t <= ts[0]:
+    return _path_state(P[:, 0], P[:, 1:], t)
+
+
+def _path_state(ts: np.ndarray, xy: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+    if len(ts) == 1 or t <= ts[0]:
         return xy[0].copy(), np.zeros(2)
     if t >= ts[-1]:
         return xy[-1].copy(), np.zeros(2)
@@ -40,23 +44,34 @@ def path_state(path, t: float) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass
 class PersonBody:
+    """A person's kinematic state; ``body_id`` is its pybullet body once the
+    world has a render scene (None before: nothing is drawn)."""
+
     spec: HumanSpec
-    body_id: int
+    body_id: int | None
     head_radius: float
     xy: np.ndarray
     v: np.ndarray
     in_room: bool = True
+    ts: np.ndarray | None = None        # path times (k,)
+    path_xy: np.ndarray | None = None   # path points (k, 2)
 
 
 def _shade(rgb, k: float) -> list[float]:
     return [min(1.0, c / 255.0 * k) for c in rgb] + [1.0]
 
 
-def create_person(client: int, spec: HumanSpec, index: int) -> PersonBody:
+def _check(spec: HumanSpec) -> tuple[float, float, float]:
+    """(height, radius, head radius); refuses a person shorter than twice its radius."""
     h, r = float(spec.height_m), float(spec.radius_m)
     if not (h > 2 * r > 0):
         raise ValueError(f"human {spec.id}: height_m {h} must exceed twice radius_m {r}")
-    r_head = min(0.115, 0.6 * r, h / 8)
+    return h, r, min(0.115, 0.6 * r, h / 8)
+
+
+def create_person_body(client: int, spec: HumanSpec, index: int) -> int:
+    """The person's visual multibody in ``client`` (parked), its unique id."""
+    h, r, r_head = _check(spec)
     neck = h - 2 * r_head
     r_legs = 0.8 * r
     z_split = 0.48 * h
@@ -72,24 +87,45 @@ def create_person(client: int, spec: HumanSpec, index: int) -> PersonBody:
     vis_head = p.createVisualShape(p.GEOM_SPHERE, radius=r_head, rgbaColor=_shade(skin, 1.0),
                                    physicsClientId=client)
     torso_z = z_split - 0.05 + r + torso_len / 2
-    body = p.createMultiBody(
+    return p.createMultiBody(
         baseMass=0, baseVisualShapeIndex=vis_legs, basePosition=list(PARK_POSITION),
         linkMasses=[0, 0], linkCollisionShapeIndices=[-1, -1], linkVisualShapeIndices=[vis_torso, vis_head],
         linkPositions=[[0, 0, torso_z], [0, 0, h - r_head]], linkOrientations=[[0, 0, 0, 1]] * 2,
         linkInertialFramePositions=[[0, 0, 0]] * 2, linkInertialFrameOrientations=[[0, 0, 0, 1]] * 2,
         linkParentIndices=[0, 0], linkJointTypes=[p.JOINT_FIXED] * 2, linkJointAxis=[[0, 0, 1]] * 2,
         physicsClientId=client)
-    return PersonBody(spec, body, r_head, np.zeros(2), np.zeros(2))
+
+
+def _person(spec: HumanSpec) -> PersonBody:
+    _, _, r_head = _check(spec)
+    P = np.asarray(spec.path, dtype=float).reshape(-1, 3) if spec.path else None
+    return PersonBody(spec, None, r_head, np.zeros(2), np.zeros(2),
+                      ts=None if P is None else P[:, 0].copy(), path_xy=None if P is None else P[:, 1:].copy())
 
 
 class People:
-    """All people of a world; ``update(t)`` moves them to time t."""
+    """All people of a world; ``update(t)`` moves them to time t.
 
-    def __init__(self, client: int, specs, room_size_m):
-        self.client = client
+    Kinematic: positions come from the paths.  Their pybullet bodies exist
+    only once ``attach(client)`` has been called (the world's render scene),
+    and follow with ``sync_bodies()``, which the world calls before rendering.
+    """
+
+    def __init__(self, client: int | None, specs, room_size_m):
         self.room = tuple(float(v) for v in room_size_m)
-        self.bodies = [create_person(client, s, i) for i, s in enumerate(specs)]
+        self.bodies = [_person(s) for s in specs]
+        self.client = None
+        self.by_body: dict[int, PersonBody] = {}
+        if client is not None:
+            self.attach(client)
+
+    def attach(self, client: int) -> None:
+        """Create every person's pybullet body in ``client`` (in spec order)."""
+        self.client = client
+        for i, b in enumerate(self.bodies):
+            b.body_id = create_person_body(client, b.spec, i)
         self.by_body = {b.body_id: b for b in self.bodies}
+        self.sync_bodies()
 
     def inside_room(self, xy) -> bool:
         sx, sy, _ = self.room
@@ -97,8 +133,14 @@ class People:
 
     def update(self, t: float) -> None:
         for b in self.bodies:
-            b.xy, b.v = path_state(b.spec.path, t) if b.spec.path else (np.zeros(2), np.zeros(2))
+            b.xy, b.v = _path_state(b.ts, b.path_xy, t) if b.ts is not None else (np.zeros(2), np.zeros(2))
             b.in_room = self.inside_room(b.xy)
+
+    def sync_bodies(self) -> None:
+        """Move the pybullet bodies to the people's current positions."""
+        if self.client is None:
+            return
+        for b in self.bodies:
             # face the walking direction (cosmetic: bodies are rotationally symmetric but the head shading is not)
             yaw = math.atan2(b.v[1], b.v[0]) if np.hypot(*b.v) > 1e-6 else 0.0
             pos = [float(b.xy[0]), float(b.xy[1]), 0.0] if b.in_room else list(PARK_POSITION)

@@ -2,7 +2,7 @@
 
     world = World(spec)
     world.apply(command)            # the daemon's command (arrival time = world.t)
-    world.step_to(t)                # fixed-step physics at spec.physics_hz
+    world.step_to(t)                # fixed control steps at spec.physics_hz
     world.joint_state()             # encoder reading (with encoder faults), stamp = world.t
     world.render("left")            # the sensor image now (lighting, noise, image faults)
     world.person_masks()            # {camera: (H, W) bool} pixels that show a person, now
@@ -10,10 +10,24 @@
     world.enable_frames(True)       # capture frames at frame_rate_hz while stepping
     world.take_captures()           # [CapturedFrame], oldest first, since the last call
 
-Frames are captured at t_k = k / frame_rate_hz for every camera (the physics
-step that reaches t_k), with stamp t_k and seq k; capture renders only when a
-frame is due and only while frames are enabled (the ``detections`` fidelity
-never renders).  One pybullet client per World, p.DIRECT.
+The arm is kinematic: at every step (1 / physics_hz) the controller
+(sim.arm.ArmController: task, speed scale, braking ramp, deceleration and
+joint-speed caps, dead-man) gives the joint velocities and the joints move by
+exactly v dt, stopping at the URDF's joint range.  (Until issue 6 pybullet's
+velocity motors integrated them with 2000 Nm and gravity; they followed the
+commanded velocities within 0.005 rad/s, so the dynamics added nothing but a
+cost.)
+
+pybullet is only the renderer: its scene (the room, the arm's visual model,
+the people's bodies, the fisheye renderers and sensor models) is built on the
+first image asked for, and the arm's joints and the people are copied into it
+before each render.  The ``detections`` fidelity never renders, so it never
+builds one.
+
+Frames are captured at t_k = k / frame_rate_hz for every camera (the step
+that reaches t_k), with stamp t_k and seq k; capture renders only when a
+frame is due and only while frames are enabled.  One pybullet client per
+World, p.DIRECT.
 """
 
 from __future__ import annotations
@@ -37,8 +51,6 @@ from sim.people import People
 from sim.room import build_room, load_arm
 from sim.spec import WorldSpec
 
-MOTOR_FORCE_NM = 2000.0
-
 
 @dataclass(frozen=True)
 class CapturedFrame:
@@ -50,44 +62,68 @@ class CapturedFrame:
     person_ids: np.ndarray
 
 
+class _RenderScene:
+    """The pybullet side of a World: built once, on the first render."""
+
+    def __init__(self, world: "World"):
+        spec = world.spec
+        self.client = c = p.connect(p.DIRECT)
+        # static room: render once per camera, then park it (see sim.room.Room)
+        self.room = build_room(c, spec.room_size_m)
+        self.renderers = {n: FisheyeRenderer(cam, spec.face_px) for n, cam in world.cameras.items()}
+        for r in self.renderers.values():
+            r.capture_background(c)
+        self.room.park()
+        self.arm_id = load_arm(c, spec.zones.robot.model)
+        self.joint_indices = [i for i in range(p.getNumJoints(self.arm_id, physicsClientId=c))
+                              if p.getJointInfo(self.arm_id, i, physicsClientId=c)[2] == p.JOINT_REVOLUTE]
+        assert len(self.joint_indices) == world.model.n
+        world.people.attach(c)
+        self.person_index = {b.body_id: i + 1 for i, b in enumerate(world.people.bodies)}
+        # body unique ids are small integers: a lookup table maps them to person indices
+        self.lut = np.zeros(max(self.person_index, default=0) + 2, dtype=np.int16)
+        for b, i in self.person_index.items():
+            self.lut[b] = i
+        self.sensors = {n: SensorModel((cam.height, cam.width), spec.seed, i, spec.sensor_noise_sigma,
+                                       self.renderers[n].circle)
+                        for i, (n, cam) in enumerate(world.cameras.items())}
+        self.synced_step = -1
+
+    def sync(self, world: "World") -> None:
+        """Copy the arm's joints and the people's positions into pybullet."""
+        if self.synced_step == world.step_count:
+            return
+        c = self.client
+        for j, q, qd in zip(self.joint_indices, world._q.tolist(), world._qd.tolist()):
+            p.resetJointState(self.arm_id, j, q, qd, physicsClientId=c)
+        world.people.sync_bodies()
+        self.synced_step = world.step_count
+
+    def close(self) -> None:
+        if self.client is not None and p.isConnected(self.client):
+            p.disconnect(self.client)
+        self.client = None
+
+
 class World:
     def __init__(self, spec: WorldSpec):
         self.spec = spec
         zones = spec.zones
-        self.client = p.connect(p.DIRECT)
-        c = self.client
         self.dt = 1.0 / float(spec.physics_hz)
-        p.setTimeStep(self.dt, physicsClientId=c)
-        p.setGravity(0, 0, -9.81, physicsClientId=c)
-        p.setPhysicsEngineParameter(deterministicOverlappingPairs=1, physicsClientId=c)
         self.cameras = {cc.name: FisheyeCamera.from_config(cc) for cc in zones.cameras}
         self.camera_names = tuple(self.cameras)
-        # static room: render once per camera, then park it (see sim.room.Room)
-        self.room = build_room(c, spec.room_size_m)
-        self.renderers = {n: FisheyeRenderer(cam, spec.face_px) for n, cam in self.cameras.items()}
-        for r in self.renderers.values():
-            r.capture_background(c)
-        self.room.park()
         # arm
         self.model = ArmModel.load(zones.robot.model)
-        self.arm_id = load_arm(c, zones.robot.model)
-        self.joint_indices = [i for i in range(p.getNumJoints(self.arm_id, physicsClientId=c))
-                              if p.getJointInfo(self.arm_id, i, physicsClientId=c)[2] == p.JOINT_REVOLUTE]
-        assert len(self.joint_indices) == self.model.n
         self.controller = ArmController(self.model, make_task(spec.arm_task, self.model.n),
                                         zones.robot.stopping_time_s, spec.dead_man_s)
-        for j, q in zip(self.joint_indices, self.controller.initial_q()):
-            p.resetJointState(self.arm_id, j, float(q), 0.0, physicsClientId=c)
-            p.changeDynamics(self.arm_id, j, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
-                             physicsClientId=c)
+        self._q = np.array(self.controller.initial_q(), dtype=float)
+        self._qd = np.zeros(self.model.n)
         self._v_nominal = np.zeros(self.model.n)
-        # people, light, faults, sensors
-        self.people = People(c, spec.humans, spec.room_size_m)
-        self.person_index = {b.body_id: i + 1 for i, b in enumerate(self.people.bodies)}
+        # people, light, faults; the pybullet scene (renderers, sensors) on the first render
+        self.people = People(None, spec.humans, spec.room_size_m)
         self.faults = Faults(spec.faults, self.camera_names, self.model.n)
-        self.sensors = {n: SensorModel((cam.height, cam.width), spec.seed, i, spec.sensor_noise_sigma,
-                                       self.renderers[n].circle)
-                        for i, (n, cam) in enumerate(self.cameras.items())}
+        self._scene: _RenderScene | None = None
+        self._closed = False
         # time
         self.step_count = 0
         self.t = 0.0
@@ -100,10 +136,39 @@ class World:
         self._cache: dict = {}
         self.people.update(0.0)
 
+    # ------------------------------------------------------------------
+    # the pybullet render scene (lazy)
+    def _render_scene(self) -> _RenderScene:
+        if self._closed:
+            raise RuntimeError("the world is closed")
+        if self._scene is None:
+            self._scene = _RenderScene(self)
+        self._scene.sync(self)
+        return self._scene
+
+    @property
+    def client(self) -> int:
+        """The pybullet client of the render scene, synced to now (built if needed)."""
+        return self._render_scene().client
+
+    @property
+    def renderers(self) -> dict[str, FisheyeRenderer]:
+        return self._render_scene().renderers
+
+    @property
+    def sensors(self) -> dict[str, SensorModel]:
+        return self._render_scene().sensors
+
+    @property
+    def person_index(self) -> dict[int, int]:
+        """{pybullet body id: index into spec.humans + 1}."""
+        return self._render_scene().person_index
+
     def close(self) -> None:
-        if self.client is not None and p.isConnected(self.client):
-            p.disconnect(self.client)
-        self.client = None
+        if self._scene is not None:
+            self._scene.close()
+            self._scene = None
+        self._closed = True
 
     def __del__(self):
         try:
@@ -114,19 +179,23 @@ class World:
     # ------------------------------------------------------------------
     # time
     def step_to(self, t: float) -> None:
-        """Advance to time t in fixed physics steps (the last step reached is
-        the one at or just past t - dt/2)."""
-        c = self.client
-        while self.t + 0.5 * self.dt <= t:
-            q, qd = self._true_joints()
-            out = self.controller.step(q, self.t, self.dt)
+        """Advance to time t in fixed steps (the last step reached is the one
+        at or just past t - dt/2).  Each step: the controller's velocities
+        from the joints now, then q += v dt, held inside the joint range."""
+        dt = self.dt
+        lo, hi = self.model.lower, self.model.upper
+        while self.t + 0.5 * dt <= t:
+            out = self.controller.step(self._q, self.t, dt)
             self._v_nominal = out.v_nominal
-            p.setJointMotorControlArray(self.arm_id, self.joint_indices, p.VELOCITY_CONTROL,
-                                        targetVelocities=out.v_cmd.tolist(),
-                                        forces=[MOTOR_FORCE_NM] * self.model.n, physicsClientId=c)
-            p.stepSimulation(physicsClientId=c)
+            v = out.v_cmd
+            q = self._q + v * dt
+            if np.any(q > hi) or np.any(q < lo):
+                q_in = np.clip(q, lo, hi)
+                v = np.where(q_in != q, (q_in - self._q) / dt, v)
+                q = q_in
+            self._q, self._qd = q, np.array(v, dtype=float)
             self.step_count += 1
-            self.t = self.step_count * self.dt
+            self.t = self.step_count * dt
             self._cache.clear()
             self._capture_due()
         self.people.update(self.t)
@@ -174,8 +243,7 @@ class World:
     # ------------------------------------------------------------------
     # arm
     def _true_joints(self) -> tuple[np.ndarray, np.ndarray]:
-        states = p.getJointStates(self.arm_id, self.joint_indices, physicsClientId=self.client)
-        return (np.array([s[0] for s in states], dtype=float), np.array([s[1] for s in states], dtype=float))
+        return self._q.copy(), self._qd.copy()
 
     def apply(self, command: Command) -> None:
         self.controller.receive(command, self.t)
@@ -193,7 +261,8 @@ class World:
     def _raw(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         key = ("raw", name)
         if key not in self._cache:
-            self._cache[key] = self.renderers[name].render(self.client, True)
+            sc = self._render_scene()
+            self._cache[key] = sc.renderers[name].render(sc.client, True)
         return self._cache[key]
 
     def render(self, camera: str) -> np.ndarray:
@@ -204,15 +273,12 @@ class World:
         if "blackout" in kinds:
             return np.zeros((cam.height, cam.width, 3), dtype=np.uint8)
         raw, _ = self._raw(camera)
-        return self.sensors[camera].apply(raw, self.light_level(), self.step_count,
-                                          self.faults.noise_sigma(camera, self.t))
+        sensor = self._render_scene().sensors[camera]
+        return sensor.apply(raw, self.light_level(), self.step_count, self.faults.noise_sigma(camera, self.t))
 
     def _person_ids(self, camera: str) -> np.ndarray:
         _, body = self._raw(camera)
-        # body unique ids are small integers: a lookup table maps them to person indices
-        lut = np.zeros(max(self.person_index, default=0) + 2, dtype=np.int16)
-        for b, i in self.person_index.items():
-            lut[b] = i
+        lut = self._render_scene().lut
         return lut[np.clip(body, -1, len(lut) - 2)]        # body -1 -> lut[-1] = 0
 
     def person_masks(self) -> dict[str, np.ndarray]:
@@ -224,8 +290,8 @@ class World:
         if "truth" in self._cache:
             return self._cache["truth"]
         q, qd = self._true_joints()
-        poses = self.model.link_poses(q)
-        links = tuple(self.model.link_states(q, qd))
+        links, poses = self.model.link_states_and_poses(q, qd)
+        links = tuple(links)
         people = tuple(person_truth(b.spec.id, b.xy, b.v, b.spec.height_m, b.spec.radius_m, b.in_room)
                        for b in self.people.bodies)
         tool = poses["tool"][:3, 3].copy()
