@@ -26,6 +26,7 @@ itself ignores URDF velocity limits.
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -34,6 +35,11 @@ import numpy as np
 from safetyd.arm_model import ArmModel
 from safetyd.geometry import wrap_angle
 from safetyd.types import Command, CommandMode, FloatArray
+
+try:                         # the ufunc behind np.clip (np.clip's Python wrapper costs ~5 us a call)
+    from numpy._core.umath import clip as _clip
+except ImportError:          # numpy < 2
+    from numpy.core.umath import clip as _clip
 
 HOME_DEG = (0.0, 30.0, 0.0, 60.0, 0.0, 45.0, 0.0)
 SWEEP_AMPLITUDE_DEG = 90.0
@@ -107,16 +113,17 @@ class WaypointTask(Task):
             raise ValueError("waypoint times must increase strictly")
         self.Q = np.array([np.asarray(w[1], dtype=float) for w in waypoints])
         self.smooth, self.cyclic = smooth, cyclic
+        self._t = self.t.tolist()          # floats for bisect (np.searchsorted costs ~1 us a call)
 
     def _locate(self, s: float) -> tuple[int, float] | None:
-        t = self.t
+        t = self._t
         if self.cyclic and t[-1] > t[0]:
             s = t[0] + (s - t[0]) % (t[-1] - t[0])
         if s <= t[0] or len(t) == 1:
             return None
         if s >= t[-1]:
             return None
-        i = int(np.searchsorted(t, s, side="right") - 1)
+        i = bisect.bisect_right(t, s) - 1
         return i, (s - t[i]) / (t[i + 1] - t[i])
 
     def _end(self, s: float) -> FloatArray:
@@ -218,6 +225,8 @@ class ArmController:
         self.v_max = model.max_velocity.copy()                  # (n,) URDF limits
         # a_j = v_max_j / T_s: full speed to rest in T_s
         self.a_max = self.v_max / self.T_s
+        self._neg_v_max = -self.v_max
+        self._dv_dt, self._dv = None, None               # (dt, deceleration limit per step at dt)
         self.phase = 0.0
         self.s_eff = 0.0
         self.v_prev = np.zeros(model.n)
@@ -273,16 +282,17 @@ class ArmController:
             v_nom = self._approach(target - q, cap_nom, self.a_max, KP_TRACK)
             q_ref = target
         else:
+            # (np.clip's ufunc and Python min/max on scalars: the same values as np.clip, without
+            # its per-call overhead; this runs 240 times per simulated second)
             self._hold_q = None
-            s_target = float(np.clip(cmd.speed_scale, 0.0, 1.0)) if mode == CommandMode.MOVE else 0.0
+            s_target = min(max(float(cmd.speed_scale), 0.0), 1.0) if mode == CommandMode.MOVE else 0.0
             # s_eff ramps toward the commanded scale at 1/T_s per second
             ds_max = dt / self.T_s
-            self.s_eff += float(np.clip(s_target - self.s_eff, -ds_max, ds_max))
-            q_ref = self.model.clip(self.task.q(self.phase))
+            self.s_eff += min(max(s_target - self.s_eff, -ds_max), ds_max)
+            q_ref = _clip(self.task.q(self.phase), self.model.lower, self.model.upper)
             err = q_ref - q
-            e_max = float(np.max(np.abs(err)))
             # rejoin the path after REORIENT (tracking lag alone never pauses the task)
-            if self.rejoining and e_max < REJOIN_EXIT_RAD:
+            if self.rejoining and float(np.abs(err).max()) < REJOIN_EXIT_RAD:
                 self.rejoining = False
             if self.rejoining:
                 cap = self.v_max * REJOIN_SPEED_FRACTION
@@ -291,18 +301,24 @@ class ArmController:
             else:
                 qd = self.task.qdot(self.phase)
                 # v = s (qdot_task(s) + Kp (q_ref - q)), then capped per joint below
-                corr = np.clip(KP_TRACK * err, -self.v_max, self.v_max)
-                v_des = self.s_eff * (qd + corr)
-                v_nom = qd + corr
+                v_nom = qd + _clip(KP_TRACK * err, self._neg_v_max, self.v_max)
+                v_des = self.s_eff * v_nom
                 # phase advance: ds = s_eff dt
                 self.phase += self.s_eff * dt
         # per-joint caps (pybullet ignores URDF limits) and the deceleration limit
-        v_des = np.clip(v_des, -self.v_max, self.v_max)
-        dv = ACCEL_HEADROOM * self.a_max * dt
-        v_cmd = self.v_prev + np.clip(v_des - self.v_prev, -dv, dv)
-        v_cmd = np.clip(v_cmd, -self.v_max, self.v_max)
+        v_max, neg_v_max = self.v_max, self._neg_v_max
+        v_des = _clip(v_des, neg_v_max, v_max)
+        if self._dv_dt != dt:
+            self._dv_dt, self._dv = dt, ACCEL_HEADROOM * self.a_max * dt
+        dv = self._dv
+        v_cmd = self.v_prev + _clip(v_des - self.v_prev, -dv, dv)
+        v_cmd = _clip(v_cmd, neg_v_max, v_max)
         # joint ranges: never drive further out of the range
-        v_cmd = np.where((q >= self.model.upper) & (v_cmd > 0), 0.0, v_cmd)
-        v_cmd = np.where((q <= self.model.lower) & (v_cmd < 0), 0.0, v_cmd)
+        at_upper = q >= self.model.upper
+        if at_upper.any():
+            v_cmd = np.where(at_upper & (v_cmd > 0), 0.0, v_cmd)
+        at_lower = q <= self.model.lower
+        if at_lower.any():
+            v_cmd = np.where(at_lower & (v_cmd < 0), 0.0, v_cmd)
         self.v_prev = v_cmd
-        return ControlOutput(v_cmd, np.clip(v_nom, -self.v_max, self.v_max), np.asarray(q_ref, dtype=float))
+        return ControlOutput(v_cmd, _clip(v_nom, neg_v_max, v_max), np.asarray(q_ref, dtype=float))
