@@ -31,7 +31,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from safetyd import geometry
 from safetyd.types import Blob, CameraHealth, PerceptionOutput
 
 from sim.ground_truth import segment_distances
@@ -40,6 +39,7 @@ VISIBLE_FRACTION_MIN = 0.3
 NOISE_FAULT_MISS = 0.5
 NOISE_FAULT_SIGMA_FACTOR = 5.0
 NOISE_FAULT_SPURIOUS = 0.3
+_SIDE_OFFSETS = np.array([-0.7, 0.0, 0.7])
 
 
 @dataclass
@@ -52,6 +52,33 @@ class _CameraState:
     pending: list = None
 
 
+class _Lens:
+    """Per camera, what the blob sampling needs, computed once (the same values
+    as FisheyeCamera.bearing_base / bearing_to_pixel, which invert X_BC and
+    stack arrays on every call)."""
+
+    def __init__(self, cam):
+        self.cam = cam
+        X_CB = cam.X_CB
+        self.R_T, self.t = X_CB[:3, :3].T, X_CB[:3, 3]
+        self.position_B = cam.position_B
+        self.max_incidence = cam.max_incidence
+
+    def bearing_base(self, p_B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.cam.ray_to_bearing(p_B @ self.R_T + self.t)
+
+    def pixel(self, theta: float, alpha: float) -> tuple[float, float]:
+        cam = self.cam
+        r = 2.0 * cam.radius_px * np.asarray(alpha, dtype=float) / math.pi
+        return float(cam.cx + r * np.cos(theta)), float(cam.cy + r * np.sin(theta))
+
+
+def _wrap(a: float) -> float:
+    """geometry.wrap_angle for one angle (the same floor-mod, without the array round trip)."""
+    w = (float(a) + math.pi) % (2.0 * math.pi) - math.pi
+    return math.pi if w == -math.pi else w
+
+
 class SimDetections:
     """Implements ``safetyd.hardware.DetectionSource`` for a World."""
 
@@ -60,6 +87,7 @@ class SimDetections:
         self.noise = world.spec.detection_noise
         self.camera_names = world.camera_names
         self._state = {n: _CameraState(i, pending=[]) for i, n in enumerate(world.camera_names)}
+        self._lens = {n: _Lens(world.cameras[n]) for n in world.camera_names}
         self._ready: list[PerceptionOutput] = []
         world.add_frame_listener(self._on_frame)
 
@@ -72,6 +100,7 @@ class SimDetections:
         w = self.world
         level = w.light_level()
         truth = w.ground_truth()
+        occ = None
         for name in self.camera_names:
             st = self._state[name]
             kinds = w.faults.camera_faults(name, w.t)
@@ -80,7 +109,9 @@ class SimDetections:
             elif "freeze" in kinds and st.last_output is not None:
                 out = st.last_output
             else:
-                out = self._output(name, st, k, stamp, level, kinds, truth)
+                if occ is None:
+                    occ = self._occluders(truth)
+                out = self._output(name, st, k, stamp, level, kinds, truth, occ)
                 st.last_output = out
             if out is not None:
                 st.pending.append((k + int(self.noise.latency_frames), out))
@@ -91,6 +122,19 @@ class SimDetections:
                 else:
                     still.append((release, o))
             st.pending = still
+
+    @staticmethod
+    def _occluders(truth):
+        """(people in the room [(index, PersonTruth)], arm (a (L, 3), b (L, 3), r (L,)),
+        people (a (N, 3), b (N, 3), r (N,))) of this instant."""
+        people = [(i, p) for i, p in enumerate(truth.people) if p.in_room]
+        arm = (np.array([l.a for l in truth.links], dtype=float).reshape(-1, 3),
+               np.array([l.b for l in truth.links], dtype=float).reshape(-1, 3),
+               np.array([l.radius for l in truth.links], dtype=float))
+        ppl = (np.array([q.a for _, q in people], dtype=float).reshape(-1, 3),
+               np.array([q.b for _, q in people], dtype=float).reshape(-1, 3),
+               np.array([q.radius_m for _, q in people], dtype=float))
+        return people, arm, ppl
 
     def _health(self, name: str, st: _CameraState, k: int, stamp: float, level: float, dark: bool) -> CameraHealth:
         nz = self.noise
@@ -108,7 +152,7 @@ class SimDetections:
         return CameraHealth(camera=name, stamp=stamp, seq=k, ready=started and not rebuilding,
                             rebuilding=started and rebuilding, frozen=False, dark=dark)
 
-    def _output(self, name, st, k, stamp, level, kinds, truth) -> PerceptionOutput:
+    def _output(self, name, st, k, stamp, level, kinds, truth, occ=None) -> PerceptionOutput:
         w = self.world
         nz = self.noise
         dark = "blackout" in kinds or level <= 0.02
@@ -120,18 +164,22 @@ class SimDetections:
         sigma = math.radians(nz.bearing_sigma_deg) * (NOISE_FAULT_SIGMA_FACTOR if noisy else 1.0)
         p_miss = NOISE_FAULT_MISS if noisy else nz.miss_probability
         cam = w.cameras[name]
-        arm_occ = [(l.a, l.b, l.radius) for l in truth.links]
-        people = [(i, p) for i, p in enumerate(truth.people) if p.in_room]
+        lens = self._lens[name]
+        people, (arm_a, arm_b, arm_r), (ppl_a, ppl_b, ppl_r) = occ if occ is not None else self._occluders(truth)
         blobs = []
-        for i, person in people:
-            occ = arm_occ + [(q.a, q.b, q.radius_m) for j, q in people if j != i]
-            vis = self.visible_fraction(cam, person, occ)
+        for n, (i, person) in enumerate(people):
+            # occluders: the arm's links, then the other people in the room (in order)
+            others = [m for m in range(len(people)) if m != n]
+            q0 = np.concatenate([arm_a, ppl_a[others]])
+            q1 = np.concatenate([arm_b, ppl_b[others]])
+            r = np.concatenate([arm_r, ppl_r[others]])
+            vis = self._visible(lens, person, q0, q1, r)
             u_miss = rng.random()
             n_bear = rng.standard_normal(3)
             n_area = rng.standard_normal()
             if vis < VISIBLE_FRACTION_MIN or u_miss < p_miss:
                 continue
-            blob = self._blob(name, cam, person, stamp, 100 * (st.index + 1) + i + 1,
+            blob = self._blob(name, lens, person, stamp, 100 * (st.index + 1) + i + 1,
                               sigma * n_bear, n_area, vis, noisy)
             if blob is not None:
                 blobs.append(blob)
@@ -147,7 +195,8 @@ class SimDetections:
     # ------------------------------------------------------------------
     @staticmethod
     def body_points(cam, person, n_h: int = 6) -> np.ndarray:
-        """(3 n_h, 3) points on the body surface facing the camera (base frame)."""
+        """(3 n_h, 3) points on the body surface facing the camera (base frame):
+        three columns (side offsets -0.7, 0, 0.7 r), n_h heights each."""
         c = cam.position_B
         xy = np.asarray(person.xy, float)
         d = xy - c[:2]
@@ -156,56 +205,62 @@ class SimDetections:
         side = np.array([-toward[1], toward[0]])
         r = person.radius_m
         zs = np.linspace(0.1 * person.height_m, 0.97 * person.height_m, n_h)
-        pts = []
-        for off in (-0.7, 0.0, 0.7):
-            base = xy + toward * r * 0.7 + side * r * off
-            for z in zs:
-                pts.append([base[0], base[1], z])
-        return np.array(pts)
+        base = (xy + toward * r * 0.7)[None, :] + (side * r)[None, :] * _SIDE_OFFSETS[:, None]    # (3, 2)
+        pts = np.empty((3 * n_h, 3))
+        pts[:, :2] = np.repeat(base, n_h, axis=0)
+        pts[:, 2] = np.tile(zs, 3)
+        return pts
 
     def visible_fraction(self, cam, person, occluders) -> float:
         """Fraction of body_points inside the lens's view and not hidden
         behind any occluder capsule (a, b, radius)."""
-        pts = self.body_points(cam, person)
-        _, alpha = cam.bearing_base(pts)
-        in_view = alpha <= cam.max_incidence
         if not occluders:
+            pts = self.body_points(cam, person)
+            _, alpha = cam.bearing_base(pts)
+            return float(np.mean(alpha <= cam.max_incidence))
+        return self._visible(_Lens(cam), person, np.array([o[0] for o in occluders], dtype=float),
+                             np.array([o[1] for o in occluders], dtype=float),
+                             np.array([o[2] for o in occluders], dtype=float))
+
+    def _visible(self, lens: _Lens, person, q0, q1, r) -> float:
+        pts = self.body_points(lens, person)
+        _, alpha = lens.bearing_base(pts)
+        in_view = alpha <= lens.max_incidence
+        if len(r) == 0:
             return float(np.mean(in_view))
-        q0 = np.array([o[0] for o in occluders], dtype=float)
-        q1 = np.array([o[1] for o in occluders], dtype=float)
-        r = np.array([o[2] for o in occluders], dtype=float)
-        c = np.broadcast_to(cam.position_B, pts.shape)
+        c = np.broadcast_to(lens.position_B, pts.shape)
         # a sight line camera -> point is blocked where it passes inside an occluder capsule
         blocked = np.any(segment_distances(c, pts, q0, q1) < r[None, :], axis=1)
         return float(np.mean(in_view & ~blocked))
 
-    def _blob(self, name, cam, person, stamp, pattern_id, n_bear, n_area, vis, noisy) -> Blob | None:
+    def _blob(self, name, lens, person, stamp, pattern_id, n_bear, n_area, vis, noisy) -> Blob | None:
+        cam = lens.cam
         x, y = float(person.xy[0]), float(person.xy[1])
-        zc = float(cam.position_B[2])
-        axis_mid = np.array([[x, y, zc]])
-        theta, _ = cam.bearing_base(axis_mid)
-        _, a_top = cam.bearing_base(np.array([[x, y, person.height_m]]))
-        _, a_bot = cam.bearing_base(np.array([[x, y, 0.0]]))
-        theta = float(geometry.wrap_angle(theta[0] + n_bear[0]))
-        a_top = float(np.clip(a_top[0] + n_bear[1], 0.0, cam.max_incidence))
-        a_bot = float(np.clip(a_bot[0] + n_bear[2], 0.0, cam.max_incidence))
+        zc = float(lens.position_B[2])
+        theta, _ = lens.bearing_base(np.array([[x, y, zc]]))
+        _, a_top = lens.bearing_base(np.array([[x, y, person.height_m]]))
+        _, a_bot = lens.bearing_base(np.array([[x, y, 0.0]]))
+        max_inc = lens.max_incidence
+        theta = _wrap(theta[0] + n_bear[0])
+        a_top = min(max(float(a_top[0] + n_bear[1]), 0.0), max_inc)
+        a_bot = min(max(float(a_bot[0] + n_bear[2]), 0.0), max_inc)
         if a_bot < a_top:
             a_top, a_bot = a_bot, a_top
         # projected size: radial extent x tangential width
-        d_h = max(math.hypot(x - cam.position_B[0], y - cam.position_B[1]), person.radius_m)
+        d_h = max(math.hypot(x - lens.position_B[0], y - lens.position_B[1]), person.radius_m)
         R = cam.radius_px
         radial_px = 2 * R / math.pi * (a_bot - a_top)
         a_mid = 0.5 * (a_top + a_bot)
         tangential_px = 2 * R / math.pi * a_mid * (2 * math.atan2(person.radius_m, d_h))
         area = max(1, int(round(radial_px * tangential_px * vis * max(0.2, 1 + self.noise.area_sigma_frac * n_area))))
-        p_top = cam.bearing_to_pixel(theta, a_top)
-        p_bot = cam.bearing_to_pixel(theta, a_bot)
+        p_top = lens.pixel(theta, a_top)
+        p_bot = lens.pixel(theta, a_bot)
         half_w = 0.5 * tangential_px
         x0 = int(math.floor(min(p_top[0], p_bot[0]) - half_w))
         y0 = int(math.floor(min(p_top[1], p_bot[1]) - half_w))
         x1 = int(math.ceil(max(p_top[0], p_bot[0]) + half_w))
         y1 = int(math.ceil(max(p_top[1], p_bot[1]) + half_w))
-        cen = cam.bearing_to_pixel(theta, a_mid)
+        cen = lens.pixel(theta, a_mid)
         conf = (0.5 if noisy else 0.9) * (0.5 + 0.5 * vis)
         return Blob(name, stamp, theta, a_top, a_bot, area, (x0, y0, x1 - x0, y1 - y0),
-                    (float(cen[0]), float(cen[1])), pattern_id, float(conf))
+                    cen, pattern_id, float(conf))
