@@ -77,6 +77,10 @@ ASSOCIATION_GATE_CHI2 = 18.4
 # Pairs whose first-order chi-square rise exceeds this many gates are not
 # even fitted (the linearisation is rough for a one-camera cluster, hence the margin).
 PREGATE_FACTOR = 4.0
+# The pre-gate's own cost is skipped for pairs whose azimuth residual alone
+# bounds the rise above this many pre-gates (the bound is exact, the margin
+# covers rounding in an ill-conditioned S: the same pairs are refused).
+AZIMUTH_BOUND_MARGIN = 2.0
 # Feet nearer the edge of the field of view than this are taken as clipped
 # by the lens (the blob's bottom is then the image circle, not the feet).
 BOTTOM_CLIP_MARGIN_RAD = math.radians(1.0)
@@ -131,6 +135,8 @@ class Localiser:
         self.r_head = cfg.head_radius_m
         self._R_CB = {c.name: c.X_CB[:3, :3].copy() for c in cameras}
         self._c_B = {c.name: c.position_B for c in cameras}
+        self._R_CB_list = {n: R.tolist() for n, R in self._R_CB.items()}
+        self._c_B_list = {n: [float(v) for v in c] for n, c in self._c_B.items()}
 
     # ------------------------------------------------------------------
     def locate(self, blobs: list[Blob]) -> list[Detection]:
@@ -167,9 +173,13 @@ class Localiser:
             if clusters:
                 cost = np.full((len(clusters), len(cam_blobs)), np.inf)
                 trial: dict[tuple[int, int], _Fit] = {}
+                pregate = PREGATE_FACTOR * ASSOCIATION_GATE_CHI2
                 for i, (members, fit) in enumerate(zip(clusters, fits)):
+                    q, Sigma = fit.q.tolist(), fit.Sigma.tolist()
                     for j, b in enumerate(cam_blobs):
-                        if self._innovation_chi2(fit, b) > PREGATE_FACTOR * ASSOCIATION_GATE_CHI2:
+                        if self._azimuth_bound(q, Sigma, b) > AZIMUTH_BOUND_MARGIN * pregate:
+                            continue
+                        if self._innovation_chi2(fit, b) > pregate:
                             continue
                         f = self._fit(members + [b], q_init=fit.q)
                         trial[i, j] = f
@@ -211,6 +221,24 @@ class Localiser:
         J, nu = A[:n], e[:n]
         S = J @ fit.Sigma @ J.T + np.eye(n)
         return float(nu @ np.linalg.solve(S, nu))
+
+    def _azimuth_bound(self, q: list[float], Sigma: list[list[float]], b: Blob) -> float:
+        """A lower bound of ``_innovation_chi2(fit, b)`` from the azimuth
+        residual alone (q, Sigma: the fit's, as lists): for any unit vector u,
+        nu^T S^-1 nu >= (u^T nu)^2 / (u^T S u) (Cauchy-Schwarz), here with u
+        the azimuth row: nu_theta^2 / (g Sigma g^T + sigma_theta^2) in
+        unwhitened units.  Scalar arithmetic, a few microseconds: a person at
+        another azimuth is refused without linearising."""
+        R, c = self._R_CB_list[b.camera], self._c_B_list[b.camera]
+        px, py, pz = q[0] - c[0], q[1] - c[1], q[2] - self.r_head - c[2]
+        s0 = R[0][0] * px + R[0][1] * py + R[0][2] * pz
+        s1 = R[1][0] * px + R[1][1] * py + R[1][2] * pz
+        d = max(s0 * s0 + s1 * s1, 1e-12)
+        # g = d theta / d q = (-s1, s0, 0) R_CB / rho^2
+        g = [(-s1 * R[0][k] + s0 * R[1][k]) / d for k in range(3)]
+        var = self.sigma_theta ** 2 + sum(g[a] * Sigma[a][k] * g[k] for a in range(3) for k in range(3))
+        nu = _wrap(b.azimuth - math.atan2(s1, s0))
+        return nu * nu / var if var > 0.0 else 0.0
 
     def _initial(self, b: Blob) -> FloatArray:
         """Single-camera guess: range from alpha_top and the prior height,
