@@ -93,6 +93,9 @@ class _Track:
     last_xy: tuple[float, float] = (0.0, 0.0)   # filtered position at the last detection
 
 
+_Q_CACHE_SIZE = 256
+
+
 class Tracker:
     """Multi-person tracker.  Deterministic: the same detections in the same
     order give the same tracks and ids."""
@@ -103,6 +106,7 @@ class Tracker:
         self.arm_reach_m = float(arm_reach_m)
         # q = a_max^2 / 9: 3-sigma velocity change over 1 s equals a_max * 1 s
         self.q = cfg.max_accel_mps2**2 / 9.0
+        self._q_cache: dict[float, FloatArray] = {}       # |dt| -> Q(dt)
         self._tracks: list[_Track] = []
         self._next_id = 1
         self._t_latest = -math.inf
@@ -118,12 +122,18 @@ class Tracker:
 
     def Q(self, dt: float) -> FloatArray:
         """(5, 5) process noise over |dt| (continuous white acceleration)."""
-        Q = np.zeros((DIM_X, DIM_X))
         a = abs(dt)
-        Q[:4, :4] = Q_continuous_white_noise(dim=2, dt=a, spectral_density=self.q,
-                                             block_size=2, order_by_dim=False)
-        Q[4, 4] = Q_BIAS_M2_PER_S * a
-        return Q
+        Q = self._q_cache.get(a)
+        if Q is None:
+            # the same few intervals recur (frame and cycle periods): filterpy builds each once
+            Q = np.zeros((DIM_X, DIM_X))
+            Q[:4, :4] = Q_continuous_white_noise(dim=2, dt=a, spectral_density=self.q,
+                                                 block_size=2, order_by_dim=False)
+            Q[4, 4] = Q_BIAS_M2_PER_S * a
+            if len(self._q_cache) >= _Q_CACHE_SIZE:
+                self._q_cache.clear()
+            self._q_cache[a] = Q
+        return Q.copy()
 
     def _predicted(self, tr: _Track, t: float) -> tuple[FloatArray, FloatArray]:
         """x (5,), P (5, 5) of a track at time t, without changing it."""

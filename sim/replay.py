@@ -205,7 +205,7 @@ def run_scenario(loaded: LoadedScenario, *, fidelity: str | None = None, seed: i
     if events_path is None:
         tmp = tempfile.TemporaryDirectory(prefix="safetyd-replay-")
         events_path = Path(tmp.name) / "events.jsonl"
-    log = EventLog(events_path)
+    log = EventLog(events_path, fsync=_no_fsync)     # simulated time, no arm: nothing to make durable first
     daemon = Daemon(cfg, hw, clock, log, use_detections=(fid == "detections"), keep_frames=bool(snapshot_times) or recorder is not None)
     windows = _disturbance_windows(spec)
     dt = 1.0 / cfg.service.cycle_hz
@@ -252,6 +252,12 @@ def run_scenario(loaded: LoadedScenario, *, fidelity: str | None = None, seed: i
         tmp.cleanup()
         result.events_path = ""
     return result
+
+
+def _no_fsync(fd: int) -> None:
+    """The replay's event log is written line by line like the service's, but
+    not fsync'ed: the command goes to a simulated arm, and an fsync costs
+    ~5-30 ms of wall time per event on a busy disk (issue 6)."""
 
 
 def _annotated(daemon: Daemon, hw, res: CycleResult) -> dict:
