@@ -15,7 +15,7 @@ from collections import deque
 
 import numpy as np
 
-from safetyd.arm_model import ArmModel
+from safetyd.arm_model import MARK_LINKS, ArmModel
 from safetyd.camera import FisheyeCamera
 from safetyd.types import Frame
 
@@ -56,9 +56,11 @@ class PoseCheck:
 
     def __init__(self, cameras: list[FisheyeCamera], arm: ArmModel, confirm: int = 3):
         from safetyd.servo.mark import MarkDetector
+        from safetyd.servo.occlusion import MarkOcclusion
         self.cameras = cameras
         self.arm = arm
         self.detector = MarkDetector()
+        self.occlusion = MarkOcclusion(arm)
         self.last_rms_px: float | None = None
         self._recent: deque[float] = deque(maxlen=confirm)
 
@@ -78,17 +80,20 @@ class PoseCheck:
         q = history.at(stamp)
         if q is None:
             return None
-        mark_B = self.arm.mark_points(q)
+        poses = self.arm.link_poses(q)
+        mark_B = {n: poses[n][:3, 3].copy() for n in MARK_LINKS if n in poses}
+        shapes = self.occlusion.posed_shapes(q, poses)
         cams, obs, weights = [], [], []
         for cam in self.cameras:
             f = newest.get(cam.name)
             if f is None or abs(f.stamp - stamp) > 1e-3:
                 continue
-            o, w = observe_weighted(cam, f.image, mark_B, self.detector)
+            o, w = observe_weighted(cam, f.image, mark_B, self.detector,
+                                    occlusion=self.occlusion.predict_posed(cam, shapes))
             cams.append(cam)
             obs.append(o)
             weights.append(w)
-        X_enc = self.arm.tool_pose(q)
+        X_enc = poses["tool"]
         X, rms, ok = estimate_tool_pose(cams, obs, X_enc, weights=weights)
         self.last_rms_px = rms
         if not ok:

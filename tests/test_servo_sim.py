@@ -13,6 +13,7 @@ from safetyd.geometry import wrap_angle
 from safetyd.servo import control, stacking
 from safetyd.servo.facing import facing_velocity
 from safetyd.servo.mark import MarkDetector, observe, observe_weighted, predict_mark_px
+from safetyd.servo.occlusion import MarkOcclusion
 from safetyd.servo.pose_estimate import default_points_tool, estimate_tool_pose, pose_disagreement
 from safetyd.servo.twist import body_to_base
 
@@ -56,9 +57,11 @@ def observe_all(w, q):
 
 
 def estimate(w, q, X0):
-    """Visual tool pose from the current frames (weighted observations), starting at X0."""
+    """Visual tool pose from the current frames (weighted observations corrected for the
+    arm's occlusion of the mark, as the pose check does), starting at X0."""
     mp = w.model.mark_points(q)
-    ow = [observe_weighted(c, w.render(c.name), mp) for c in w.cameras.values()]
+    occ = MarkOcclusion(w.model)
+    ow = [observe_weighted(c, w.render(c.name), mp, occlusion=occ.predict(c, q)) for c in w.cameras.values()]
     X, res, ok = estimate_tool_pose(list(w.cameras.values()), [o for o, _ in ow], X0,
                                     weights=[wt for _, wt in ow])
     return X, res, ok, [len(o) for o, _ in ow]

@@ -5,25 +5,32 @@ Each of the mark's points is a small sphere of one saturated colour
 connected blob of pixels whose hue is within ``hue_tol`` of the point's
 colour and whose saturation and value are high enough; lighting scales a
 primary colour but keeps its hue and its saturation.  Its image position is
-the blob's centroid, sub-pixel: every pixel of the blob, grown by one pixel,
-is weighted by its chroma (max - min of B, G, R) relative to the blob's
-median chroma, capped at 1, so edge pixels that mix the sphere with the
-background count for the fraction of the sphere they show.
+the blob's centroid, sub-pixel: the blob grown by one pixel, each pixel
+weighted by the fraction of it the sphere covers.  Pixels of the blob's
+interior (its 3x3 erosion) count 1; an edge pixel counts its chroma (max -
+min of B, G, R) over the largest interior chroma within 2 px, capped at 1
+(its mix with the background).  The reference is local because the spheres
+are shaded: a reference for the whole blob (its median chroma) made the
+darker side count less and moved the centroid 0.1-0.2 px toward the light.
 
 A prediction (the mark projected from the encoder pose) narrows the search
 to a window around each point and picks the blob nearest to it, so a
 person's clothing of the same colour elsewhere in the image is never taken
-for the mark.  ``observe`` also compares each blob's area with the area a
-whole sphere would have there and drops points that are partly hidden (by
-the arm's own links): their centroid is biased; ``observe_weighted`` also
-weights the rest by how whole they are.  Points not found are absent from
-the result.
+for the mark.  ``observe_weighted`` compares each blob's area with the area
+a whole sphere would have there: a partly hidden sphere's centroid is the
+centroid of its visible part.  With the arm's occlusion prediction
+(``safetyd.servo.occlusion``: which side of the sphere the arm hides) the
+centroid is moved back to the sphere's centre by the centroid offset of a
+disc cut by a chord that leaves the observed area; points showing less than
+``min_visible`` of a sphere are dropped, the others weighted by the fraction
+shown.  Points not found are absent from the result.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Mapping
 
 import cv2
@@ -34,6 +41,27 @@ from safetyd.servo import interaction
 from safetyd.types import FloatArray
 
 MARK_SPHERE_RADIUS_M = 0.03          # the mark's spheres in safetyd/models/pa10.urdf
+
+
+_K3 = np.ones((3, 3), np.uint8)
+_K5 = np.ones((5, 5), np.uint8)
+
+
+@lru_cache(maxsize=64)
+def _hue_of(bgr: tuple[int, int, int]) -> int:
+    """OpenCV hue (0..179) of a BGR colour."""
+    return int(cv2.cvtColor(np.uint8([[bgr]]), cv2.COLOR_BGR2HSV)[0, 0, 0])
+
+
+def _hue_band(hue: np.ndarray, h0: int, tol: int) -> np.ndarray:
+    """255 where the circular hue distance min(|h - h0|, 180 - |h - h0|) <= tol, else 0."""
+    lo, hi = h0 - tol, h0 + tol
+    m = cv2.inRange(hue, max(lo, 0), min(hi, 179))
+    if lo < 0:
+        m = cv2.bitwise_or(m, cv2.inRange(hue, lo + 180, 179))
+    if hi > 179:
+        m = cv2.bitwise_or(m, cv2.inRange(hue, 0, hi - 180))
+    return m
 
 
 @dataclass(frozen=True)
@@ -74,19 +102,17 @@ class MarkDetector:
             R1 = int(min(H, math.floor(g[:, 1].max()) + self.window_px + 1))
             if C1 <= C0 or R1 <= R0:
                 return {}
-        img = img[R0:R1, C0:C1]
-        hsv = cv2.cvtColor(np.ascontiguousarray(img), cv2.COLOR_BGR2HSV)
-        hue, sat, val = hsv[..., 0].astype(np.int16), hsv[..., 1], hsv[..., 2]
-        chroma = (img.max(axis=2).astype(np.float32) - img.min(axis=2).astype(np.float32))
-        strong = (sat >= self.min_saturation) & (val >= self.min_value)
+        box = np.ascontiguousarray(img[R0:R1, C0:C1])
+        hsv = cv2.cvtColor(box, cv2.COLOR_BGR2HSV)
+        hue = np.ascontiguousarray(hsv[:, :, 0])
+        # saturation >= min_saturation and value >= min_value (any hue), 255 / 0
+        strong = cv2.inRange(hsv, (0, self.min_saturation, self.min_value), (255, 255, 255))
         if valid is not None:
-            strong &= valid[R0:R1, C0:C1]
+            strong[~valid[R0:R1, C0:C1]] = 0
         H, W = hue.shape
         out: dict[str, MarkBlob] = {}
         for name, bgr in self.colours().items():
-            h0 = int(cv2.cvtColor(np.uint8([[bgr]]), cv2.COLOR_BGR2HSV)[0, 0, 0])
-            dh = np.abs(hue - h0)
-            dh = np.minimum(dh, 180 - dh)                       # hue is circular
+            h0 = _hue_of(bgr)
             r0, r1, c0, c1 = 0, H, 0, W
             guess = None
             if predicted_px is not None:
@@ -102,32 +128,63 @@ class MarkDetector:
                 r1 = int(min(H, math.floor(gr) + self.window_px + 1))
                 if c1 <= c0 or r1 <= r0:
                     continue
-            mask = (strong & (dh <= self.hue_tol))[r0:r1, c0:c1]
-            n, labels, stats, cents = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
-            best, best_score = None, None
-            for i in range(1, n):
-                area = int(stats[i, cv2.CC_STAT_AREA])
-                if area < self.min_area_px:
-                    continue
-                c = cents[i] + (c0 + C0, r0 + R0)
-                # nearest to the prediction, else the largest
-                score = float(np.linalg.norm(c - guess)) if guess is not None else -float(area)
-                if best_score is None or score < best_score:
-                    best, best_score = i, score
-            if best is None:
+            mask = cv2.bitwise_and(_hue_band(hue[r0:r1, c0:c1], h0, self.hue_tol), strong[r0:r1, c0:c1])
+            # components only inside the bounding box of the colour's pixels (same components, less work)
+            bx, by, bw, bh = cv2.boundingRect(mask)
+            if bw == 0:
                 continue
-            blob = labels == best
-            area = int(blob.sum())
-            # soft centroid: the blob grown by one pixel (same hue), weights min(1, chroma / median chroma)
-            grown = cv2.dilate(blob.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-            grown &= (dh[r0:r1, c0:c1] <= 2 * self.hue_tol)
-            ch = chroma[r0:r1, c0:c1]
-            w = np.where(grown, np.minimum(1.0, ch / max(float(np.median(ch[blob])), 1.0)), 0.0)
-            rows, cols = np.nonzero(w)
-            ww = w[rows, cols]
-            px = np.array([C0 + c0 + (cols * ww).sum() / ww.sum(), R0 + r0 + (rows * ww).sum() / ww.sum()])
-            out[name] = MarkBlob(px, area)
+            c0, r0 = c0 + bx, r0 + by
+            c1, r1 = c0 + bw, r0 + bh
+            n, labels, stats, cents = cv2.connectedComponentsWithStats(
+                np.ascontiguousarray(mask[by:by + bh, bx:bx + bw]), connectivity=8)
+            if n <= 1:
+                continue
+            areas = stats[1:, cv2.CC_STAT_AREA]
+            cand = np.nonzero(areas >= self.min_area_px)[0]
+            if len(cand) == 0:
+                continue
+            if guess is not None:
+                # nearest to the prediction
+                d = np.hypot(cents[1 + cand, 0] + c0 + C0 - guess[0], cents[1 + cand, 1] + r0 + R0 - guess[1])
+                best = 1 + int(cand[np.argmin(d)])
+            else:
+                best = 1 + int(cand[np.argmax(areas[cand])])         # the largest
+            # the blob's bounding box, grown by the centroid's margin, in the window
+            x, y, w, h = (int(v) for v in stats[best, :4])
+            m = 3
+            wx1, wy1 = min(W - c0, x + w + m), min(H - r0, y + h + m)
+            wx0, wy0 = max(-c0, x - m), max(-r0, y - m)           # the margin may reach past the colour's box
+            lab = np.zeros((wy1 - wy0, wx1 - wx0), np.uint8)
+            ly0, lx0 = max(0, wy0), max(0, wx0)
+            ly1, lx1 = min(labels.shape[0], wy1), min(labels.shape[1], wx1)
+            lab[ly0 - wy0:ly1 - wy0, lx0 - wx0:lx1 - wx0] = labels[ly0:ly1, lx0:lx1] == best
+            blob = lab
+            ox, oy = C0 + c0 + wx0, R0 + r0 + wy0                  # image (col, row) of the ROI's corner
+            roi = box[r0 + wy0:r0 + wy1, c0 + wx0:c0 + wx1]
+            near_hue = _hue_band(hue[r0 + wy0:r0 + wy1, c0 + wx0:c0 + wx1], h0, 2 * self.hue_tol)
+            px = self._centroid(roi, blob, near_hue) + (ox, oy)
+            out[name] = MarkBlob(px, int(stats[best, cv2.CC_STAT_AREA]))
         return out
+
+    @staticmethod
+    def _centroid(roi_bgr: np.ndarray, blob: np.ndarray, near_hue: np.ndarray) -> FloatArray:
+        """(col, row) in the ROI of the blob's coverage-weighted centroid
+        (blob: uint8 0/1; near_hue: 255 where the hue is close enough to grow into)."""
+        b, g, r = cv2.split(roi_bgr)
+        # chroma = max(B, G, R) - min(B, G, R)
+        ch = cv2.subtract(cv2.max(cv2.max(b, g), r), cv2.min(cv2.min(b, g), r)).astype(np.float32)
+        interior = cv2.erode(blob, _K3, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        grown = cv2.bitwise_and(cv2.dilate(blob, _K3), near_hue)
+        # reference chroma of an edge pixel: the largest interior chroma within 2 px
+        ref = cv2.dilate(ch * interior, _K5)
+        if not interior.any():                      # a blob too thin for an interior: its median
+            ref[:] = max(float(np.median(ch[blob > 0])), 1.0)
+        ref[ref <= 0] = max(float(ref.max()), 1.0)
+        w = np.minimum(1.0, ch / ref)
+        w[interior > 0] = 1.0
+        w[grown == 0] = 0.0
+        mo = cv2.moments(w)
+        return np.array([mo["m10"] / mo["m00"], mo["m01"] / mo["m00"]])
 
 
 def predict_mark_px(camera, mark_points_B: Mapping[str, FloatArray]) -> dict[str, FloatArray]:
@@ -156,30 +213,78 @@ def expected_area_px(camera, p_B: FloatArray, sphere_radius: float = MARK_SPHERE
     return math.pi * (k * beta) ** 2 * stretch
 
 
+def _disc_cut_table(n: int = 400) -> tuple[FloatArray, FloatArray]:
+    """(f, x): a disc of unit radius cut by a chord, f the fraction left
+    visible, x the distance of the visible part's centroid from the centre.
+    A segment of half-angle phi has area phi - sin(phi) cos(phi) (of pi) and
+    its centroid at 4 sin^3(phi) / (3 (2 phi - sin 2 phi)); f > 1/2 is the
+    disc less the opposite segment: x = x_seg(1 - f) (1 - f) / f."""
+    phi = np.linspace(1e-4, math.pi / 2, n)
+    f_seg = (phi - np.sin(phi) * np.cos(phi)) / math.pi           # 0 .. 1/2
+    x_seg = 4 * np.sin(phi) ** 3 / (3 * (2 * phi - np.sin(2 * phi)))
+    f = np.concatenate([f_seg, 1.0 - f_seg[::-1]])
+    x = np.concatenate([x_seg, (x_seg * f_seg / (1.0 - f_seg))[::-1]])
+    return f, x
+
+
+_CUT_F, _CUT_X = _disc_cut_table()
+
+
+def disc_cut_offset(f: float) -> float:
+    """Distance (in radii) of the centroid of the part of a disc left when a
+    chord cuts it down to the fraction f of its area (0 for f >= 1)."""
+    return float(np.interp(min(max(f, 0.0), 1.0), _CUT_F, _CUT_X, right=0.0))
+
+
 def observe_weighted(camera, image_bgr: np.ndarray, mark_points_B: Mapping[str, FloatArray],
-                     detector: MarkDetector | None = None, min_area_ratio: float = 0.6,
-                     full_area_ratio: float = 0.95) -> tuple[dict[str, FloatArray], dict[str, float]]:
+                     detector: MarkDetector | None = None, occlusion: Mapping | None = None,
+                     min_visible: float = 0.3, whole_area_ratio: float = 0.94,
+                     ) -> tuple[dict[str, FloatArray], dict[str, float]]:
     """({name: (col, row)}, {name: weight}) of the mark's points found near
     their prediction (mark_points_B: {name: (3,)} from the encoder pose).
 
-    A point's blob area over a whole sphere's area, q, tells how much of it is
-    hidden (by the arm's own links): points with q < min_area_ratio are
-    dropped, the others weighted w = clip((q - q_min)/(q_full - q_min), 0.02, 1)^2,
-    because a partly hidden sphere's centroid is biased toward its visible side."""
+    A point's blob area over a whole sphere's area, over ``whole_area_ratio``
+    (what a whole sphere's blob shows: its faint edge is below the detector's
+    thresholds; 0.94 measured), is the fraction f of the sphere shown.
+
+    With ``occlusion`` ({name: (offset_px (2,), visible fraction)} from
+    ``safetyd.servo.occlusion.MarkOcclusion.predict``), a point predicted
+    partly hidden is moved back toward its centre, against the predicted
+    offset's direction, by ``disc_cut_offset(f)`` sphere radii; points with
+    f < min_visible are dropped and the others weighted w = f.
+
+    Without it the centroids are taken as they are, points whose area ratio
+    is under 0.6 dropped and the rest weighted ((ratio - 0.6)/0.35)^2 <= 1."""
     det = detector or MarkDetector()
     pred = predict_mark_px(camera, mark_points_B)
     blobs = det.find(image_bgr, pred)
     obs, wts = {}, {}
     for n, b in blobs.items():
-        q = b.area_px / expected_area_px(camera, mark_points_B[n])
-        if q >= min_area_ratio:
-            obs[n] = b.px
-            wts[n] = float(np.clip((q - min_area_ratio) / (full_area_ratio - min_area_ratio), 0.02, 1.0) ** 2)
+        area = expected_area_px(camera, mark_points_B[n])
+        f = min(1.0, b.area_px / area / whole_area_ratio)
+        if occlusion is None:
+            q = b.area_px / area
+            if q >= 0.6:
+                obs[n] = b.px
+                wts[n] = float(np.clip((q - 0.6) / 0.35, 0.02, 1.0) ** 2)
+            continue
+        if f < min_visible:
+            continue
+        px = b.px
+        offset, visible = occlusion.get(n, (None, 1.0))
+        norm = float(np.hypot(*offset)) if offset is not None else 0.0
+        if visible < 0.98 and norm > 1e-6:
+            px = px - offset / norm * (disc_cut_offset(f) * math.sqrt(area / math.pi))
+        obs[n] = px
+        wts[n] = f
     return obs, wts
 
 
 def observe(camera, image_bgr: np.ndarray, mark_points_B: Mapping[str, FloatArray],
             detector: MarkDetector | None = None, min_area_ratio: float = 0.6) -> dict[str, FloatArray]:
     """{name: (col, row)} of the mark's points found near their prediction
-    that show at least min_area_ratio of a whole sphere's area."""
-    return observe_weighted(camera, image_bgr, mark_points_B, detector, min_area_ratio)[0]
+    that show at least min_area_ratio of a whole sphere's area (centroids as found)."""
+    det = detector or MarkDetector()
+    pred = predict_mark_px(camera, mark_points_B)
+    return {n: b.px for n, b in det.find(image_bgr, pred).items()
+            if b.area_px >= min_area_ratio * expected_area_px(camera, mark_points_B[n])}

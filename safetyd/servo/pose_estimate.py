@@ -29,16 +29,15 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from safetyd import geometry
 from safetyd.servo import interaction
-from safetyd.servo.twist import exp_twist, twist_transform
+from safetyd.servo.twist import exp_twist
 from safetyd.types import FloatArray
 
 
 @dataclass(frozen=True)
 class EstimatorSettings:
     max_iterations: int = 30
-    step_tol: float = 1e-9              # |xi| (m, rad) that counts as converged
+    step_tol: float = 1e-7              # |xi| (m, rad) that counts as converged (0.1 um, 0.1 urad)
     max_rms_px: float = 2.5
     min_points: int = 4
     max_condition: float = 1e7
@@ -65,28 +64,81 @@ def _as_list(cameras, observations) -> list[Mapping[str, FloatArray]]:
     return obs
 
 
+class _Problem:
+    """The observed points of every camera, stacked once per estimate:
+    P (M, 3) tool-frame points, each row's camera rotation and translation
+    (X_CB), pixel scale k and observed (u, v) = (col - cx, row - cy), and the
+    square root of its weight."""
+
+    def __init__(self, cameras, obs, points_tool, weights):
+        P, R, t, k, s, sw = [], [], [], [], [], []
+        for c, (cam, ob) in enumerate(zip(cameras, obs)):
+            names = [n for n in ob if n in points_tool]
+            if not names:
+                continue
+            X_CB = cam.X_CB
+            kc = interaction.pixel_scale(cam.radius_px)
+            for n in names:
+                P.append(points_tool[n])
+                R.append(X_CB[:3, :3])
+                t.append(X_CB[:3, 3])
+                k.append(kc)
+                px = np.asarray(ob[n], dtype=float)
+                s.append((px[0] - cam.cx, px[1] - cam.cy))
+                sw.append(1.0 if weights is None else float(weights[c].get(n, 1.0)))
+        self.n = len(P)
+        if self.n:
+            self.P, self.R_CB, self.t_CB = np.array(P, float), np.array(R, float), np.array(t, float)
+            self.k, self.s_obs, self.sw = np.array(k, float), np.array(s, float), np.sqrt(np.array(sw, float))
+
+    def residual_and_jacobian(self, X_BT: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """e (2M,) pixels and J (2M, 6) for the tool body twist, each point's
+        rows scaled by the square root of its weight.
+
+        With p_C = R_CB (R P + t) + t_CB and the body twist V = (v, w) of the
+        tool, p_C_dot = R_CT (v + w x P), so  J = L_v R_CT [I, -[P]x]  where
+        L_v = d(u, v)/d p_C is the translational block of the (u, v)
+        interaction matrix (safetyd.servo.interaction.interaction_uv: the
+        same matrix times the twist transformation W_CT, written per row)."""
+        if self.n == 0:
+            return np.zeros(0), np.zeros((0, 6))
+        R, t = X_BT[:3, :3], X_BT[:3, 3]
+        R_CT = self.R_CB @ R                                            # (M, 3, 3)
+        p_C = np.einsum("mij,mj->mi", self.R_CB, self.P @ R.T + t) + self.t_CB
+        x, y, z = p_C[:, 0], p_C[:, 1], p_C[:, 2]
+        q = np.hypot(x, y)
+        a = np.arctan2(q, z)
+        rho = np.sqrt(q * q + z * z)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            a_over_q = np.where(q > 0, a / q, 1.0 / np.maximum(z, 1e-12))
+        w = np.stack([x * a_over_q, y * a_over_q], axis=1)              # normalised (u, v), |w| = alpha
+        k = self.k
+        e = ((k[:, None] * w - self.s_obs) * self.sw[:, None]).reshape(-1)
+        # L_v = k [ (1/rho)((a/sin a) I + g1 w w^T) | -(sin a/a) w/rho ]      (M, 2, 3)
+        aos = interaction._a_over_sin(a)
+        g1 = interaction._g1(a)
+        L = np.empty((self.n, 2, 3))
+        L[:, :, :2] = g1[:, None, None] * (w[:, :, None] * w[:, None, :])
+        L[:, 0, 0] += aos
+        L[:, 1, 1] += aos
+        L[:, :, 2] = -w / aos[:, None]
+        L *= (k * self.sw / rho)[:, None, None]
+        A = L @ R_CT                                                    # (M, 2, 3): d s / d v
+        J = np.empty((self.n, 2, 6))
+        J[:, :, :3] = A
+        # -A [P]x: each row a becomes P x a
+        Px, Py, Pz = self.P[:, 0, None], self.P[:, 1, None], self.P[:, 2, None]
+        ax, ay, az = A[:, :, 0], A[:, :, 1], A[:, :, 2]
+        J[:, :, 3] = Py * az - Pz * ay
+        J[:, :, 4] = Pz * ax - Px * az
+        J[:, :, 5] = Px * ay - Py * ax
+        return e, J.reshape(-1, 6)
+
+
 def _residual_and_jacobian(cameras, obs, points_tool, X_BT, weights=None):
     """e (2M,) pixels and J (2M, 6) for the tool body twist, over observed
     points, each point's rows scaled by the square root of its weight."""
-    es, Js = [], []
-    for c, (cam, ob) in enumerate(zip(cameras, obs)):
-        names = [n for n in ob if n in points_tool]
-        if not names:
-            continue
-        k = interaction.pixel_scale(cam.radius_px)
-        X_CT = cam.X_CB @ X_BT
-        p_C = geometry.transform_points(X_CT, np.stack([points_tool[n] for n in names]))
-        _, _, rho = interaction.spherical(p_C)
-        s = interaction.features_uv(p_C, k)
-        s_obs = np.stack([np.asarray(ob[n], dtype=float) for n in names]) - (cam.cx, cam.cy)
-        sw = np.sqrt(np.array([1.0 if weights is None else float(weights[c].get(n, 1.0)) for n in names]))
-        # e = s(X) - s_obs
-        es.append(((s - s_obs) * sw[:, None]).reshape(-1))
-        # J = L_uv W_CT
-        Js.append((interaction.interaction_uv(s, rho, k) @ twist_transform(X_CT) * sw[:, None, None]).reshape(-1, 6))
-    if not es:
-        return np.zeros(0), np.zeros((0, 6))
-    return np.concatenate(es), np.concatenate(Js)
+    return _Problem(cameras, obs, points_tool, weights).residual_and_jacobian(X_BT)
 
 
 def estimate_tool_pose(cameras: Sequence, observations, X_init: FloatArray,
@@ -106,9 +158,10 @@ def estimate_tool_pose(cameras: Sequence, observations, X_init: FloatArray,
     pts = default_points_tool() if points_tool is None else {n: np.asarray(p, dtype=float)
                                                               for n, p in points_tool.items()}
     obs = _as_list(cameras, observations)
-    n_obs = sum(1 for ob in obs for n in ob if n in pts)
+    prob = _Problem(cameras, obs, pts, weights)
+    n_obs = prob.n
     X = np.array(X_init, dtype=float)
-    e, J = _residual_and_jacobian(cameras, obs, pts, X, weights)
+    e, J = prob.residual_and_jacobian(X)
     if n_obs == 0:
         return X, float("inf"), False
     cost = float(e @ e)
@@ -120,7 +173,7 @@ def estimate_tool_pose(cameras: Sequence, observations, X_init: FloatArray,
         # xi = -(J^T J + mu I)^-1 J^T e
         xi = -np.linalg.solve(H + mu * np.eye(6), g)
         X_new = X @ exp_twist(xi)
-        e_new, J_new = _residual_and_jacobian(cameras, obs, pts, X_new, weights)
+        e_new, J_new = prob.residual_and_jacobian(X_new)
         cost_new = float(e_new @ e_new)
         if cost_new <= cost:
             X, e, J, cost = X_new, e_new, J_new, cost_new

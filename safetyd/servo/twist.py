@@ -14,6 +14,8 @@ The twist (screw) transformation from B to A, for the pose X_AB = (R, t):
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -38,14 +40,22 @@ def exp_twist(xi: FloatArray) -> FloatArray:
     displacement X_{B,B'} of a frame B moving with body twist xi (expressed in B)."""
     xi = np.asarray(xi, dtype=float)
     v, w = xi[:3], xi[3:]
-    th = np.linalg.norm(w)
+    th = float(np.sqrt(w @ w))
     W = geometry.skew(w)
+    W2 = W @ W
     if th < 1e-9:
+        R = np.eye(3) + W + 0.5 * W2
         V = np.eye(3) + 0.5 * W
     else:
+        # Rodrigues: R = I + sin th/th W + (1 - cos th)/th^2 W^2
+        s, c = math.sin(th), math.cos(th)
+        R = np.eye(3) + (s / th) * W + ((1.0 - c) / th ** 2) * W2
         # V = I + (1 - cos th)/th^2 W + (th - sin th)/th^3 W^2
-        V = np.eye(3) + (1.0 - np.cos(th)) / th ** 2 * W + (th - np.sin(th)) / th ** 3 * (W @ W)
-    return geometry.pose(Rotation.from_rotvec(w).as_matrix(), V @ v)
+        V = np.eye(3) + ((1.0 - c) / th ** 2) * W + ((th - s) / th ** 3) * W2
+    X = np.eye(4)
+    X[:3, :3] = R
+    X[:3, 3] = V @ v
+    return X
 
 
 def log_pose(X: FloatArray) -> FloatArray:
