@@ -137,6 +137,7 @@ class Localiser:
         self._c_B = {c.name: c.position_B for c in cameras}
         self._R_CB_list = {n: R.tolist() for n, R in self._R_CB.items()}
         self._c_B_list = {n: [float(v) for v in c] for n, c in self._c_B.items()}
+        self._a_clip = {c.name: c.max_incidence - BOTTOM_CLIP_MARGIN_RAD for c in cameras}
 
     # ------------------------------------------------------------------
     def locate(self, blobs: list[Blob]) -> list[Detection]:
@@ -217,8 +218,8 @@ class Localiser:
         """First-order rise of the chi-square if blob b joined the fit:
         nu^T S^-1 nu with S = J Sigma J^T + I in whitened units (exact for a
         linear model; used as a cheap pre-gate before the full fit)."""
-        A, e, n = self._linearise([b], fit.q, b.stamp)
-        J, nu = A[:n], e[:n]
+        rows, res, n = self._linearise([b], tuple(fit.q.tolist()), b.stamp)
+        J, nu = np.array(rows[:n]), np.array(res[:n])
         S = J @ fit.Sigma @ J.T + np.eye(n)
         return float(nu @ np.linalg.solve(S, nu))
 
@@ -261,94 +262,157 @@ class Localiser:
         """
         q = (self._initial(members[0]) if q_init is None else np.array(q_init, dtype=float))
         t_mean = float(np.mean([b.stamp for b in members]))
-        A = e = None
-        n_meas = 0
+        x, y, h = (float(v) for v in q)
+        lo, hi = HEIGHT_BOUNDS_M
         for _ in range(GN_ITERATIONS):
-            A, e, n_meas = self._linearise(members, q, t_mean)
+            rows, res, _n = self._linearise(members, (x, y, h), t_mean)
             # dq = argmin |A dq - e|^2 = (A^T A)^-1 A^T e.  The prior row fixes h only: with a degenerate
-            # bearing (a person right over a camera) x, y can be undetermined, so solve by least squares
-            # (minimum-norm step), never by inverting a singular matrix
-            dq = np.linalg.lstsq(A, e, rcond=None)[0]
-            step = float(np.linalg.norm(dq[:2]))
+            # bearing (a person right over a camera) x, y can be undetermined: then (and whenever A^T A is
+            # ill-conditioned) least squares (minimum-norm step), never an inverse of a singular matrix
+            dx, dy, dh = _gn_step(rows, res)
+            step = math.sqrt(dx * dx + dy * dy)
             if step > 2.0:                       # trust region: at most 2 m per step
-                dq = dq * (2.0 / step)
-            q = q + dq
-            q[2] = min(max(q[2], HEIGHT_BOUNDS_M[0]), HEIGHT_BOUNDS_M[1])
-            if float(np.linalg.norm(dq)) < GN_TOLERANCE_M:
+                f = 2.0 / step
+                dx, dy, dh = dx * f, dy * f, dh * f
+            x, y, h = x + dx, y + dy, min(max(h + dh, lo), hi)
+            if math.sqrt(dx * dx + dy * dy + dh * dh) < GN_TOLERANCE_M:
                 break
-        A, e, n_meas = self._linearise(members, q, t_mean)
-        AtA = A.T @ A
-        Am = A[:-1]                               # without the prior row
+        rows, res, n_meas = self._linearise(members, (x, y, h), t_mean)
+        M = _normal(rows[:-1])                    # the measurements' information, without the prior row
+        AtA = M.copy()
+        AtA[2, 2] += rows[-1][2] * rows[-1][2]
         # Sigma = (A^T A)^-1; a direction the measurements do not fix gets a huge, honest variance
         # (the person's Z_d then covers the cell and the supervisor stops) instead of an exception
         Sigma = np.linalg.inv(AtA + SIGMA_FLOOR_INFO * np.eye(3))
-        return _Fit(q=q, Sigma=Sigma, JtWJ=Am.T @ Am, chi2=float(e @ e), n_meas=n_meas)
+        return _Fit(q=np.array([x, y, h]), Sigma=Sigma, JtWJ=M, chi2=math.fsum(v * v for v in res), n_meas=n_meas)
 
-    def _linearise(self, members: list[Blob], q: FloatArray, t_mean: float
-                   ) -> tuple[FloatArray, FloatArray, int]:
-        """Whitened Jacobian A (m+1, 3) and residuals e (m+1,) at q; the last
-        row is the height prior."""
-        rows: list[FloatArray] = []
+    def _linearise(self, members: list[Blob], q: tuple[float, float, float], t_mean: float
+                   ) -> tuple[list[tuple[float, float, float]], list[float], int]:
+        """Whitened Jacobian A (m+1 rows of 3) and residuals e (m+1) at q, as
+        lists; the last row is the height prior.  Scalar arithmetic on the
+        3-vectors (numpy's per-call overhead on 3-vectors was most of the
+        localiser's time)."""
+        rows: list[tuple[float, float, float]] = []
         res: list[float] = []
-        r = self.r
+        r, r_head = self.r, self.r_head
+        qx, qy, qh = q
         for b in members:
-            cam = self.cameras[b.camera]
-            R_CB = self._R_CB[b.camera]
-            c = self._c_B[b.camera]
+            R0, R1, R2 = self._R_CB_list[b.camera]
+            c = self._c_B_list[b.camera]
             # s_top = R_CB ((x, y, h - r_h) - c_B);  d s / d q = R_CB (p_B is (x, y, h - r_h))
-            s = R_CB @ (np.array([q[0], q[1], q[2] - self.r_head]) - c)
-            rho2 = s[0] ** 2 + s[1] ** 2
+            px, py, pz = qx - c[0], qy - c[1], qh - r_head - c[2]
+            s0 = R0[0] * px + R0[1] * py + R0[2] * pz
+            s1 = R1[0] * px + R1[1] * py + R1[2] * pz
+            s2 = R2[0] * px + R2[1] * py + R2[2] * pz
+            rho2 = s0 * s0 + s1 * s1
             rho = math.sqrt(max(rho2, 1e-12))
             # azimuth noise grows with the time skew between this blob and the others
-            sig_t = math.hypot(self.sigma_theta, SKEW_SPEED_MPS * abs(b.stamp - t_mean) / rho)
-            sig_a = math.hypot(self.sigma_alpha, SKEW_SPEED_MPS * abs(b.stamp - t_mean)
-                               / max(float(np.linalg.norm(s)), 1e-6))
+            skew = SKEW_SPEED_MPS * abs(b.stamp - t_mean)
+            sig_t = math.hypot(self.sigma_theta, skew / rho)
+            sig_a = math.hypot(self.sigma_alpha, skew / max(math.sqrt(rho2 + s2 * s2), 1e-6))
             # theta = atan2(s_y, s_x);  d theta / d s = (-s_y, s_x, 0) / rho^2
-            g_theta = np.array([-s[1], s[0], 0.0]) / max(rho2, 1e-12)
-            theta = math.atan2(s[1], s[0])
-            rows.append((g_theta @ R_CB) / sig_t)
-            res.append(_wrap(b.azimuth - theta) / sig_t)
+            d = max(rho2, 1e-12)
+            gx, gy = -s1 / d, s0 / d
+            rows.append(((gx * R0[0] + gy * R1[0]) / sig_t, (gx * R0[1] + gy * R1[1]) / sig_t,
+                         (gx * R0[2] + gy * R1[2]) / sig_t))
+            res.append(_wrap(b.azimuth - math.atan2(s1, s0)) / sig_t)
             # alpha_top = atan2(rho, s_z) - asin(r_h / |s|)
-            alpha, g_alpha = _edge_incidence(s, self.r_head, sign=-1.0)
-            rows.append((g_alpha @ R_CB) / sig_a)
+            alpha, g0, g1, g2 = _edge_incidence(s0, s1, s2, r_head, -1.0)
+            rows.append(((g0 * R0[0] + g1 * R1[0] + g2 * R2[0]) / sig_a, (g0 * R0[1] + g1 * R1[1] + g2 * R2[1]) / sig_a,
+                         (g0 * R0[2] + g1 * R1[2] + g2 * R2[2]) / sig_a))
             res.append((b.incidence_top - alpha) / sig_a)
-            n = 2
             # feet: alpha_bottom = atan2(rho, s_z) + asin(r / |s|), s at (x, y, r); used only
             # when both the blob and the model put them inside the view (else the lens clips them)
-            a_clip = cam.max_incidence - BOTTOM_CLIP_MARGIN_RAD
+            a_clip = self._a_clip[b.camera]
             if b.incidence_bottom < a_clip:
-                sb = R_CB @ (np.array([q[0], q[1], r]) - c)
-                ab, g_ab = _edge_incidence(sb, r, sign=+1.0)
-            if b.incidence_bottom < a_clip and ab < a_clip:
-                # d sb / d q: p_B = (x, y, r) does not depend on h
-                J = (g_ab @ R_CB) * np.array([1.0, 1.0, 0.0])
-                rows.append(J / sig_a)
-                res.append((b.incidence_bottom - ab) / sig_a)
-                n += 1
-            del n
+                pz = r - c[2]
+                t0 = R0[0] * px + R0[1] * py + R0[2] * pz
+                t1 = R1[0] * px + R1[1] * py + R1[2] * pz
+                t2 = R2[0] * px + R2[1] * py + R2[2] * pz
+                ab, g0, g1, g2 = _edge_incidence(t0, t1, t2, r, +1.0)
+                if ab < a_clip:
+                    # d sb / d q: p_B = (x, y, r) does not depend on h
+                    rows.append(((g0 * R0[0] + g1 * R1[0] + g2 * R2[0]) / sig_a,
+                                 (g0 * R0[1] + g1 * R1[1] + g2 * R2[1]) / sig_a, 0.0))
+                    res.append((b.incidence_bottom - ab) / sig_a)
         n_meas = len(res)
         # height prior: (h0 - h) / sigma_h
-        rows.append(np.array([0.0, 0.0, 1.0]) / self.sigma_h)
-        res.append((self.h0 - q[2]) / self.sigma_h)
-        return np.array(rows), np.array(res), n_meas
+        rows.append((0.0, 0.0, 1.0 / self.sigma_h))
+        res.append((self.h0 - qh) / self.sigma_h)
+        return rows, res, n_meas
 
 
-def _edge_incidence(s: FloatArray, r: float, sign: float) -> tuple[float, FloatArray]:
+def _normal(rows: list[tuple[float, float, float]]) -> FloatArray:
+    """A^T A (3, 3) of the rows."""
+    n00 = n01 = n02 = n11 = n12 = n22 = 0.0
+    for a0, a1, a2 in rows:
+        n00 += a0 * a0
+        n01 += a0 * a1
+        n02 += a0 * a2
+        n11 += a1 * a1
+        n12 += a1 * a2
+        n22 += a2 * a2
+    return np.array([[n00, n01, n02], [n01, n11, n12], [n02, n12, n22]])
+
+
+# Cholesky pivots below this share of their diagonal (A^T A ill-conditioned) hand the step to lstsq
+CHOLESKY_MIN_PIVOT = 1e-8
+
+
+def _gn_step(rows: list[tuple[float, float, float]], res: list[float]) -> tuple[float, float, float]:
+    """argmin |A dq - e|: the normal equations by a 3x3 Cholesky factorisation
+    in scalar arithmetic, or numpy's least squares (minimum norm) when A^T A is
+    (nearly) singular."""
+    n00 = n01 = n02 = n11 = n12 = n22 = g0 = g1 = g2 = 0.0
+    for (a0, a1, a2), e in zip(rows, res):
+        n00 += a0 * a0
+        n01 += a0 * a1
+        n02 += a0 * a2
+        n11 += a1 * a1
+        n12 += a1 * a2
+        n22 += a2 * a2
+        g0 += a0 * e
+        g1 += a1 * e
+        g2 += a2 * e
+    if n00 > 0.0:
+        l00 = math.sqrt(n00)
+        l10, l20 = n01 / l00, n02 / l00
+        d11 = n11 - l10 * l10
+        if d11 > CHOLESKY_MIN_PIVOT * n11:
+            l11 = math.sqrt(d11)
+            l21 = (n12 - l20 * l10) / l11
+            d22 = n22 - l20 * l20 - l21 * l21
+            if d22 > CHOLESKY_MIN_PIVOT * n22:
+                l22 = math.sqrt(d22)
+                # L z = g, then L^T dq = z
+                z0 = g0 / l00
+                z1 = (g1 - l10 * z0) / l11
+                z2 = (g2 - l20 * z0 - l21 * z1) / l22
+                d2 = z2 / l22
+                d1 = (z1 - l21 * d2) / l11
+                d0 = (z0 - l10 * d1 - l20 * d2) / l00
+                return d0, d1, d2
+    dq = np.linalg.lstsq(np.array(rows), np.array(res), rcond=None)[0]
+    return float(dq[0]), float(dq[1]), float(dq[2])
+
+
+def _edge_incidence(s0: float, s1: float, s2: float, r: float, sign: float) -> tuple[float, float, float, float]:
     """Incidence of the near (sign=-1) or far (sign=+1) edge of a sphere of
-    radius r centred at s (camera frame), and its gradient d alpha / d s (3,).
+    radius r centred at s (camera frame), and its gradient d alpha / d s:
+    (alpha, g0, g1, g2).
 
         alpha = atan2(rho, s_z) + sign asin(r / n),   rho = |s_xy|, n = |s|
         d atan2 / d s = (s_x s_z / (rho n^2), s_y s_z / (rho n^2), -rho / n^2)
         d asin(r/n) / d s = -r s / (n^2 sqrt(n^2 - r^2))
     """
-    rho = math.sqrt(max(s[0] ** 2 + s[1] ** 2, 1e-12))
-    n2 = float(s @ s)
+    rho = math.sqrt(max(s0 * s0 + s1 * s1, 1e-12))
+    n2 = s0 * s0 + s1 * s1 + s2 * s2
     n = math.sqrt(n2)
     n_eff2 = max(n2, (1.05 * r) ** 2)
-    g_c = np.array([s[0] * s[2] / (rho * n2), s[1] * s[2] / (rho * n2), -rho / n2])
     beta = math.asin(min(r / n, 1.0 / 1.05))
-    g_b = -r * s / (n2 * math.sqrt(n_eff2 - r * r))
-    return math.atan2(rho, s[2]) + sign * beta, g_c + sign * g_b
+    k = rho * n2
+    kb = sign * -r / (n2 * math.sqrt(n_eff2 - r * r))
+    return (math.atan2(rho, s2) + sign * beta, s0 * s2 / k + kb * s0, s1 * s2 / k + kb * s1, -rho / n2 + kb * s2)
 
 
 def _wrap(a: float) -> float:
