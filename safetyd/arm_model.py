@@ -28,6 +28,10 @@ MARK_COLOURS_BGR = {"mark0": (0, 255, 0), "mark1": (255, 0, 255), "mark2": (255,
                     "mark3": (0, 255, 255), "mark4": (255, 0, 0)}
 
 
+_EYE4 = np.eye(4)
+_EYE4.flags.writeable = False       # copied, never written
+
+
 def _rot_axis(axis: FloatArray, angle: float) -> FloatArray:
     """(4, 4) rotation by ``angle`` about unit ``axis`` (Rodrigues):
     R = I + sin(a) K + (1 - cos(a)) K^2,  K = skew(axis)."""
@@ -177,13 +181,13 @@ class ArmModel:
         # the same products as X_parent @ X_PJ @ _rot_axis(axis, q_i), with skew(axis) and its square
         # precomputed (identical values, a third of the cost)
         q = np.asarray(q, dtype=float)
-        poses = {self.root: np.eye(4)}
+        poses = {self.root: _EYE4.copy()}
         sin, cos = math.sin, math.cos
         for parent, child, X_PJ, k, K, KK in fk:
             X = poses[parent] @ X_PJ
             if k is not None:
                 a = q[k]
-                R = np.eye(4)
+                R = _EYE4.copy()
                 R[:3, :3] += sin(a) * K + (1.0 - cos(a)) * KK
                 X = X @ R
             poses[child] = X

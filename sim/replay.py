@@ -129,12 +129,15 @@ def truth_sample(world, cfg, res: CycleResult, windows) -> TruthSample:
     nearest_az = None
     people_xy = {}
     in_zone = False
+    plan = None
     for p in gt.people:
         if not p.in_room:
             continue
         people_xy[p.id] = np.asarray(p.xy, float)
         in_zone = in_zone or any(footprint_overlaps(z, p.xy, p.radius_m) for z in cfg.zones)
-        d = min(capsule_distance(l.a, l.b, l.radius, p.a, p.b, p.radius_m) for l in links)
+        if plan is None:
+            plan = [(l, float(l.a[0]), float(l.a[1]), float(l.b[0]), float(l.b[1])) for l in links]
+        d = _person_separation(p, plan, sep)
         if d < sep:
             sep = d
             nearest_az = math.atan2(p.xy[1], p.xy[0])
@@ -147,6 +150,35 @@ def truth_sample(world, cfg, res: CycleResult, windows) -> TruthSample:
         recent_disturbance=any(a <= res.now < b for a, b in windows), compute_s=res.compute_s,
         person_xy=people_xy, tracks_xy=tracks, nearest_person_azimuth=nearest_az,
         arm_azimuth=gt.tool_azimuth, in_zone=in_zone)
+
+
+_BOUND_SLACK_M = 1e-9      # far above the rounding of the bound and of the closed form (~1e-15 m)
+
+
+def _person_separation(p, plan, sep: float) -> float:
+    """min over the links of capsule_distance(link, person), or any value >= ``sep``
+    when that minimum is >= sep (the caller keeps only values below sep).
+
+    The same numbers as computing every pair: pairs are visited in order of a
+    lower bound (the floor-plane distance from the person's axis to the link's
+    segment, minus both radii: projecting onto the floor shortens every
+    distance), and a pair whose bound exceeds the smallest distance found so
+    far (or ``sep``) is skipped, since its distance cannot be smaller.
+    """
+    x, y, rp = float(p.xy[0]), float(p.xy[1]), float(p.radius_m)
+    bounds = []
+    for l, ax, ay, bx, by in plan:
+        dx, dy = bx - ax, by - ay
+        L2 = dx * dx + dy * dy
+        t = min(max(((x - ax) * dx + (y - ay) * dy) / L2, 0.0), 1.0) if L2 > 0.0 else 0.0
+        bounds.append((math.hypot(x - (ax + t * dx), y - (ay + t * dy)) - l.radius - rp, l))
+    bounds.sort(key=lambda bl: bl[0])
+    best = math.inf
+    for lb, l in bounds:
+        if lb - _BOUND_SLACK_M > min(best, sep):
+            break
+        best = min(best, capsule_distance(l.a, l.b, l.radius, p.a, p.b, p.radius_m))
+    return best
 
 
 def evaluate(expectations, samples: list[TruthSample], metrics: dict, events: list[dict]) -> list[dict]:
