@@ -4,6 +4,7 @@
     encoders -> arm model -> link capsules -> proximity  (inside the supervisor)
     mark in frames -> visual pose estimate -> pose cross-check
     tracks + links + health -> supervisor -> events (fsync) -> command
+    REORIENT: mark's theta in the frames -> joint-1 velocity (safetyd.servo.reorient)
 
 ``safetyd run`` (real time, service) and ``safetyd replay`` (simulated time,
 faster than real time) both drive this same class; they differ only in the
@@ -76,6 +77,7 @@ class Daemon:
         self._pending_cfg: ZoneConfig | None = None
         self._reset_requested = False
         self._frame_sets = 0
+        self._servo_error: str | None = None
         self._configure(cfg)
         self.sup_state = self.supervisor.initial_state(clock.now())
 
@@ -94,7 +96,7 @@ class Daemon:
         cameras_changed = old is None or [c.model_dump() for c in old.cameras] != [c.model_dump() for c in cfg.cameras] \
             or old.perception != cfg.perception
         new: dict = {"cfg": cfg, "arm": arm, "supervisor": Supervisor(cfg, arm), "_pose_check": None,
-                     "_joint_history": JointHistory()}
+                     "_reorient": None, "_joint_history": JointHistory()}
         if cameras_changed:
             new["cameras"] = cameras
             new["camera_by_name"] = {c.name: c for c in cameras}
@@ -167,15 +169,26 @@ class Daemon:
                 self.tracker.update(self.localiser.locate(blobs), now=newest)
             tracks = self.tracker.tracks_at(now)
             pose_error = self._check_pose(frames)
+            if frames and self.sup_state.state == State.REORIENT:
+                self._reorient_servo().see(frames, self._joint_history)      # the mark, for the turn
             # pipeline latency (added to T_r): age of the oldest camera's newest frame at decision time
             stamps = [s for s in self.camera_last_stamp.values() if s is not None]
             latency = max(0.0, self.clock.now() - min(stamps)) if stamps else 0.0
         except Exception as e:     # the supervisor turns it into a latched FAULT (its detail is logged)
             error = f"{type(e).__name__}: {e}"
             links = ()
+        if self._servo_error is not None:
+            error, self._servo_error = error or self._servo_error, None
         reset, self._reset_requested = self._reset_requested, False
         decision = self._decide(now, tracks, links, joints, pose_error, latency, error, reset, cycle_overrun)
         events.extend(decision.events)
+        command = decision.command
+        if joints is not None:          # REORIENT: the joint-1 velocity from the mark's theta in the images
+            try:
+                command = self._reorient_servo().command(command, now, joints.positions)
+            except Exception as e:      # hold now; the next cycle's supervisor latches the FAULT
+                command = Command.hold(now)
+                self._servo_error = f"reorient servo: {type(e).__name__}: {e}"
         if events:                 # written and fsync'ed before the command takes effect
             try:
                 self.log.write_all(events)
@@ -183,12 +196,12 @@ class Daemon:
                 # an event that cannot be logged must not be acted on: hold the arm, then fail loudly
                 self.hw.send(Command.hold(now))
                 raise
-        self.hw.send(decision.command)
+        self.hw.send(command)
         self.sup_state = decision.state
         compute = time.perf_counter() - t_wall
         res = CycleResult(
             now=now, state=decision.state.state, reason=decision.reason.value if hasattr(decision.reason, "value") else str(decision.reason),
-            command=decision.command, tracks=tracks, separation_m=decision.separation_m,
+            command=command, tracks=tracks, separation_m=decision.separation_m,
             protective_distance_m=decision.protective_distance_m, warning_distance_m=decision.warning_distance_m,
             speed_scale=decision.speed_scale, latency_s=latency, pose_error_m=pose_error, compute_s=compute,
             events=tuple(events), outputs=tuple(outputs), frames=tuple(frames) if self.keep_frames else (),
@@ -226,6 +239,12 @@ class Daemon:
             from safetyd.pose_check import PoseCheck
             self._pose_check = PoseCheck(self.cameras, self.arm)
         return self._pose_check.error_m(frames, self._joint_history)
+
+    def _reorient_servo(self):
+        if self._reorient is None:
+            from safetyd.servo.reorient import ReorientServo
+            self._reorient = ReorientServo(self.cameras, self.arm)
+        return self._reorient
 
     def shutdown(self, reason: Reason = Reason.SHUTDOWN) -> None:
         """Protective stop, logged and flushed, then the command (SIGTERM path)."""

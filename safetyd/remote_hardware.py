@@ -149,7 +149,8 @@ def decode_perception(items: list[dict]) -> list[PerceptionOutput]:
 
 def encode_command(c: Command) -> dict:
     return {"op": "command", "stamp": c.stamp, "mode": c.mode.value, "speed_scale": float(c.speed_scale),
-            "reorient_azimuth": c.reorient_azimuth, "max_joint_speed": c.max_joint_speed}
+            "reorient_azimuth": c.reorient_azimuth, "max_joint_speed": c.max_joint_speed,
+            "joint1_velocity": c.joint1_velocity}
 
 
 def decode_command(d: dict) -> Command:
@@ -157,7 +158,8 @@ def decode_command(d: dict) -> Command:
         v = d.get(k)
         return None if v is None else float(v)
     return Command(stamp=float(d["stamp"]), mode=CommandMode(d["mode"]), speed_scale=float(d["speed_scale"]),
-                   reorient_azimuth=opt("reorient_azimuth"), max_joint_speed=opt("max_joint_speed"))
+                   reorient_azimuth=opt("reorient_azimuth"), max_joint_speed=opt("max_joint_speed"),
+                   joint1_velocity=opt("joint1_velocity"))
 
 
 # --------------------------------------------------------------------------

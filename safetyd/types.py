@@ -116,6 +116,10 @@ class Command:
     speed_scale: in [0, 1], applied to the task's joint velocities.
     reorient_azimuth: base-frame azimuth (rad) to face, in REORIENT mode.
     max_joint_speed: rad/s cap on every joint, in REORIENT mode.
+    joint1_velocity: rad/s for joint 1 in REORIENT mode, the other joints
+        holding (the daemon's image-based turn, safetyd.servo.reorient;
+        within max_joint_speed); None: the arm turns toward reorient_azimuth
+        by itself.
     """
 
     stamp: float
@@ -123,6 +127,7 @@ class Command:
     speed_scale: float
     reorient_azimuth: float | None = None
     max_joint_speed: float | None = None
+    joint1_velocity: float | None = None
 
     @staticmethod
     def hold(stamp: float) -> "Command":

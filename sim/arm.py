@@ -15,8 +15,10 @@ Commands (``safetyd.types.Command``):
 - REORIENT: the task pauses (s_eff -> 0, the phase is kept) and joint 1 turns
   so that the tool's azimuth faces ``reorient_azimuth``, capped by
   ``max_joint_speed``, ``speed_scale`` x the joint's limit and the joint range;
-  the other joints hold.  Back in MOVE, the arm first rejoins the task's path
-  (at up to half its joint speed limits, times the scale), then the task resumes.
+  the other joints hold.  With ``joint1_velocity`` (the daemon's image-based
+  turn) joint 1 runs at that velocity, within the same caps, instead.  Back
+  in MOVE, the arm first rejoins the task's path (at up to half its joint
+  speed limits, times the scale), then the task resumes.
 - Dead-man: no command for longer than ``dead_man_s`` acts as HOLD.
 
 Every joint velocity sent to the motors is clipped to the URDF's limits and
@@ -280,6 +282,12 @@ class ArmController:
             cap_nom = np.maximum(cap, 0.0)
             cap_nom[0] = min(self.v_max[0], cmd.max_joint_speed if cmd.max_joint_speed is not None else self.v_max[0])
             v_nom = self._approach(target - q, cap_nom, self.a_max, KP_TRACK)
+            if cmd.joint1_velocity is not None:
+                # the daemon's image-based turn: joint 1 at the commanded velocity (within the caps),
+                # nominal = the same at full scale
+                v_des[0] = float(np.clip(cmd.joint1_velocity, -cap1, cap1))
+                v_nom[0] = float(np.clip(cmd.joint1_velocity / max(scale, 1e-3), -cap_nom[0], cap_nom[0]))
+                target[0] = q[0]
             q_ref = target
         else:
             # (np.clip's ufunc and Python min/max on scalars: the same values as np.clip, without
