@@ -66,11 +66,12 @@ def soft_histogram(hsv: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """(H_BINS, S_BINS) float32 hue-saturation histogram of the masked
     pixels (value >= V_MIN), smoothed by [1/4, 1/2, 1/4] across neighbouring
     bins (hue circularly), L1 normalised; uniform when no pixel counts."""
-    m = mask.copy()
-    m[hsv[..., 2] < V_MIN] = 0
+    # the mask without the dark pixels (value < V_MIN); the smoothing by slices (np.roll and np.pad
+    # cost more than the histogram on these 18 x 4 arrays), the same arithmetic
+    m = cv2.bitwise_and(mask, cv2.threshold(cv2.extractChannel(hsv, 2), V_MIN - 1, 255, cv2.THRESH_BINARY)[1])
     h = cv2.calcHist([hsv], [0, 1], m, [H_BINS, S_BINS], [0, 180, 0, 256])
-    h = 0.25 * np.roll(h, 1, axis=0) + 0.5 * h + 0.25 * np.roll(h, -1, axis=0)
-    hp = np.pad(h, ((0, 0), (1, 1)), mode="edge")
+    h = 0.25 * np.concatenate((h[-1:], h[:-1])) + 0.5 * h + 0.25 * np.concatenate((h[1:], h[:1]))
+    hp = np.concatenate((h[:, :1], h, h[:, -1:]), axis=1)
     h = 0.25 * hp[:, :-2] + 0.5 * hp[:, 1:-1] + 0.25 * hp[:, 2:]
     s = float(h.sum())
     return (h / s if s > 0 else np.full_like(h, 1.0 / h.size)).astype(np.float32)
@@ -130,16 +131,23 @@ class PatternTracker:
         the ROI crop, x0, y0 of the crop).  The window spans the blob's
         azimuth +- az_half_width and incidence [alpha_top, alpha_bottom]."""
         P = self.pano
-        c_mid = float(P.azimuth_to_column(azimuth))
+        # PanoramaMaps.azimuth_to_column and incidence_to_row in scalar arithmetic (the same operations)
+        c_mid = ((float(azimuth) - P.theta0) % (2.0 * math.pi)) * P.width / (2.0 * math.pi)
         half = az_half_width * P.width / (2.0 * math.pi) + 1.0
         c0 = int(math.floor(c_mid - half))
-        cols = np.arange(c0, int(math.ceil(c_mid + half)) + 1) % P.width
-        r0 = int(max(0, math.floor(float(P.incidence_to_row(alpha_top))) - 1))
-        r1 = int(min(P.height, math.ceil(float(P.incidence_to_row(alpha_bottom))) + 2))
+        c_end = int(math.ceil(c_mid + half)) + 1
+        rows_h, span = max(P.height - 1, 1), P.alpha_bottom - P.alpha_top
+        r0 = int(max(0, math.floor((float(alpha_top) - P.alpha_top) * rows_h / span) - 1))
+        r1 = int(min(P.height, math.ceil((float(alpha_bottom) - P.alpha_top) * rows_h / span) + 2))
         if r1 <= r0:
             r0, r1 = max(0, r1 - 2), max(r1, 2)
-        mx = np.ascontiguousarray(P.map_x[r0:r1][:, cols])
-        my = np.ascontiguousarray(P.map_y[r0:r1][:, cols])
+        if 0 <= c0 and c_end <= P.width:           # the window does not wrap: a slice
+            mx = np.ascontiguousarray(P.map_x[r0:r1, c0:c_end])
+            my = np.ascontiguousarray(P.map_y[r0:r1, c0:c_end])
+        else:
+            cols = np.arange(c0, c_end) % P.width
+            mx = np.ascontiguousarray(P.map_x[r0:r1][:, cols])
+            my = np.ascontiguousarray(P.map_y[r0:r1][:, cols])
         patch = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
         mask, x0, y0 = fg_full_offset
         pmask = cv2.remap(mask, mx - x0, my - y0, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT)
