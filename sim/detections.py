@@ -40,7 +40,6 @@ NOISE_FAULT_MISS = 0.5
 NOISE_FAULT_SIGMA_FACTOR = 5.0
 NOISE_FAULT_SPURIOUS = 0.3
 _SIDE_OFFSETS = np.array([-0.7, 0.0, 0.7])
-_MISS_SLACK_M = 1e-6        # margin of the occluder pre-test over its rounding (~1e-15 m)
 
 
 @dataclass
@@ -229,24 +228,9 @@ class SimDetections:
         in_view = alpha <= lens.max_incidence
         if len(r) == 0:
             return float(np.mean(in_view))
-        # occluders that provably miss every sight line are left out (the result is the same: their
-        # distances would all be >= r): the distance from the sight line camera -> p_k to the
-        # occluder's axis is at least |m - c| sin(min(angle(m - c, p_k - c), 90 deg)) - h, with m the
-        # axis midpoint and h its half length
-        cpos = lens.position_B
-        mc = 0.5 * (q0 + q1) - cpos                                   # (M, 3)
-        h = 0.5 * np.sqrt(np.einsum("ij,ij->i", q1 - q0, q1 - q0))
-        dm = np.sqrt(np.einsum("ij,ij->i", mc, mc))
-        u = pts - cpos
-        u = u / np.sqrt(np.einsum("ij,ij->i", u, u))[:, None]         # (N, 3) unit sight directions
-        cos = (u @ mc.T) / np.maximum(dm, 1e-12)[None, :]             # (N, M)
-        sin = np.where(cos <= 0.0, 1.0, np.sqrt(np.maximum(1.0 - cos * cos, 0.0)))
-        keep = np.any(dm[None, :] * sin - h[None, :] <= (r + _MISS_SLACK_M)[None, :], axis=0)
-        if not keep.any():
-            return float(np.mean(in_view))
-        c = np.broadcast_to(cpos, pts.shape)
+        c = np.broadcast_to(lens.position_B, pts.shape)
         # a sight line camera -> point is blocked where it passes inside an occluder capsule
-        blocked = np.any(segment_distances(c, pts, q0[keep], q1[keep]) < r[keep][None, :], axis=1)
+        blocked = np.any(segment_distances(c, pts, q0, q1) < r[None, :], axis=1)
         return float(np.mean(in_view & ~blocked))
 
     def _blob(self, name, lens, person, stamp, pattern_id, n_bear, n_area, vis, noisy) -> Blob | None:

@@ -12,6 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+try:                         # the ufunc behind np.clip, without its per-call wrapper
+    from numpy._core.umath import clip as _clip
+except ImportError:          # numpy < 2
+    from numpy.core.umath import clip as _clip
+
 from safetyd.scoring import segment_distance  # noqa: F401  (one closed form for all ground truth)
 from safetyd.types import FloatArray, LinkState
 
@@ -78,31 +83,34 @@ def link_speeds(links) -> dict:
 
 def segment_distances(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
     """(N, M) minimum distances between segments p0[i]-p1[i] (N, 3) and
-    q0[j]-q1[j] (M, 3): the clamped closest-point solution, vectorised."""
+    q0[j]-q1[j] (M, 3): the clamped closest-point solution, vectorised.
+    (a, e: (N, 1) and (1, M), broadcast where used; np.clip's ufunc directly.)"""
     d1 = (p1 - p0)[:, None, :]                     # (N, 1, 3)
     d2 = (q1 - q0)[None, :, :]                     # (1, M, 3)
     r = p0[:, None, :] - q0[None, :, :]            # (N, M, 3)
-    a = np.broadcast_to(np.sum(d1 * d1, axis=-1), r.shape[:2])
-    e = np.broadcast_to(np.sum(d2 * d2, axis=-1), r.shape[:2])
-    b = np.sum(d1 * d2, axis=-1)
-    c = np.sum(d1 * r, axis=-1)
-    f = np.sum(d2 * r, axis=-1)
+    a = (d1 * d1).sum(axis=-1)                     # (N, 1)
+    e = (d2 * d2).sum(axis=-1)                     # (1, M)
+    b = (d1 * d2).sum(axis=-1)
+    c = (d1 * r).sum(axis=-1)
+    f = (d2 * r).sum(axis=-1)
     eps = 1e-12
     den = a * e - b * b
-    s = np.where(den > eps, np.clip((b * f - c * e) / np.where(den > eps, den, 1.0), 0.0, 1.0), 0.0)
-    t = np.where(e > eps, (b * s + f) / np.where(e > eps, e, 1.0), 0.0)
+    s = np.where(den > eps, _clip((b * f - c * e) / np.where(den > eps, den, 1.0), 0.0, 1.0), 0.0)
+    e_ok = e > eps
+    t = np.where(e_ok, (b * s + f) / np.where(e_ok, e, 1.0), 0.0)
     # t outside [0, 1]: clamp it and recompute s
     t_lo, t_hi = t < 0.0, t > 1.0
-    a_safe = np.where(a > eps, a, 1.0)
-    s = np.where(t_lo, np.clip(-c / a_safe, 0.0, 1.0), s)
-    s = np.where(t_hi, np.clip((b - c) / a_safe, 0.0, 1.0), s)
-    t = np.clip(t, 0.0, 1.0)
+    a_ok = a > eps
+    a_safe = np.where(a_ok, a, 1.0)
+    s = np.where(t_lo, _clip(-c / a_safe, 0.0, 1.0), s)
+    s = np.where(t_hi, _clip((b - c) / a_safe, 0.0, 1.0), s)
+    t = _clip(t, 0.0, 1.0)
     # degenerate q (a point): t = 0, s from the projection of q0 on p; degenerate p: s = 0
-    s = np.where(e > eps, s, np.clip(-c / a_safe, 0.0, 1.0))
-    s = np.where(a > eps, s, 0.0)
-    t = np.where(a > eps, t, np.where(e > eps, np.clip(f / np.where(e > eps, e, 1.0), 0.0, 1.0), 0.0))
+    s = np.where(e_ok, s, _clip(-c / a_safe, 0.0, 1.0))
+    s = np.where(a_ok, s, 0.0)
+    t = np.where(a_ok, t, np.where(e_ok, _clip(f / np.where(e_ok, e, 1.0), 0.0, 1.0), 0.0))
     diff = r + s[..., None] * d1 - t[..., None] * d2
-    return np.linalg.norm(diff, axis=-1)
+    return np.sqrt((diff * diff).sum(axis=-1))
 
 
 def min_separation(truth: GroundTruth) -> float:
