@@ -161,7 +161,9 @@ class CameraPerception:
         # frame level
         fg = self._fg
         for x, y, w, h in self.frame_level.refine(raw, fg):
-            self.model.trim_edges(crop, fg, x, y, w, h)
+            # a box the opening emptied (and no other box reaches into) has nothing to trim
+            if cv2.countNonZero(fg[max(y - 1, 0):y + h + 1, max(x - 1, 0):x + w + 1]):
+                self.model.trim_edges(crop, fg, x, y, w, h)
         settling = self.phase == Phase.REBUILDING
         self.model.update(crop, self._background(valid, fg), rate=SETTLE_RATE if settling else None)
         blobs = extract_blobs(fg, self.cfg.min_blob_area_px)
