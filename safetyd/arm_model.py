@@ -11,6 +11,7 @@ what a manipulator's URDF is; anything else is refused with a clear error.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -29,6 +30,8 @@ MARK_COLOURS_BGR = {"mark0": (0, 255, 0), "mark1": (255, 0, 255), "mark2": (255,
 
 
 _EYE4 = np.eye(4)
+_KINEMATICS_CACHE: dict = {}        # (model signature, q bytes) -> ArmModel._kinematics(q)
+_KINEMATICS_CACHE_SIZE = 8
 _EYE4.flags.writeable = False       # copied, never written
 
 
@@ -97,17 +100,12 @@ class ArmModel:
             K = geometry.skew(j.axis)
             self._fk.append((j.parent, j.child, j.X_PJ, self._index.get(j.name) if j.kind == "revolute" else None,
                              K, K @ K))
-        # link_states needs only the links that carry a capsule and those that carry a revolute joint
-        needed = {c.link for c in capsules} | {j.child for j in self.revolute}
-        keep = set()
-        parent_of = {j.child: j.parent for j in joints}
-        for name in needed:
-            while name in parent_of and name not in keep:
-                keep.add(name)
-                name = parent_of[name]
-        self._fk_moving = [f for f in self._fk if f[1] in keep]
         self._capsule_rows = [(c, np.flatnonzero(self._moves[c.link])) for c in capsules if c.link != root]
         self._revolute_children = [(j.child, j.axis) for j in self.revolute]
+        # what the kinematics depend on (the key of the module-wide cache of recent poses)
+        self._signature = hashlib.sha256(b"".join(
+            [j.name.encode() + j.parent.encode() + j.child.encode() + j.X_PJ.tobytes() + j.axis.tobytes()
+             for j in joints] + [c.link.encode() + c.a_L.tobytes() + c.b_L.tobytes() for c in capsules])).hexdigest()
         # (2 C, n, 1) bool: joint i moves capsule end point e (a and b of each capsule in turn)
         self._end_moves = np.repeat(np.array([self._moves[c.link] for c, _ in self._capsule_rows], bool)
                                     .reshape(-1, self.n), 2, axis=0)[:, :, None]
@@ -241,30 +239,52 @@ class ArmModel:
     def link_states(self, q, qdot_nominal) -> list[LinkState]:
         """Every collision capsule in the base frame, with the velocity of its
         end points for joint velocities ``qdot_nominal`` (n,)."""
-        return self._link_states(self._poses(q, self._fk_moving), qdot_nominal)   # the mark's links are not needed
+        return self._link_states(self._kinematics(q), qdot_nominal)
 
     def link_states_and_poses(self, q, qdot) -> tuple[list[LinkState], dict[str, FloatArray]]:
-        """``(link_states(q, qdot), link_poses(q))`` from one forward-kinematics pass."""
-        poses = self.link_poses(q)
-        return self._link_states(poses, qdot), poses
+        """``(link_states(q, qdot), link_poses(q))`` from one forward-kinematics
+        pass.  The poses are shared with later calls at the same q: read-only."""
+        kin = self._kinematics(q)
+        return self._link_states(kin, qdot), dict(kin[0])
 
-    def _link_states(self, poses, qdot_nominal) -> list[LinkState]:
-        # joint frames (as joint_frames): origin and axis of each revolute joint in the base frame
-        O = np.array([poses[child][:3, 3] for child, _ in self._revolute_children])          # (n, 3)
+    def _kinematics(self, q) -> tuple:
+        """(poses, joint origins O (n, 3), joint axes Z (n, 3), capsule end points (2 C, 3)) at q,
+        all read-only.  The last few q are kept (module-wide, for models with the same
+        kinematics): the daemon (encoder q) and the simulator's truth (true q) ask for the
+        same pose every cycle unless an encoder is biased."""
+        q = np.asarray(q, dtype=float)
+        key = (self._signature, q.tobytes())
+        kin = _KINEMATICS_CACHE.get(key)
+        if kin is None:
+            poses = self._poses(q, self._fk)
+            # joint frames (as joint_frames): origin and axis of each revolute joint in the base frame
+            O = np.array([poses[child][:3, 3] for child, _ in self._revolute_children])          # (n, 3)
+            Z = np.array([poses[child][:3, :3] @ axis for child, axis in self._revolute_children])
+            ends = []
+            for c, _ in self._capsule_rows:   # the mobile base does not move relative to the base frame
+                X = poses[c.link]
+                R_T, p = X[:3, :3].T, X[:3, 3]
+                ends.append(c.a_L @ R_T + p)
+                ends.append(c.b_L @ R_T + p)
+            P = np.array(ends)                                                   # (2 C, 3)
+            for X in (*poses.values(), O, Z, P):
+                X.flags.writeable = False
+            kin = (poses, O, Z, P)
+            if len(_KINEMATICS_CACHE) >= _KINEMATICS_CACHE_SIZE:
+                _KINEMATICS_CACHE.clear()
+            _KINEMATICS_CACHE[key] = kin
+        return kin
+
+    def _link_states(self, kin, qdot_nominal) -> list[LinkState]:
+        _, O, Z, P = kin
         qd = np.asarray(qdot_nominal, dtype=float)
-        W = np.array([poses[child][:3, :3] @ axis for child, axis in self._revolute_children]) * qd[:, None]
-        ends = []
-        for c, _ in self._capsule_rows:   # the mobile base does not move relative to the base frame
-            X = poses[c.link]
-            R_T, p = X[:3, :3].T, X[:3, 3]
-            ends.append(c.a_L @ R_T + p)
-            ends.append(c.b_L @ R_T + p)
+        W = Z * qd[:, None]                                                  # (n, 3) z_i qd_i
         # v(p) = sum_i (z_i qd_i) x (p - o_i) over the joints that move the link (a prefix of the
         # chain: the other joints' terms are exact zeros, added after them), all end points at once
-        P = np.array(ends)                                                   # (2 C, 3)
         Wm = np.where(self._end_moves, W[None, :, :], 0.0)                    # (2 C, n, 3)
         V = geometry.cross(Wm, P[:, None, :] - O[None, :, :]).sum(axis=1)    # (2 C, 3)
-        return [LinkState(c.link, ends[2 * i], ends[2 * i + 1], c.radius, V[2 * i], V[2 * i + 1])
+        E = P.copy()                                                         # the caller's own end points
+        return [LinkState(c.link, E[2 * i], E[2 * i + 1], c.radius, V[2 * i], V[2 * i + 1])
                 for i, (c, _) in enumerate(self._capsule_rows)]
 
     def clip(self, q) -> FloatArray:

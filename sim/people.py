@@ -116,6 +116,7 @@ class People:
         self.bodies = [_person(s) for s in specs]
         self.client = None
         self.by_body: dict[int, PersonBody] = {}
+        self._t: float | None = None         # time of the last update
         if client is not None:
             self.attach(client)
 
@@ -132,6 +133,9 @@ class People:
         return abs(xy[0]) < sx / 2 and abs(xy[1]) < sy / 2
 
     def update(self, t: float) -> None:
+        if t == self._t:
+            return                  # the world updates at every frame time and after every step_to
+        self._t = t
         for b in self.bodies:
             b.xy, b.v = _path_state(b.ts, b.path_xy, t) if b.ts is not None else (np.zeros(2), np.zeros(2))
             b.in_room = self.inside_room(b.xy)

@@ -189,11 +189,11 @@ class World:
             self._v_nominal = out.v_nominal
             v = out.v_cmd
             q = self._q + v * dt
-            if np.any(q > hi) or np.any(q < lo):
+            if (q > hi).any() or (q < lo).any():
                 q_in = np.clip(q, lo, hi)
                 v = np.where(q_in != q, (q_in - self._q) / dt, v)
                 q = q_in
-            self._q, self._qd = q, np.array(v, dtype=float)
+            self._q, self._qd = q, v.copy()
             self.step_count += 1
             self.t = self.step_count * dt
             self._cache.clear()
