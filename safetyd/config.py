@@ -160,6 +160,8 @@ class TrackingConfig(Strict):
     coast_max_zd_m: Pos = 2.0          # a coasting track with a larger Z_d is meaningless
     coast_max_s: Pos = 3.0             # a track last seen away from the arm is dropped after coasting this long
     coast_keep_near_m: NonNeg = 1.0    # ... "away" = beyond arm reach + person radius + this
+    coast_visible_s: Pos = 1.0         # a coasting track last seen near the arm is dropped once a ready camera
+                                       # has seen that place past the arm, with nobody there, this long
 
 
 class ServiceConfig(Strict):

@@ -24,6 +24,7 @@ from safetyd.arm_model import ArmModel
 from safetyd.camera import FisheyeCamera
 from safetyd.config import ZoneConfig
 from safetyd.hardware import Clock, DetectionSource, Hardware
+from safetyd.line_of_sight import LineOfSight
 from safetyd.types import (Blob, Command, Event, Frame, JointState, PerceptionOutput, Reason,
                            State, Track)
 
@@ -104,10 +105,24 @@ class Daemon:
             new["camera_health"] = {c.name: None for c in cameras}
             new["camera_last_stamp"] = {c.name: None for c in cameras}
             new["localiser"] = Localiser(cameras, cfg.tracking)
+            h = cfg.tracking.person_height_m
+            new["line_of_sight"] = LineOfSight({c.name: c.position_m for c in cfg.cameras},
+                                               body_heights_m=(0.6 * h, 0.9 * h))
         if old is None or old.tracking != cfg.tracking or cameras_changed:
             new["tracker"] = Tracker(cfg.tracking, room_size_m=tuple(cfg.room_size_m))
         for k, v in new.items():
             setattr(self, k, v)
+
+    def _seeing_cameras(self, now: float) -> list[str]:
+        """Cameras whose last output is ready, not frozen or dark, and fresh
+        (within health.frame_timeout_s): the ones whose silence is evidence."""
+        out = []
+        for name, h in self.camera_health.items():
+            last = self.camera_last_stamp.get(name)
+            if h is not None and h.ready and not (h.frozen or h.dark) and last is not None \
+                    and now - last <= self.cfg.health.frame_timeout_s:
+                out.append(name)
+        return out
 
     def _build_perception(self, cameras: list[FisheyeCamera], cfg: ZoneConfig) -> dict:
         if self.use_detections:
@@ -165,6 +180,8 @@ class Daemon:
                 self.camera_last_stamp[h.camera] = h.stamp if prev is None else max(prev, h.stamp)
                 newest = h.stamp if newest is None else max(newest, h.stamp)
             blobs: list[Blob] = [b for out in outputs if out.health.ready for b in out.blobs]
+            self.line_of_sight.update(links, self._seeing_cameras(now))
+            self.tracker.set_line_of_sight(self.line_of_sight.sees)
             if outputs:
                 self.tracker.update(self.localiser.locate(blobs), now=newest)
             tracks = self.tracker.tracks_at(now)

@@ -318,9 +318,10 @@ class Localiser:
             res.append(_wrap(b.azimuth - math.atan2(s1, s0)) / sig_t)
             # alpha_top = atan2(rho, s_z) - asin(r_h / |s|)
             alpha, g0, g1, g2 = _edge_incidence(s0, s1, s2, r_head, -1.0)
-            rows.append(((g0 * R0[0] + g1 * R1[0] + g2 * R2[0]) / sig_a, (g0 * R0[1] + g1 * R1[1] + g2 * R2[1]) / sig_a,
-                         (g0 * R0[2] + g1 * R1[2] + g2 * R2[2]) / sig_a))
-            res.append((b.incidence_top - alpha) / sig_a)
+            a_obs, sig_top = _top_measurement(b, sig_a)
+            rows.append(((g0 * R0[0] + g1 * R1[0] + g2 * R2[0]) / sig_top, (g0 * R0[1] + g1 * R1[1] + g2 * R2[1]) / sig_top,
+                         (g0 * R0[2] + g1 * R1[2] + g2 * R2[2]) / sig_top))
+            res.append((a_obs - alpha) / sig_top)
             # feet: alpha_bottom = atan2(rho, s_z) + asin(r / |s|), s at (x, y, r); used only
             # when both the blob and the model put them inside the view (else the lens clips them)
             a_clip = self._a_clip[b.camera]
@@ -418,6 +419,19 @@ def _edge_incidence(s0: float, s1: float, s2: float, r: float, sign: float) -> t
 def _wrap(a: float) -> float:
     """An angle wrapped to [-pi, pi) (scalar; the sign at exactly pi does not matter here)."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _top_measurement(b: Blob, sig_a: float) -> tuple[float, float]:
+    """(value, sigma) of the head-top incidence the fit uses.  A top the arm
+    may hide (``Blob.top_occluded``) is only an upper bound: the true top is
+    anywhere in [0, incidence_top], the person anywhere between the camera's
+    axis and the range the top suggests.  It keeps its value (so the person's
+    track keeps its detections) with a spread whose 3 sigma reaches 0: the
+    position's uncertainty, hence Z_d, then covers every nearer range.  With
+    a second camera that sees the head, that camera decides the range."""
+    if not b.top_occluded:
+        return b.incidence_top, sig_a
+    return b.incidence_top, math.hypot(sig_a, b.incidence_top / 3.0)
 
 
 def _finite_blob(b: Blob) -> bool:

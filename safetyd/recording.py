@@ -76,7 +76,7 @@ def _output_dict(o: PerceptionOutput) -> dict:
             "blobs": [{"camera": b.camera, "stamp": b.stamp, "azimuth": b.azimuth, "incidence_top": b.incidence_top,
                        "incidence_bottom": b.incidence_bottom, "area_px": int(b.area_px), "bbox_px": [int(v) for v in b.bbox_px],
                        "centroid_px": [float(v) for v in b.centroid_px], "pattern_id": int(b.pattern_id),
-                       "confidence": float(b.confidence)} for b in o.blobs]}
+                       "confidence": float(b.confidence), "top_occluded": bool(b.top_occluded)} for b in o.blobs]}
 
 
 def _output_from(d: dict) -> PerceptionOutput:

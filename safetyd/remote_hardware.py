@@ -127,7 +127,8 @@ def encode_perception(outs: list[PerceptionOutput]) -> list[dict]:
             "blobs": [{"camera": b.camera, "stamp": b.stamp, "azimuth": b.azimuth, "incidence_top": b.incidence_top,
                        "incidence_bottom": b.incidence_bottom, "area_px": int(b.area_px),
                        "bbox_px": [int(v) for v in b.bbox_px], "centroid_px": [float(v) for v in b.centroid_px],
-                       "pattern_id": int(b.pattern_id), "confidence": float(b.confidence)} for b in o.blobs],
+                       "pattern_id": int(b.pattern_id), "confidence": float(b.confidence),
+                       "top_occluded": bool(b.top_occluded)} for b in o.blobs],
         })
     return res
 
@@ -142,7 +143,8 @@ def decode_perception(items: list[dict]) -> list[PerceptionOutput]:
                            incidence_top=float(b["incidence_top"]), incidence_bottom=float(b["incidence_bottom"]),
                            area_px=int(b["area_px"]), bbox_px=tuple(int(v) for v in b["bbox_px"]),
                            centroid_px=tuple(float(v) for v in b["centroid_px"]), pattern_id=int(b["pattern_id"]),
-                           confidence=float(b["confidence"])) for b in d["blobs"])
+                           confidence=float(b["confidence"]), top_occluded=bool(b.get("top_occluded", False)))
+                      for b in d["blobs"])
         res.append(PerceptionOutput(health=health, blobs=blobs))
     return res
 

@@ -91,6 +91,7 @@ class _Track:
     h0: float
     confirmed: bool = False
     last_xy: tuple[float, float] = (0.0, 0.0)   # filtered position at the last detection
+    clear_since: float | None = None            # coasting: since when a ready camera sees last_xy past the arm
 
 
 _Q_CACHE_SIZE = 256
@@ -110,7 +111,15 @@ class Tracker:
         self._tracks: list[_Track] = []
         self._next_id = 1
         self._t_latest = -math.inf
+        self._sees = None                                  # this cycle's line of sight: xy -> bool
         self.stats = {"updates": 0, "births": 0, "deleted": 0, "out_of_sequence": 0, "gated_out": 0}
+
+    def set_line_of_sight(self, sees) -> None:
+        """``sees(xy) -> bool`` for this cycle (safetyd.line_of_sight): does a
+        ready camera see a person at floor point xy past the arm?  Negative
+        evidence for coasting tracks last seen near the arm; None: no such
+        evidence (they are then kept until seen again)."""
+        self._sees = sees
 
     # ------------------------------------------------------------------
     # model
@@ -235,6 +244,7 @@ class Tracker:
         tr.t = t
         tr.t_last_hit = t
         tr.last_xy = (float(tr.kf.x[0, 0]), float(tr.kf.x[1, 0]))
+        tr.clear_since = None
         tr.hits += 1
         if tr.hits >= self.cfg.confirm_hits:
             tr.confirmed = True
@@ -286,10 +296,19 @@ class Tracker:
         # last seen away from the arm who came closer would have been seen again.  Such a track is
         # dropped after coast_max_s (its Z_d grows without bound, so the rule above alone would keep it
         # forever, covering the cell).  A person last seen near the arm (possibly hidden behind its
-        # column) is kept, coasting, until seen again: fail-safe.
+        # column) is kept, coasting, until a ready camera has had a clear view of where they were last
+        # seen for coast_visible_s and reported nobody (safetyd.line_of_sight); with no view of it, until
+        # seen again: fail-safe.
         last_range = math.hypot(*tr.last_xy)
         near = self.arm_reach_m + self.cfg.person_radius_m + self.cfg.coast_keep_near_m
-        return unseen > self.cfg.coast_max_s and last_range > near
+        if last_range > near:
+            return unseen > self.cfg.coast_max_s
+        if self._sees is None or not self._sees(tr.last_xy):
+            tr.clear_since = None
+            return False
+        if tr.clear_since is None:
+            tr.clear_since = t
+        return t - tr.clear_since >= self.cfg.coast_visible_s
 
     def _outside_room(self, xy: FloatArray, cov: FloatArray) -> bool:
         """The 3-sigma ellipse lies wholly beyond one of the room's walls."""

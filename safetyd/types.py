@@ -169,6 +169,11 @@ class Blob:
     centroid_px: (u, v) absolute pixel coordinates of the mask's centroid.
     pattern_id: identity of the object in this camera, kept through occlusion.
     confidence: in [0, 1].
+    top_occluded: the blob's highest point borders the arm's mask (or the
+        region of interest's inner edge), so the head may be hidden behind the
+        arm: the true incidence_top is at most the reported one, and the person
+        may be nearer than the top suggests.  Localisation then takes the top
+        as a bound, not a measurement.
     """
 
     camera: str
@@ -181,6 +186,7 @@ class Blob:
     centroid_px: tuple[float, float]
     pattern_id: int
     confidence: float = 1.0
+    top_occluded: bool = False
 
 
 @dataclass(frozen=True)

@@ -181,7 +181,7 @@ class SimDetections:
             if vis < VISIBLE_FRACTION_MIN or u_miss < p_miss:
                 continue
             blob = self._blob(name, lens, person, stamp, 100 * (st.index + 1) + i + 1,
-                              sigma * n_bear, n_area, vis)
+                              sigma * n_bear, n_area, vis, self._top_seen(lens, person, arm_a, arm_b, arm_r))
             if blob is not None:
                 blobs.append(blob)
         return PerceptionOutput(health=health, blobs=tuple(blobs))
@@ -227,7 +227,24 @@ class SimDetections:
         blocked = np.any(segment_distances(c, pts, q0, q1) < r[None, :], axis=1)
         return float(np.mean(in_view & ~blocked))
 
-    def _blob(self, name, lens, person, stamp, pattern_id, n_bear, n_area, vis) -> Blob | None:
+    def _top_seen(self, lens: _Lens, person, a, b, r) -> float | None:
+        """None when the head top is in the open; else the incidence of the
+        highest body point this camera sees past the arm (what the pixel
+        pipeline's blob then starts at: its top cut by the arm's mask)."""
+        if len(r) == 0:
+            return None
+        c = lens.position_B[None, :]
+        top = np.array([[float(person.xy[0]), float(person.xy[1]), person.height_m]])
+        if not np.any(segment_distances(c, top, a, b) < r[None, :]):
+            return None
+        pts = self.body_points(lens, person)
+        _, alpha = lens.bearing_base(pts)
+        seen = (alpha <= lens.max_incidence) & ~np.any(
+            segment_distances(np.broadcast_to(c, pts.shape), pts, a, b) < r[None, :], axis=1)
+        return float(alpha[seen].min()) if seen.any() else None
+
+    def _blob(self, name, lens, person, stamp, pattern_id, n_bear, n_area, vis,
+              top_seen: float | None = None) -> Blob | None:
         cam = lens.cam
         x, y = float(person.xy[0]), float(person.xy[1])
         zc = float(lens.position_B[2])
@@ -236,7 +253,8 @@ class SimDetections:
         _, a_bot = lens.bearing_base(np.array([[x, y, 0.0]]))
         max_inc = lens.max_incidence
         theta = _wrap(theta[0] + n_bear[0])
-        a_top = min(max(float(a_top[0] + n_bear[1]), 0.0), max_inc)
+        a_top = float(a_top[0]) if top_seen is None else max(float(a_top[0]), top_seen)
+        a_top = min(max(a_top + n_bear[1], 0.0), max_inc)
         a_bot = min(max(float(a_bot[0] + n_bear[2]), 0.0), max_inc)
         if a_bot < a_top:
             a_top, a_bot = a_bot, a_top
@@ -257,4 +275,4 @@ class SimDetections:
         cen = lens.pixel(theta, a_mid)
         conf = 0.9 * (0.5 + 0.5 * vis)
         return Blob(name, stamp, theta, a_top, a_bot, area, (x0, y0, x1 - x0, y1 - y0),
-                    cen, pattern_id, float(conf))
+                    cen, pattern_id, float(conf), top_occluded=top_seen is not None)

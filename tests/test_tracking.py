@@ -325,3 +325,40 @@ def test_a_track_last_seen_far_from_the_arm_is_dropped_after_coast_max_s_whateve
         alive.append((t - t_last, len(trk.tracks_at(t))))
     assert all(n == 1 for dt, n in alive if dt < CFG.coast_max_s - 0.1)
     assert all(n == 0 for dt, n in alive if dt > CFG.coast_max_s + 0.1)
+
+
+# ----------------------------------------------------------------------
+# negative evidence near the arm (safetyd.line_of_sight)
+def _column(x, y, top=2.0, r=0.15):
+    from safetyd.types import LinkState
+    z = np.zeros(3)
+    return LinkState("column", np.array([x, y, 0.0]), np.array([x, y, top]), r, z, z)
+
+
+def test_line_of_sight_is_blocked_by_a_link_between_camera_and_person():
+    from safetyd.line_of_sight import LineOfSight
+    los = LineOfSight({"c": (0.0, 0.0, 0.45)})
+    los.update([_column(0.6, 0.0)], ["c"])
+    assert not los.sees((1.2, 0.0))             # the column stands on the sight line
+    assert los.sees((0.0, 1.2))                 # a quarter turn away it does not
+    assert los.sees((1.2, 0.5))                 # beside it, past 0.15 m + the margin
+    los.update([_column(0.6, 0.0)], [])         # no ready camera: no evidence at all
+    assert not los.sees((0.0, 1.2))
+
+
+@pytest.mark.parametrize("visible, kept", [(True, False), (False, True)])
+def test_a_coasting_track_near_the_arm_is_dropped_only_after_a_clear_view_of_its_place(visible, kept):
+    # walked to 0.9 m from the arm's axis, then no detections for 10 s
+    trk = Tracker(CFG)
+    t = feed(trk, lambda t: (3.0 - 1.05 * t, 0.3), 0.0, 2.0)
+    trk.set_line_of_sight(lambda xy: visible)
+    alive = []
+    for k in range(1, 151):
+        trk.update([], now=t + k / 15.0)
+        alive.append(bool(trk.tracks_at(t + k / 15.0)))
+    assert alive[0]
+    if kept:
+        assert all(alive)                        # never seen there: kept (fail-safe)
+    else:
+        gone = alive.index(False) / 15.0         # unseen > coast_after_s, then clear for coast_visible_s
+        assert CFG.coast_visible_s <= gone <= CFG.coast_after_s + CFG.coast_visible_s + 0.15

@@ -37,6 +37,8 @@ INIT_SAMPLES = 16          # temporal-median samples of the initial model (a pow
 INIT_EVERY = 3             # frames between samples: ready after (16 - 1) * 3 + 1 = 46 frames
 SETTLE_FRAMES = 6          # frames the camera reports "rebuilding" after a light change
 SETTLE_RATE = 0.25         # learning rate while settling
+TOP_OCCLUSION_PAD_PX = 4   # a blob's top this near the arm's mask may be a head cut by the arm
+TOP_EDGE_RAD = 0.01         # ... or this near the region of interest's inner edge
 KNOWN_DILATE_PX = 11       # the previous foreground and the arm, dilated, are not trusted when rebuilding
 UPDATE_MARGIN_PX = 3       # the model learns only from pixels at least this far from foreground
 GHOST_STILL_FRAMES = 2     # frames without motion before a blob can be absorbed as a ghost
@@ -59,6 +61,7 @@ class CameraPerception:
         self.camera = camera
         self.cfg = cfg
         self.roi = Roi.from_camera(camera, cfg.roi_min_incidence_deg, cfg.roi_max_incidence_deg)
+        self._roi_min_incidence = math.radians(cfg.roi_min_incidence_deg)
         shape = self.roi.shape
         self.model = GaussianBackground(shape, cfg.k_sigma, cfg.learning_rate, cfg.sigma_floor)
         self.initialiser = MedianInitialiser(shape, INIT_SAMPLES, INIT_EVERY)
@@ -258,6 +261,18 @@ class CameraPerception:
     def _azimuth(self, b: RawBlob) -> float:
         return math.atan2(self.roi.y0 + b.cy - self.camera.cy, self.roi.x0 + b.cx - self.camera.cx)
 
+    def _top_hidden(self, b: RawBlob, top_loc: tuple[int, int], a_top: float) -> bool:
+        """Does the blob's highest point (its pixel nearest the principal
+        point, ``top_loc`` in the blob's box) border the arm's mask, or the
+        region of interest's inner edge?  Then the head may be hidden and the
+        top is only a bound (campaign: a person facing the tool, the head
+        behind it, seen 0.4-0.8 m too far away by one camera)."""
+        if self._roi_min_incidence > 0.0 and a_top <= self._roi_min_incidence + TOP_EDGE_RAD:
+            return True
+        pad = TOP_OCCLUSION_PAD_PX
+        x, y = b.x + top_loc[0], b.y + top_loc[1]
+        return cv2.countNonZero(self.arm.mask[max(y - pad, 0):y + pad + 1, max(x - pad, 0):x + pad + 1]) > 0
+
     def _touches_arm(self, b: RawBlob, pad: int = 3) -> bool:
         x0, y0 = max(b.x - pad, 0), max(b.y - pad, 0)
         return cv2.countNonZero(self.arm.mask[y0:b.y + b.h + pad, x0:b.x + b.w + pad]) > 0
@@ -284,11 +299,12 @@ class CameraPerception:
     def _blobs(self, frame: Frame, crop: np.ndarray, raws: list[RawBlob]) -> tuple[Blob, ...]:
         cam, roi = self.camera, self.roi
         raws = self._join_arm_cuts(raws)
-        geo = []
+        geo, top_hidden = [], []
         for b in raws:
             azimuth = self._azimuth(b)
-            a_top, a_bot, _, _ = cv2.minMaxLoc(roi.incidence[b.y:b.y + b.h, b.x:b.x + b.w], b.mask)
+            a_top, a_bot, top_loc, _ = cv2.minMaxLoc(roi.incidence[b.y:b.y + b.h, b.x:b.x + b.w], b.mask)
             geo.append((b, azimuth, a_top, a_bot, self._half_width(b, azimuth)))
+            top_hidden.append(self._top_hidden(b, top_loc, a_top))
         def observe(j: int):
             b, az, at, ab, hw = geo[j]
             return self.patterns.observe(frame.image, (self._fg, roi.x0, roi.y0), az, hw, at, ab)
@@ -298,7 +314,7 @@ class CameraPerception:
         out = []
         if self._provisional_count:
             self._objects.fill(0)
-        for (b, az, a_top, a_bot, _), pid in zip(geo, ids):
+        for (b, az, a_top, a_bot, _), pid, top_occ in zip(geo, ids, top_hidden):
             o = self.patterns.get(pid)
             if b.motion >= max(3, MOTION_SUPPORT * b.area):
                 o.moved, o.still, o.ghost = True, 0, 0
@@ -332,7 +348,7 @@ class CameraPerception:
                 incidence_top=float(a_top), incidence_bottom=float(a_bot), area_px=int(b.area),
                 bbox_px=(roi.x0 + b.x, roi.y0 + b.y, b.w, b.h),
                 centroid_px=(roi.x0 + b.cx, roi.y0 + b.cy), pattern_id=pid,
-                confidence=self._confidence(b)))
+                confidence=self._confidence(b), top_occluded=top_occ))
         return tuple(out)
 
     def _absorb(self, crop: np.ndarray, b: RawBlob, pid: int) -> None:
