@@ -3,9 +3,11 @@
     ./dev bench replay [--scenario scenarios/approach-front.yaml]
 
 Runs the same 20 s two-camera scenario at ``detections`` and at ``pixels``
-fidelity in this process and prints simulated seconds per wall second.
+fidelity in this process and prints simulated seconds per wall second (the
+best of ``--repeat`` runs), and per CPU second of this process (the best
+run's CPU time: less sensitive to other work on the machine).
 Goals (issue 6): detections >= 50x, pixels (2 cameras, 640x480, 15 fps) >= 1x.
-The last line is ``real-time factor: detections D pixels P``.
+The last line is ``real-time factor: detections D pixels P`` (wall time).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ def main() -> None:
     run_scenario(ls, fidelity="detections", keep_cycles=False)       # warm up imports and caches
     out = {}
     for fid in ("detections", "pixels"):
-        best = None
+        best = best_cpu = None
         for _ in range(args.repeat):
             t0 = time.perf_counter()
             cpu0 = time.process_time()
@@ -37,10 +39,12 @@ def main() -> None:
             wall = time.perf_counter() - t0
             cpu = time.process_time() - cpu0
             best = wall if best is None else min(best, wall)
+            best_cpu = cpu if best_cpu is None else min(best_cpu, cpu)
         rtf = ls.scenario.duration_s / best
         out[fid] = rtf
-        print(f"{fid:10s}: {ls.scenario.duration_s:.0f} s simulated in {best:.2f} s wall ({cpu:.2f} s CPU): "
-              f"{rtf:.2f}x real time; cycle p50 {res.metrics['cycle_p50_ms']:.2f} ms, p99 {res.metrics['cycle_p99_ms']:.2f} ms; "
+        print(f"{fid:10s}: {ls.scenario.duration_s:.0f} s simulated in {best:.2f} s wall ({best_cpu:.2f} s CPU): "
+              f"{rtf:.2f}x real time ({ls.scenario.duration_s / best_cpu:.2f}x per CPU second); "
+              f"cycle p50 {res.metrics['cycle_p50_ms']:.2f} ms, p99 {res.metrics['cycle_p99_ms']:.2f} ms; "
               f"passed {res.passed}")
     print(f"real-time factor: detections {out['detections']:.2f} pixels {out['pixels']:.2f}")
 

@@ -21,9 +21,10 @@ Commands (``safetyd.types.Command``):
   speed limits, times the scale), then the task resumes.
 - Dead-man: no command for longer than ``dead_man_s`` acts as HOLD.
 
-Every joint velocity sent to the motors is clipped to the URDF's limits and
-rate-limited to the braking deceleration (x 1.25 headroom), because pybullet
-itself ignores URDF velocity limits.
+Every joint velocity commanded is clipped to the URDF's limits and
+rate-limited to the braking deceleration (x 1.25 headroom); sim.world moves
+the joints by exactly these velocities (a kinematic arm), so the caps, the
+braking and the dead-man are all here.
 """
 
 from __future__ import annotations
@@ -217,7 +218,7 @@ class ControlOutput:
 
 class ArmController:
     """Turns the latest command and the measured joint state into joint
-    velocity commands, once per physics step.  Pure numpy; deterministic."""
+    velocity commands, once per simulation step.  Pure numpy; deterministic."""
 
     def __init__(self, model: ArmModel, task: Task, stopping_time_s: float, dead_man_s: float):
         self.model = model
@@ -313,7 +314,7 @@ class ArmController:
                 v_des = self.s_eff * v_nom
                 # phase advance: ds = s_eff dt
                 self.phase += self.s_eff * dt
-        # per-joint caps (pybullet ignores URDF limits) and the deceleration limit
+        # per-joint caps (the URDF's velocity limits) and the deceleration limit
         v_max, neg_v_max = self.v_max, self._neg_v_max
         v_des = _clip(v_des, neg_v_max, v_max)
         if self._dv_dt != dt:

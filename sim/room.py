@@ -1,8 +1,8 @@
 """The room in pybullet: floor, walls, a textured ceiling with light
 fittings, and the arm on its mobile base at the origin.
 
-Everything except the arm is visual only (no collision shapes): the only
-dynamics simulated are the arm's joints.  The ceiling carries a texture of
+Everything is visual only: no collision shapes, and no dynamics (the arm is
+kinematic, moved by sim.world; pybullet only renders).  The ceiling carries a texture of
 panels in varying greys, darker beams and bright light fittings, so that the
 upward-looking cameras see structure rather than a uniform void.
 """

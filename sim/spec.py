@@ -90,6 +90,7 @@ class WorldSpec:
     face_px: resolution of a full cube face of the fisheye renderer (pixels
         across 90 degrees); the speed/quality trade of sim.fisheye_render.
     sensor_noise_sigma: grey levels of Gaussian noise on every frame.
+    physics_hz: rate of the arm controller and of the kinematic arm's steps.
     """
 
     zones: ZoneConfig
