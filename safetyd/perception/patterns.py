@@ -151,8 +151,12 @@ class PatternTracker:
         patch = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
         mask, x0, y0 = fg_full_offset
         pmask = cv2.remap(mask, mx - x0, my - y0, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT)
-        hsv = cv2.cvtColor(patch, cv2.COLOR_BGR2HSV)
-        hist = soft_histogram(hsv, pmask)
+        # the histogram counts only the mask's pixels: hue and saturation of its bounding box suffice
+        x, y, w, h = cv2.boundingRect(pmask)
+        if w == 0:
+            x, y, w, h = 0, 0, pmask.shape[1], pmask.shape[0]
+        hsv = cv2.cvtColor(patch[y:y + h, x:x + w], cv2.COLOR_BGR2HSV)
+        hist = soft_histogram(hsv, pmask[y:y + h, x:x + w])
         return PatternObservation(azimuth, hist.astype(np.float32), patch, pmask, c0 % P.width, r0)
 
     # ------------------------------------------------------------------
