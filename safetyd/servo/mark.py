@@ -197,6 +197,17 @@ def predict_mark_px(camera, mark_points_B: Mapping[str, FloatArray]) -> dict[str
     return {n: px[i] for i, n in enumerate(names) if inside[i]}
 
 
+def expected_areas_px(camera, p_B: FloatArray, sphere_radius: float = MARK_SPHERE_RADIUS_M) -> FloatArray:
+    """(N,) ``expected_area_px`` of spheres centred at p_B (N, 3)."""
+    p_B = np.asarray(p_B, dtype=float).reshape(-1, 3)
+    _, alpha = camera.bearing_base(p_B)
+    rho = np.linalg.norm(p_B - camera.position_B, axis=1)
+    beta = np.arcsin(np.minimum(1.0, sphere_radius / np.maximum(rho, sphere_radius)))
+    k = interaction.pixel_scale(camera.radius_px)
+    stretch = np.where(alpha > 1e-6, alpha / np.sin(np.maximum(alpha, 1e-6)), 1.0)
+    return np.pi * (k * beta) ** 2 * stretch
+
+
 def expected_area_px(camera, p_B: FloatArray, sphere_radius: float = MARK_SPHERE_RADIUS_M) -> float:
     """Area (pixels) of the image of a whole sphere centred at p_B (3,).
 
@@ -204,13 +215,7 @@ def expected_area_px(camera, p_B: FloatArray, sphere_radius: float = MARK_SPHERE
     at incidence alpha the equidistant image stretches it by k radially and by
     k alpha / sin(alpha) tangentially:  A = pi (k beta)^2 alpha / sin(alpha).
     """
-    theta, alpha = camera.bearing_base(np.asarray(p_B, dtype=float)[None])
-    rho = float(np.linalg.norm(np.asarray(p_B) - camera.position_B))
-    beta = math.asin(min(1.0, sphere_radius / max(rho, sphere_radius)))
-    k = interaction.pixel_scale(camera.radius_px)
-    a = float(alpha[0])
-    stretch = a / math.sin(a) if a > 1e-6 else 1.0
-    return math.pi * (k * beta) ** 2 * stretch
+    return float(expected_areas_px(camera, np.asarray(p_B, dtype=float)[None], sphere_radius)[0])
 
 
 def _disc_cut_table(n: int = 400) -> tuple[FloatArray, FloatArray]:
@@ -259,8 +264,11 @@ def observe_weighted(camera, image_bgr: np.ndarray, mark_points_B: Mapping[str, 
     pred = predict_mark_px(camera, mark_points_B)
     blobs = det.find(image_bgr, pred)
     obs, wts = {}, {}
-    for n, b in blobs.items():
-        area = expected_area_px(camera, mark_points_B[n])
+    if not blobs:
+        return obs, wts
+    areas = expected_areas_px(camera, np.stack([mark_points_B[n] for n in blobs]))
+    for (n, b), area in zip(blobs.items(), areas):
+        area = float(area)
         f = min(1.0, b.area_px / area / whole_area_ratio)
         if occlusion is None:
             q = b.area_px / area

@@ -97,22 +97,23 @@ class MarkOcclusion:
     """Predicted visible part of each mark sphere, per camera, from the
     arm's visual geometry at joint positions q."""
 
-    def __init__(self, arm, samples: int = 2):
+    def __init__(self, arm):
         self.arm = arm
-        self.samples = int(samples)
         self.shapes = _visual_shapes(arm.path)
         self.marks = {s.link: s for s in self.shapes if s.link in MARK_LINKS}
+        self._a = np.array([s.a for s in self.shapes], dtype=float).reshape(-1, 3)
+        self._b = np.array([s.b for s in self.shapes], dtype=float).reshape(-1, 3)
+        self._r = np.array([s.radius for s in self.shapes], dtype=float)
 
-    def posed_shapes(self, q, poses=None) -> list[tuple[str, FloatArray, FloatArray, float]]:
+    def posed_shapes(self, q, poses=None) -> tuple[list[str], FloatArray, FloatArray, FloatArray]:
+        """(link names, pa (S, 3), pb (S, 3), radii (S,)): the visual shapes in the base frame."""
         poses = self.arm.link_poses(q) if poses is None else poses
-        out = []
-        for s in self.shapes:
-            X = poses.get(s.link)
-            if X is None:
-                continue
-            pa, pb = geometry.transform_points(X, np.stack([s.a, s.b]))
-            out.append((s.link, pa, pb, s.radius))
-        return out
+        keep = [i for i, s in enumerate(self.shapes) if s.link in poses]
+        X = np.stack([poses[self.shapes[i].link] for i in keep])             # (S, 4, 4)
+        R, t = X[:, :3, :3], X[:, :3, 3]
+        pa = np.einsum("sij,sj->si", R, self._a[keep]) + t
+        pb = np.einsum("sij,sj->si", R, self._b[keep]) + t
+        return [self.shapes[i].link for i in keep], pa, pb, self._r[keep]
 
     def predict(self, camera, q, poses=None) -> dict[str, tuple[FloatArray, float]]:
         """{mark name: (offset_px (2,), visible fraction)} for the marks in
@@ -121,12 +122,9 @@ class MarkOcclusion:
 
     def predict_posed(self, camera, shapes) -> dict[str, tuple[FloatArray, float]]:
         """``predict`` from ``posed_shapes(q)`` (to pose them once for every camera)."""
-        if not shapes:
+        names, pa, pb, rad = shapes
+        if not names:
             return {}
-        names = [sh[0] for sh in shapes]
-        pa = np.stack([sh[1] for sh in shapes])
-        pb = np.stack([sh[2] for sh in shapes])
-        rad = np.array([sh[3] for sh in shapes])
         o = camera.position_B
         k = interaction.pixel_scale(camera.radius_px)
         # bounding cone of every shape seen from the camera: unit direction u, half-angle
@@ -183,7 +181,7 @@ class MarkOcclusion:
         return out
 
 
-def _rings(n_r: int = 4, n_a: int = 16):
+def _rings(n_r: int = 3, n_a: int = 12):
     """Polar sample pattern over the unit disc: x, y and area weights (sum 1)."""
     r = (np.arange(n_r) + 0.5) / n_r
     a = 2 * np.pi * (np.arange(n_a) + 0.5) / n_a
