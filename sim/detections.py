@@ -40,6 +40,7 @@ NOISE_FAULT_MISS = 0.5
 NOISE_FAULT_SIGMA_FACTOR = 5.0
 NOISE_FAULT_SPURIOUS = 0.3
 _SIDE_OFFSETS = np.array([-0.7, 0.0, 0.7])
+_BODY_COLUMNS: dict = {}     # (height, n_h) -> (z of each body point, its column)
 
 
 @dataclass
@@ -204,11 +205,17 @@ class SimDetections:
         toward = -d / dist if dist > 1e-9 else np.array([1.0, 0.0])
         side = np.array([-toward[1], toward[0]])
         r = person.radius_m
-        zs = np.linspace(0.1 * person.height_m, 0.97 * person.height_m, n_h)
+        key = (float(person.height_m), int(n_h))
+        cols = _BODY_COLUMNS.get(key)
+        if cols is None:           # per height: the point heights, three times, and the column of each point
+            zs = np.linspace(0.1 * person.height_m, 0.97 * person.height_m, n_h)
+            if len(_BODY_COLUMNS) > 64:
+                _BODY_COLUMNS.clear()
+            cols = _BODY_COLUMNS[key] = (np.tile(zs, 3), np.repeat(np.arange(3), n_h))
         base = (xy + toward * r * 0.7)[None, :] + (side * r)[None, :] * _SIDE_OFFSETS[:, None]    # (3, 2)
         pts = np.empty((3 * n_h, 3))
-        pts[:, :2] = np.repeat(base, n_h, axis=0)
-        pts[:, 2] = np.tile(zs, 3)
+        pts[:, :2] = base[cols[1]]
+        pts[:, 2] = cols[0]
         return pts
 
     def visible_fraction(self, cam, person, occluders) -> float:
