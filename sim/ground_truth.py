@@ -84,7 +84,12 @@ def link_speeds(links) -> dict:
 def segment_distances(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
     """(N, M) minimum distances between segments p0[i]-p1[i] (N, 3) and
     q0[j]-q1[j] (M, 3): the clamped closest-point solution, vectorised.
-    (a, e: (N, 1) and (1, M), broadcast where used; np.clip's ufunc directly.)"""
+
+    The masks that select the degenerate branches (a point instead of a
+    segment, parallel segments, t clamped) are applied only where some
+    element needs them: np.where with an all-true mask returns the same
+    values, so the result is the same as applying them all, at half the cost.
+    """
     d1 = (p1 - p0)[:, None, :]                     # (N, 1, 3)
     d2 = (q1 - q0)[None, :, :]                     # (1, M, 3)
     r = p0[:, None, :] - q0[None, :, :]            # (N, M, 3)
@@ -95,20 +100,31 @@ def segment_distances(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.nda
     f = (d2 * r).sum(axis=-1)
     eps = 1e-12
     den = a * e - b * b
-    s = np.where(den > eps, _clip((b * f - c * e) / np.where(den > eps, den, 1.0), 0.0, 1.0), 0.0)
+    den_ok = den > eps
+    if den_ok.all():
+        s = _clip((b * f - c * e) / den, 0.0, 1.0)
+    else:
+        s = np.where(den_ok, _clip((b * f - c * e) / np.where(den_ok, den, 1.0), 0.0, 1.0), 0.0)
     e_ok = e > eps
-    t = np.where(e_ok, (b * s + f) / np.where(e_ok, e, 1.0), 0.0)
+    e_all = bool(e_ok.all())
+    t = (b * s + f) / e if e_all else np.where(e_ok, (b * s + f) / np.where(e_ok, e, 1.0), 0.0)
     # t outside [0, 1]: clamp it and recompute s
-    t_lo, t_hi = t < 0.0, t > 1.0
     a_ok = a > eps
-    a_safe = np.where(a_ok, a, 1.0)
-    s = np.where(t_lo, _clip(-c / a_safe, 0.0, 1.0), s)
-    s = np.where(t_hi, _clip((b - c) / a_safe, 0.0, 1.0), s)
+    a_all = bool(a_ok.all())
+    a_safe = a if a_all else np.where(a_ok, a, 1.0)
+    t_lo = t < 0.0
+    if t_lo.any():
+        s = np.where(t_lo, _clip(-c / a_safe, 0.0, 1.0), s)
+    t_hi = t > 1.0
+    if t_hi.any():
+        s = np.where(t_hi, _clip((b - c) / a_safe, 0.0, 1.0), s)
     t = _clip(t, 0.0, 1.0)
     # degenerate q (a point): t = 0, s from the projection of q0 on p; degenerate p: s = 0
-    s = np.where(e_ok, s, _clip(-c / a_safe, 0.0, 1.0))
-    s = np.where(a_ok, s, 0.0)
-    t = np.where(a_ok, t, np.where(e_ok, _clip(f / np.where(e_ok, e, 1.0), 0.0, 1.0), 0.0))
+    if not e_all:
+        s = np.where(e_ok, s, _clip(-c / a_safe, 0.0, 1.0))
+    if not a_all:
+        s = np.where(a_ok, s, 0.0)
+        t = np.where(a_ok, t, np.where(e_ok, _clip(f / np.where(e_ok, e, 1.0), 0.0, 1.0), 0.0))
     diff = r + s[..., None] * d1 - t[..., None] * d2
     return np.sqrt((diff * diff).sum(axis=-1))
 
