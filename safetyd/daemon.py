@@ -83,9 +83,10 @@ class Daemon:
         self.sup_state = self.supervisor.initial_state(clock.now())
 
     # ------------------------------------------------------------------
-    def _configure(self, cfg: ZoneConfig) -> None:
+    def _configure(self, cfg: ZoneConfig) -> bool:
         """Build every stage for ``cfg`` first, then swap them in together, so
-        a configuration that cannot be built leaves the running one intact."""
+        a configuration that cannot be built leaves the running one intact.
+        Returns whether the cameras (and their perception) were rebuilt."""
         from safetyd.localisation import Localiser
         from safetyd.pose_check import JointHistory
         from safetyd.supervisor import Supervisor
@@ -112,6 +113,7 @@ class Daemon:
             new["tracker"] = Tracker(cfg.tracking, room_size_m=tuple(cfg.room_size_m))
         for k, v in new.items():
             setattr(self, k, v)
+        return cameras_changed
 
     def _seeing_cameras(self, now: float) -> list[str]:
         """Cameras whose last output is ready, not frozen or dark, and fresh
@@ -148,9 +150,16 @@ class Daemon:
         if self._pending_cfg is not None:
             cfg, self._pending_cfg = self._pending_cfg, None
             try:
-                self._configure(cfg)
+                cameras_changed = self._configure(cfg)
                 events.append(Event(now, "config", self.sup_state.state.name, self.sup_state.state.name,
                                     Reason.CONFIG_RELOADED.value))
+                if cameras_changed and self.sup_state.state != State.FAULT:
+                    # new cameras start from nothing (no frame, no background model): that is a start-up,
+                    # arm held, not a stale camera to latch a FAULT on; a latched FAULT stays latched
+                    prev = self.sup_state.state.name
+                    self.sup_state = self.supervisor.initial_state(now)
+                    events.append(Event(now, "transition", prev, State.STARTUP.name, Reason.CONFIG_RELOADED.value,
+                                        detail="cameras reconfigured: their background models start again"))
             except Exception as e:  # a reload that cannot be applied keeps the old wiring
                 events.append(Event(now, "config", self.sup_state.state.name, self.sup_state.state.name,
                                     Reason.INTERNAL_ERROR.value, detail=f"reload failed: {e}"))

@@ -135,3 +135,40 @@ def test_an_event_log_that_cannot_be_written_holds_the_arm_before_failing():
     assert any(c.mode == CommandMode.MOVE and c.speed_scale > 0 for c in sent)   # it was moving
     assert sent[-1].mode == CommandMode.HOLD and sent[-1].speed_scale == 0.0
     world.close()
+
+
+def test_a_reload_that_changes_the_cameras_restarts_them_in_startup_not_in_fault():
+    from safetyd.daemon import Daemon
+    from safetyd.types import State
+    from sim.hardware import SimHardware
+    from sim.replay import SimClock, world_spec
+    from sim.world import World
+
+    ls = load_scenario(DATA / "short.yaml")
+    world = World(world_spec(ls))
+    clock = SimClock()
+
+    class Log:
+        events = []
+
+        def write_all(self, events):
+            Log.events.extend(events)
+
+    d = Daemon(ls.zones, SimHardware(world, detections=True), clock, Log(), use_detections=True)
+    perception = ls.zones.perception.model_copy(update={"k_sigma": ls.zones.perception.k_sigma + 0.5})
+    new = ls.zones.model_copy(update={"perception": perception})  # a camera-side change: models rebuilt
+    states = []
+    for k in range(10 * 30):
+        clock.t = k / 30
+        world.step_to(clock.t)
+        if k == 4 * 30:
+            assert d.sup_state.state != State.STARTUP
+            d.request_reload(new)
+        states.append((clock.t, d.step().state))
+    world.close()
+    after = [s for t, s in states if t >= 4.0]
+    assert State.FAULT not in after
+    assert after[0] == State.STARTUP                              # held while the new cameras start
+    assert after[-1] != State.STARTUP                             # and out again once they are ready
+    restart = [e for e in Log.events if e.kind == "transition" and e.to_state == "STARTUP"]
+    assert len(restart) == 1 and restart[0].reason == "config_reloaded"
