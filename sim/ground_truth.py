@@ -8,6 +8,7 @@ largest end-point speed (a rigid segment's fastest point is an end point).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -76,7 +77,8 @@ def person_truth(pid: str, xy, v, height: float, radius: float, in_room: bool) -
 def link_speeds(links) -> dict:
     out: dict[str, float] = {}
     for l in links:
-        s = max(float(np.linalg.norm(l.va)), float(np.linalg.norm(l.vb)))
+        # |v| as np.linalg.norm computes it for a vector (sqrt of v . v), without its overhead
+        s = max(math.sqrt(float(l.va.dot(l.va))), math.sqrt(float(l.vb.dot(l.vb))))
         out[l.name] = max(out.get(l.name, 0.0), s)
     return out
 
