@@ -88,8 +88,9 @@ class PoseCheck:
             f = newest.get(cam.name)
             if f is None or abs(f.stamp - stamp) > 1e-3:
                 continue
+            # the occlusion prediction only for the blobs that show part of a sphere
             o, w = observe_weighted(cam, f.image, mark_B, self.detector,
-                                    occlusion=self.occlusion.predict_posed(cam, shapes))
+                                    occlusion=lambda names, cam=cam: self.occlusion.predict_posed(cam, shapes, names))
             cams.append(cam)
             obs.append(o)
             weights.append(w)

@@ -36,6 +36,7 @@ from typing import Mapping
 import cv2
 import numpy as np
 
+from safetyd import geometry
 from safetyd.arm_model import MARK_COLOURS_BGR
 from safetyd.servo import interaction
 from safetyd.types import FloatArray
@@ -111,6 +112,7 @@ class MarkDetector:
             strong[~valid[R0:R1, C0:C1]] = 0
         H, W = hue.shape
         out: dict[str, MarkBlob] = {}
+        wp = self.window_px
         for name, bgr in self.colours().items():
             h0 = _hue_of(bgr)
             r0, r1, c0, c1 = 0, H, 0, W
@@ -118,14 +120,13 @@ class MarkDetector:
             if predicted_px is not None:
                 if name not in predicted_px:
                     continue
-                guess = np.asarray(predicted_px[name], dtype=float)
-                if not np.all(np.isfinite(guess)):
+                gx, gy = (float(v) for v in predicted_px[name])
+                if not (math.isfinite(gx) and math.isfinite(gy)):
                     continue
-                gc, gr = guess[0] - C0, guess[1] - R0            # in the working box
-                c0 = int(max(0, math.floor(gc) - self.window_px))
-                r0 = int(max(0, math.floor(gr) - self.window_px))
-                c1 = int(min(W, math.floor(gc) + self.window_px + 1))
-                r1 = int(min(H, math.floor(gr) + self.window_px + 1))
+                guess = (gx, gy)
+                fc, fr = math.floor(gx - C0), math.floor(gy - R0)   # in the working box
+                c0, r0 = max(0, fc - wp), max(0, fr - wp)
+                c1, r1 = min(W, fc + wp + 1), min(H, fr + wp + 1)
                 if c1 <= c0 or r1 <= r0:
                     continue
             mask = cv2.bitwise_and(_hue_band(hue[r0:r1, c0:c1], h0, self.hue_tol), strong[r0:r1, c0:c1])
@@ -134,40 +135,37 @@ class MarkDetector:
             if bw == 0:
                 continue
             c0, r0 = c0 + bx, r0 + by
-            c1, r1 = c0 + bw, r0 + bh
             n, labels, stats, cents = cv2.connectedComponentsWithStats(
                 np.ascontiguousarray(mask[by:by + bh, bx:bx + bw]), connectivity=8)
-            if n <= 1:
+            best, best_score = 0, math.inf
+            for i, (st, ce) in enumerate(zip(stats[1:].tolist(), cents[1:].tolist()), start=1):
+                if st[4] < self.min_area_px:
+                    continue
+                if guess is not None:      # nearest to the prediction
+                    score = math.hypot(ce[0] + c0 + C0 - guess[0], ce[1] + r0 + R0 - guess[1])
+                else:                      # the largest
+                    score = -st[4]
+                if score < best_score:
+                    best, best_score = i, score
+            if best == 0:
                 continue
-            areas = stats[1:, cv2.CC_STAT_AREA]
-            cand = np.nonzero(areas >= self.min_area_px)[0]
-            if len(cand) == 0:
-                continue
-            if guess is not None:
-                # nearest to the prediction
-                d = np.hypot(cents[1 + cand, 0] + c0 + C0 - guess[0], cents[1 + cand, 1] + r0 + R0 - guess[1])
-                best = 1 + int(cand[np.argmin(d)])
-            else:
-                best = 1 + int(cand[np.argmax(areas[cand])])         # the largest
-            # the blob's bounding box, grown by the centroid's margin, in the window
-            x, y, w, h = (int(v) for v in stats[best, :4])
+            # the blob's bounding box, grown by the centroid's margin (it may reach past the colour's box)
+            x, y, w, h, area = stats[best].tolist()
             m = 3
+            wx0, wy0 = max(-c0, x - m), max(-r0, y - m)
             wx1, wy1 = min(W - c0, x + w + m), min(H - r0, y + h + m)
-            wx0, wy0 = max(-c0, x - m), max(-r0, y - m)           # the margin may reach past the colour's box
-            lab = np.zeros((wy1 - wy0, wx1 - wx0), np.uint8)
+            blob = np.zeros((wy1 - wy0, wx1 - wx0), np.uint8)
             ly0, lx0 = max(0, wy0), max(0, wx0)
-            ly1, lx1 = min(labels.shape[0], wy1), min(labels.shape[1], wx1)
-            lab[ly0 - wy0:ly1 - wy0, lx0 - wx0:lx1 - wx0] = labels[ly0:ly1, lx0:lx1] == best
-            blob = lab
-            ox, oy = C0 + c0 + wx0, R0 + r0 + wy0                  # image (col, row) of the ROI's corner
-            roi = box[r0 + wy0:r0 + wy1, c0 + wx0:c0 + wx1]
-            near_hue = _hue_band(hue[r0 + wy0:r0 + wy1, c0 + wx0:c0 + wx1], h0, 2 * self.hue_tol)
-            px = self._centroid(roi, blob, near_hue) + (ox, oy)
-            out[name] = MarkBlob(px, int(stats[best, cv2.CC_STAT_AREA]))
+            ly1, lx1 = min(bh, wy1), min(bw, wx1)
+            blob[ly0 - wy0:ly1 - wy0, lx0 - wx0:lx1 - wx0] = labels[ly0:ly1, lx0:lx1] == best
+            ry0, ry1, rx0, rx1 = r0 + wy0, r0 + wy1, c0 + wx0, c0 + wx1
+            near_hue = _hue_band(hue[ry0:ry1, rx0:rx1], h0, 2 * self.hue_tol)
+            cx, cy = self._centroid(box[ry0:ry1, rx0:rx1], blob, near_hue)
+            out[name] = MarkBlob(np.array([cx + C0 + rx0, cy + R0 + ry0]), int(area))
         return out
 
     @staticmethod
-    def _centroid(roi_bgr: np.ndarray, blob: np.ndarray, near_hue: np.ndarray) -> FloatArray:
+    def _centroid(roi_bgr: np.ndarray, blob: np.ndarray, near_hue: np.ndarray) -> tuple[float, float]:
         """(col, row) in the ROI of the blob's coverage-weighted centroid
         (blob: uint8 0/1; near_hue: 255 where the hue is close enough to grow into)."""
         b, g, r = cv2.split(roi_bgr)
@@ -184,7 +182,7 @@ class MarkDetector:
         w[interior > 0] = 1.0
         w[grown == 0] = 0.0
         mo = cv2.moments(w)
-        return np.array([mo["m10"] / mo["m00"], mo["m01"] / mo["m00"]])
+        return mo["m10"] / mo["m00"], mo["m01"] / mo["m00"]
 
 
 def predict_mark_px(camera, mark_points_B: Mapping[str, FloatArray]) -> dict[str, FloatArray]:
@@ -202,8 +200,12 @@ def expected_areas_px(camera, p_B: FloatArray, sphere_radius: float = MARK_SPHER
     p_B = np.asarray(p_B, dtype=float).reshape(-1, 3)
     _, alpha = camera.bearing_base(p_B)
     rho = np.linalg.norm(p_B - camera.position_B, axis=1)
+    return _sphere_areas(interaction.pixel_scale(camera.radius_px), alpha, rho, sphere_radius)
+
+
+def _sphere_areas(k: float, alpha: FloatArray, rho: FloatArray, sphere_radius: float = MARK_SPHERE_RADIUS_M):
+    """pi (k beta)^2 alpha / sin(alpha), beta = asin(a / rho)."""
     beta = np.arcsin(np.minimum(1.0, sphere_radius / np.maximum(rho, sphere_radius)))
-    k = interaction.pixel_scale(camera.radius_px)
     stretch = np.where(alpha > 1e-6, alpha / np.sin(np.maximum(alpha, 1e-6)), 1.0)
     return np.pi * (k * beta) ** 2 * stretch
 
@@ -253,7 +255,9 @@ def observe_weighted(camera, image_bgr: np.ndarray, mark_points_B: Mapping[str, 
     thresholds; 0.94 measured), is the fraction f of the sphere shown.
 
     With ``occlusion`` ({name: (offset_px (2,), visible fraction)} from
-    ``safetyd.servo.occlusion.MarkOcclusion.predict``), a point predicted
+    ``safetyd.servo.occlusion.MarkOcclusion.predict``, or a function of the
+    set of names that need it returning that: only blobs with
+    min_visible <= f < 0.98 do: above, the correction is under 0.02 radii), a point predicted
     partly hidden is moved back toward its centre, against the predicted
     offset's direction, by ``disc_cut_offset(f)`` sphere radii; points with
     f < min_visible are dropped and the others weighted w = f.
@@ -261,15 +265,25 @@ def observe_weighted(camera, image_bgr: np.ndarray, mark_points_B: Mapping[str, 
     Without it the centroids are taken as they are, points whose area ratio
     is under 0.6 dropped and the rest weighted ((ratio - 0.6)/0.35)^2 <= 1."""
     det = detector or MarkDetector()
-    pred = predict_mark_px(camera, mark_points_B)
-    blobs = det.find(image_bgr, pred)
+    names = list(mark_points_B)
+    if not names:
+        return {}, {}
+    # one projection for the predictions and the expected areas
+    p_C = geometry.transform_points(camera.X_CB, np.stack([mark_points_B[n] for n in names]))
+    theta, alpha = camera.ray_to_bearing(p_C)
+    px = camera.bearing_to_pixel(theta, alpha)
+    inside = alpha <= camera.max_incidence
+    blobs = det.find(image_bgr, {n: px[i] for i, n in enumerate(names) if inside[i]})
     obs, wts = {}, {}
     if not blobs:
         return obs, wts
-    areas = expected_areas_px(camera, np.stack([mark_points_B[n] for n in blobs]))
-    for (n, b), area in zip(blobs.items(), areas):
-        area = float(area)
-        f = min(1.0, b.area_px / area / whole_area_ratio)
+    a_all = _sphere_areas(interaction.pixel_scale(camera.radius_px), alpha, np.linalg.norm(p_C, axis=1))
+    areas = {n: float(a_all[names.index(n)]) for n in blobs}
+    frac = {n: min(1.0, b.area_px / areas[n] / whole_area_ratio) for n, b in blobs.items()}
+    if callable(occlusion):
+        occlusion = occlusion({n for n, f in frac.items() if min_visible <= f < 0.98})
+    for n, b in blobs.items():
+        area, f = areas[n], frac[n]
         if occlusion is None:
             q = b.area_px / area
             if q >= 0.6:

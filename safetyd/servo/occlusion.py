@@ -115,15 +115,18 @@ class MarkOcclusion:
         pb = np.einsum("sij,sj->si", R, self._b[keep]) + t
         return [self.shapes[i].link for i in keep], pa, pb, self._r[keep]
 
-    def predict(self, camera, q, poses=None) -> dict[str, tuple[FloatArray, float]]:
+    def predict(self, camera, q, poses=None, only=None) -> dict[str, tuple[FloatArray, float]]:
         """{mark name: (offset_px (2,), visible fraction)} for the marks in
-        camera's field of view (see the module docstring)."""
-        return self.predict_posed(camera, self.posed_shapes(q, poses))
+        camera's field of view (see the module docstring); only: optional
+        collection of the mark names wanted."""
+        return self.predict_posed(camera, self.posed_shapes(q, poses), only)
 
-    def predict_posed(self, camera, shapes) -> dict[str, tuple[FloatArray, float]]:
+    def predict_posed(self, camera, shapes, only=None) -> dict[str, tuple[FloatArray, float]]:
         """``predict`` from ``posed_shapes(q)`` (to pose them once for every camera)."""
         names, pa, pb, rad = shapes
-        if not names:
+        marks = np.array([i for i, n in enumerate(names) if n in self.marks and (only is None or n in only)],
+                         dtype=int)
+        if len(marks) == 0:
             return {}
         o = camera.position_B
         k = interaction.pixel_scale(camera.radius_px)
@@ -133,14 +136,12 @@ class MarkOcclusion:
         dist = np.linalg.norm(c, axis=1)
         u = c / np.maximum(dist, 1e-12)[:, None]
         half = np.where(dist > R, np.arcsin(np.minimum(1.0, R / np.maximum(dist, 1e-12))), math.pi)
-        overlap = np.arccos(np.clip(u @ u.T, -1.0, 1.0)) < half[:, None] + half[None, :]
-        np.fill_diagonal(overlap, False)
-        marks = np.array([i for i, n in enumerate(names) if n in self.marks], dtype=int)
-        if len(marks) == 0:
-            return {}
-        px, inside = camera.project_base(pa[marks])
-        theta, alpha = camera.bearing_base(pa[marks])
-        hid = overlap[marks].any(axis=1)
+        # overlap[m, s]: the cone of mark m (row) and of shape s intersect (not itself)
+        overlap_m = np.arccos(np.clip(u[marks] @ u.T, -1.0, 1.0)) < half[marks, None] + half[None, :]
+        overlap_m[np.arange(len(marks)), marks] = False
+        theta, alpha = camera.ray_to_bearing(geometry.transform_points(camera.X_CB, pa[marks]))
+        px, inside = camera.bearing_to_pixel(theta, alpha), alpha <= camera.max_incidence
+        hid = overlap_m.any(axis=1)
         out: dict[str, tuple[FloatArray, float]] = {names[i]: (np.zeros(2), 1.0) for i in marks[inside & ~hid]}
         sel = inside & hid
         if not sel.any():
@@ -158,13 +159,16 @@ class MarkOcclusion:
         n_s = len(_RING_W)
         d = camera.rays_base(P.reshape(-1, 2))
         own = np.repeat(cast, n_s)                                 # (N,) the shape each ray samples
-        cols = np.nonzero(overlap[cast].any(axis=0) | np.isin(np.arange(len(names)), cast))[0]
+        ov = overlap_m[sel]                                        # (C, S) rows of the cast marks
+        need = ov.any(axis=0)
+        need[cast] = True
+        cols = np.nonzero(need)[0]
         t_all = _capsule_entry(o, d, pa[cols], pb[cols], rad[cols])   # (N, S') the shapes that matter
         t = np.full((len(own), len(names)), np.inf)
         t[:, cols] = t_all
         t_own = t[np.arange(len(own)), own]
         # a sample is hidden by a shape whose cone overlaps its sphere's and that it meets first
-        hidden = (overlap[own] & (t < t_own[:, None])).any(axis=1)
+        hidden = (np.repeat(ov, n_s, axis=0) & (t < t_own[:, None])).any(axis=1)
         on = np.isfinite(t_own).reshape(len(cast), n_s)
         vis = (on & ~hidden.reshape(len(cast), n_s))
         w_on = on * _RING_W

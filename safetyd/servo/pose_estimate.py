@@ -23,6 +23,7 @@ the encoder pose.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Mapping, Sequence
@@ -167,25 +168,24 @@ def estimate_tool_pose(cameras: Sequence, observations, X_init: FloatArray,
     cost = float(e @ e)
     mu = 1e-3 * float(np.trace(J.T @ J)) / 6.0
     converged = False
+    I6 = np.eye(6)
     for _ in range(settings.max_iterations):
         H = J.T @ J
         g = J.T @ e
         # xi = -(J^T J + mu I)^-1 J^T e
-        xi = -np.linalg.solve(H + mu * np.eye(6), g)
+        xi = -np.linalg.solve(H + mu * I6, g)
+        step = math.sqrt(float(xi @ xi))
         X_new = X @ exp_twist(xi)
         e_new, J_new = prob.residual_and_jacobian(X_new)
         cost_new = float(e_new @ e_new)
         if cost_new <= cost:
             X, e, J, cost = X_new, e_new, J_new, cost_new
             mu *= 0.1
-            if np.linalg.norm(xi) < settings.step_tol:
-                converged = True
-                break
         else:
             mu *= 10.0
             if mu > 1e12:
                 break
-        if np.linalg.norm(xi) < settings.step_tol:
+        if step < settings.step_tol:
             converged = True
             break
     rms = float(np.sqrt(cost / max(n_obs, 1)))          # per point, 2-D

@@ -40,21 +40,20 @@ def exp_twist(xi: FloatArray) -> FloatArray:
     displacement X_{B,B'} of a frame B moving with body twist xi (expressed in B)."""
     xi = np.asarray(xi, dtype=float)
     v, w = xi[:3], xi[3:]
-    th = float(np.sqrt(w @ w))
-    W = geometry.skew(w)
+    th = math.sqrt(float(w @ w))
+    x, y, z = w
+    W = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
     W2 = W @ W
     if th < 1e-9:
-        R = np.eye(3) + W + 0.5 * W2
-        V = np.eye(3) + 0.5 * W
+        a, b, c = 1.0, 0.5, 1.0 / 6.0
     else:
-        # Rodrigues: R = I + sin th/th W + (1 - cos th)/th^2 W^2
-        s, c = math.sin(th), math.cos(th)
-        R = np.eye(3) + (s / th) * W + ((1.0 - c) / th ** 2) * W2
-        # V = I + (1 - cos th)/th^2 W + (th - sin th)/th^3 W^2
-        V = np.eye(3) + ((1.0 - c) / th ** 2) * W + ((th - s) / th ** 3) * W2
+        s, co = math.sin(th), math.cos(th)
+        a, b, c = s / th, (1.0 - co) / th ** 2, (th - s) / th ** 3
     X = np.eye(4)
-    X[:3, :3] = R
-    X[:3, 3] = V @ v
+    # Rodrigues: R = I + sin th/th W + (1 - cos th)/th^2 W^2
+    X[:3, :3] += a * W + b * W2
+    # V = I + (1 - cos th)/th^2 W + (th - sin th)/th^3 W^2
+    X[:3, 3] = v + b * (W @ v) + c * (W2 @ v)
     return X
 
 
