@@ -38,7 +38,7 @@ from safetyd.types import FloatArray
 @dataclass(frozen=True)
 class EstimatorSettings:
     max_iterations: int = 30
-    step_tol: float = 1e-7              # |xi| (m, rad) that counts as converged (0.1 um, 0.1 urad)
+    step_tol: float = 1e-6              # |xi| (m, rad) that counts as converged (1 um, 1 urad)
     max_rms_px: float = 2.5
     min_points: int = 4
     max_condition: float = 1e7
@@ -175,6 +175,9 @@ def estimate_tool_pose(cameras: Sequence, observations, X_init: FloatArray,
         # xi = -(J^T J + mu I)^-1 J^T e
         xi = -np.linalg.solve(H + mu * I6, g)
         step = math.sqrt(float(xi @ xi))
+        if step < settings.step_tol:            # converged: the step would move X by < step_tol
+            converged = True
+            break
         X_new = X @ exp_twist(xi)
         e_new, J_new = prob.residual_and_jacobian(X_new)
         cost_new = float(e_new @ e_new)
@@ -185,9 +188,6 @@ def estimate_tool_pose(cameras: Sequence, observations, X_init: FloatArray,
             mu *= 10.0
             if mu > 1e12:
                 break
-        if step < settings.step_tol:
-            converged = True
-            break
     rms = float(np.sqrt(cost / max(n_obs, 1)))          # per point, 2-D
     cond = float(np.linalg.cond(J)) if J.shape[0] >= 6 else np.inf
     ok = (converged and n_obs >= settings.min_points and cond <= settings.max_condition
