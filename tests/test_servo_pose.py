@@ -26,12 +26,13 @@ def random_poses(n, seed=5):
              rng.uniform(-40, 40), rng.uniform(20, 90), rng.uniform(-90, 90)) for _ in range(n)]
 
 
-@pytest.fixture(scope="module")
-def results():
+def evaluate(poses, face_px=192):
+    """[{q, blobs (fewest found in a camera), far (m, tool to the farther camera), ok, dp (m), da (deg)}]."""
     out = []
     det = MarkDetector()
-    for qd in random_poses(N_POSES):
-        w = sim_world.World(WorldSpec(zones=ZONES, arm_task=[(0.0, tuple(qd))], sensor_noise_sigma=2.0, face_px=192))
+    for qd in poses:
+        w = sim_world.World(WorldSpec(zones=ZONES, arm_task=[(0.0, tuple(qd))], sensor_noise_sigma=2.0,
+                                      face_px=face_px))
         w.step_to(0.05)
         q = w.joint_state().positions
         X_true = w.model.tool_pose(q)
@@ -41,6 +42,7 @@ def results():
         imgs = [w.render(c.name) for c in cams]
         blobs = [len(det.find(img, predict_mark_px(c, mp))) for c, img in zip(cams, imgs)]
         ow = [observe_weighted(c, img, mp, det, occlusion=occ.predict(c, q)) for c, img in zip(cams, imgs)]
+        # start 3 cm and ~6 deg off
         X, res, ok = estimate_tool_pose(cams, [o for o, _ in ow], X_true @ geometry.pose_rpy(
             [0.03, -0.02, 0.02], [0.05, -0.04, 0.08]), weights=[wt for _, wt in ow])
         dp, da = pose_disagreement(X, X_true)
@@ -48,6 +50,11 @@ def results():
         out.append(dict(q=qd, blobs=min(blobs), far=far, ok=ok, dp=dp, da=math.degrees(da), rms=res))
         w.close()
     return out
+
+
+@pytest.fixture(scope="module")
+def results():
+    return evaluate(random_poses(N_POSES))
 
 
 def test_within_1cm_and_3deg_with_the_mark_in_both_cameras(results):
@@ -72,3 +79,59 @@ def test_typical_errors(results):
     both = [r for r in results if r["blobs"] >= 2]
     da = np.array([r["da"] for r in both])
     assert np.median(da) < 1.0 and np.percentile(da, 90) < 1.7
+
+
+def pose_check_cost(poses, face_px=192, reps=7):
+    """CPU time (s) of one thread per camera of ``safetyd.pose_check.PoseCheck.error_m``
+    on each pose's rendered frames (best of ``reps``), mean over the poses."""
+    import time
+
+    import cv2
+
+    from safetyd.pose_check import JointHistory, PoseCheck
+    from safetyd.types import Frame
+    cv2.setNumThreads(1)
+    total, pc = 0.0, None
+    for qd in poses:
+        w = sim_world.World(WorldSpec(zones=ZONES, arm_task=[(0.0, tuple(qd))], sensor_noise_sigma=2.0,
+                                      face_px=face_px))
+        w.step_to(0.05)
+        q = w.joint_state().positions
+        frames = [Frame(camera=c, seq=0, stamp=0.0, image=w.render(c)) for c in w.cameras]
+        pc = pc or PoseCheck(list(w.cameras.values()), w.model, confirm=1)
+        history = JointHistory()
+        history.add(0.0, q)
+        pc.error_m(frames, history)
+        best = math.inf
+        for _ in range(reps):
+            t = time.process_time()
+            pc.error_m(frames, history)
+            best = min(best, time.process_time() - t)
+        total += best / len(frames)
+        w.close()
+    return total / len(poses)
+
+
+if __name__ == "__main__":          # the figures of docs/servoing.md section 4 (random poses)
+    import argparse
+    import os
+    for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(v, "1")
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--poses", type=int, default=N_POSES)
+    ap.add_argument("--seed", type=int, default=5)
+    ap.add_argument("--face-px", type=int, default=192)
+    ap.add_argument("--cost", action="store_true", help="print the pose check's CPU time per camera instead")
+    a = ap.parse_args()
+    if a.cost:
+        ms = 1e3 * pose_check_cost(random_poses(a.poses, a.seed), a.face_px)
+        print(f"pose check: {ms:.2f} ms CPU per camera ({a.poses} poses, seed {a.seed}, {a.face_px} px faces, "
+              f"one thread, best of 7 per pose)")
+        raise SystemExit
+    rs = [r for r in evaluate(random_poses(a.poses, a.seed), a.face_px) if r["blobs"] >= 2]
+    da = np.array([r["da"] for r in rs])
+    near = [r["da"] for r in rs if r["far"] <= 1.1]
+    print(f"{a.poses} poses (seed {a.seed}, {a.face_px} px faces), {len(rs)} with >= 2 mark points in both cameras, "
+          f"{sum(r['ok'] for r in rs)} ok: position max {1e3 * max(r['dp'] for r in rs):.1f} mm; orientation "
+          f"median {np.median(da):.2f}, p90 {np.percentile(da, 90):.2f}, max {da.max():.2f} deg; tool within 1.1 m "
+          f"of both cameras ({len(near)}): max {max(near, default=float('nan')):.2f} deg")
