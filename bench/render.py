@@ -4,8 +4,8 @@
 
 Prints, per cube-face size: frames per second of rendering one 640x480
 fisheye camera (raw render, and with lighting + sensor noise), of the whole
-two-camera lab (every camera, one frame time), the time of one physics step
-(240 Hz, arm controller included), and the cost of one detections-fidelity
+two-camera lab (every camera, one frame time), the time of one arm step
+(240 Hz: the controller and the kinematic integration; pybullet only renders), and the cost of one detections-fidelity
 frame (ground truth to blobs, both cameras).
 """
 
@@ -80,8 +80,8 @@ def main() -> int:
     det_frame = _timed(lambda: det._on_frame(w._next_frame, w.t + 1.0), 200)
     det.read_perception()
     gt = _timed(lambda: (w._cache.clear(), w.ground_truth()), 500)
-    print(f"physics step (240 Hz, controller + stepSimulation): {1e3 * step[0]:.3f} ms [{1e3 * step[1]:.3f} ms CPU]"
-          f" -> {1 / (240 * step[0]):.1f}x real time for physics alone")
+    print(f"arm step (240 Hz: controller + kinematic integration; pybullet only renders): {1e3 * step[0]:.3f} ms [{1e3 * step[1]:.3f} ms CPU]"
+          f" -> {1 / (240 * step[0]):.1f}x real time for the arm alone")
     print(f"ground_truth(): {1e3 * gt[0]:.2f} ms [{1e3 * gt[1]:.2f}]; detections fidelity, one frame time"
           f" of all cameras (2 people): {1e3 * det_frame[0]:.2f} ms [{1e3 * det_frame[1]:.2f}]")
     w.close()
