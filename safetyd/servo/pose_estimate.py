@@ -166,7 +166,7 @@ def estimate_tool_pose(cameras: Sequence, observations, X_init: FloatArray,
     if n_obs == 0:
         return X, float("inf"), False
     cost = float(e @ e)
-    mu = 1e-3 * float(np.trace(J.T @ J)) / 6.0
+    mu = 1e-5 * float(np.trace(J.T @ J)) / 6.0
     converged = False
     I6 = np.eye(6)
     for _ in range(settings.max_iterations):
