@@ -8,18 +8,19 @@ estimator fits: on random poses that bias, not pixel noise, was the largest
 error of the visual pose (docs/servoing.md §4).
 
 The arm's visual geometry (the URDF's visual capsules and spheres, posed
-at the encoder joint positions) predicts it: every pixel of a sphere's image
-is cast as a ray (s x s samples per pixel); a sample belongs to the sphere's
-image if the ray hits the sphere, and is visible if no other shape is hit
-nearer.  The prediction is
+at the encoder joint positions) predicts it: the sphere's image (radius
+k beta radially, k beta alpha/sin(alpha) tangentially) is sampled on 3 rings
+x 12 azimuths, each sample cast as a ray; it belongs to the sphere's image
+if the ray hits the sphere, and is visible if no other shape whose bounding
+cone overlaps the sphere's is hit nearer.  With area weights per sample:
 
     offset_px = centroid(visible samples) - centroid(all samples)      (2,)
     visible   = |visible samples| / |all samples|                      in [0, 1]
 
-and the observation ``centroid_observed - offset_px`` is then an estimate of
-the sphere centre's projection, with ``visible`` the area the blob should
-have relative to a whole sphere.  Only spheres whose image overlaps another
-shape's image (bounding cones) are cast; the others get (0, 0) and 1.
+``safetyd.servo.mark.observe_weighted`` uses the offset's *direction* only
+(its size comes from the blob's own area: the rendered shapes hide less than
+these), see docs/servoing.md section 4.  Spheres whose bounding cone
+overlaps no other shape's get (0, 0) and 1 without casting.
 """
 
 from __future__ import annotations
