@@ -66,7 +66,7 @@ def _unf(x):
 
 def command_dict(c: Command) -> dict:
     return {"mode": c.mode.value, "speed_scale": _f(c.speed_scale), "reorient_azimuth": _f(c.reorient_azimuth),
-            "max_joint_speed": _f(c.max_joint_speed)}
+            "max_joint_speed": _f(c.max_joint_speed), "joint1_velocity": _f(c.joint1_velocity)}
 
 
 def _output_dict(o: PerceptionOutput) -> dict:
