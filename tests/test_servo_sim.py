@@ -156,7 +156,7 @@ def test_facing_a_person_converges_within_3deg_at_capped_speed():
     assert math.degrees(err) < 3.0
     assert max(commanded) <= cap
     assert max(commanded) == pytest.approx(cap)  # the cap was active
-    assert max(measured) <= cap * (1 + 1e-4)     # pybullet's velocity motor overshoots by < 0.01 %
+    assert max(measured) <= cap * (1 + 1e-4)     # the kinematic arm moves at the commanded velocity (0.01 % slack)
     w.close()
 
 
