@@ -59,6 +59,33 @@ class IlluminationMonitor:
         k = np.bincount(self._sector[v & f], minlength=self.n_sectors)
         return k / np.maximum(n, 1)
 
+    def sector_gains(self, crop: np.ndarray, mu: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        """(n_sectors,) the median, over each azimuth sector's grid samples
+        (every 4th), of the luminance ratio frame / model, (n + 4) / (mu + 4):
+        a light changing the whole scene moves every sector's median alike; a
+        person or two, a minority of each sector's pixels, moves none."""
+        ys, xs, sec = self._ys[::4], self._xs[::4], self._sector[::4]
+        v = valid[ys, xs] > 0
+        n = crop[ys, xs].astype(np.float32).mean(axis=1)
+        m = mu[ys, xs].astype(np.float32).mean(axis=1)
+        r = (n + 4.0) / (m + 4.0)
+        out = np.ones(self.n_sectors)
+        for s in range(self.n_sectors):
+            sel = v & (sec == s)
+            if np.count_nonzero(sel) >= 8:
+                out[s] = float(np.median(r[sel]))
+        return out
+
+    def is_gain_change(self, gains: np.ndarray, tol: float) -> bool:
+        """Most sectors (min_sector_share) brighter, or most darker, than the
+        model by more than tol: the light has changed, gradually or not (a
+        slow ramp moves the frame away from the model before its raw
+        foreground covers ``fraction`` of the image; in between, a ready
+        camera would report the brightened or darkened background as blobs)."""
+        up = np.mean(gains > 1.0 + tol)
+        down = np.mean(gains < 1.0 / (1.0 + tol))
+        return bool(max(up, down) >= self.min_sector_share)
+
     def is_sudden_change(self, raw: np.ndarray, raw_count: int, valid: np.ndarray, valid_count: int) -> bool:
         if valid_count <= 0 or raw_count <= self.fraction * valid_count:
             return False

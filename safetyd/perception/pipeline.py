@@ -35,6 +35,7 @@ from safetyd.types import Blob, CameraHealth, Frame, LinkState, PerceptionOutput
 
 INIT_SAMPLES = 16          # temporal-median samples of the initial model (a power of two)
 INIT_EVERY = 3             # frames between samples: ready after (16 - 1) * 3 + 1 = 46 frames
+GAIN_TOL = 0.10            # a light change: most sectors' median luminance this far (relative) from the model
 SETTLE_FRAMES = 6          # frames the camera reports "rebuilding" after a light change
 SETTLE_RATE = 0.25         # learning rate while settling
 TOP_OCCLUSION_PAD_PX = 4   # a blob's top this near the arm's mask may be a head cut by the arm
@@ -154,7 +155,8 @@ class CameraPerception:
         raw = self.model.classify(crop, valid, self._raw)
         raw_count = cv2.countNonZero(raw)
         self.last_raw_fraction = raw_count / max(valid_count, 1)
-        light_changed = self.illumination.is_sudden_change(raw, raw_count, valid, valid_count)
+        light_changed = self.illumination.is_sudden_change(raw, raw_count, valid, valid_count) or \
+            self.illumination.is_gain_change(self.illumination.sector_gains(crop, self.model.mu, valid), GAIN_TOL)
         if light_changed:
             self._rebuild(crop, valid)
             if self._provisional_count:
