@@ -160,8 +160,9 @@ class TrackingConfig(Strict):
     coast_max_zd_m: Pos = 2.0          # a coasting track with a larger Z_d is meaningless
     coast_max_s: Pos = 3.0             # a track last seen away from the arm is dropped after coasting this long
     coast_keep_near_m: NonNeg = 1.0    # ... "away" = beyond arm reach + person radius + this
-    coast_visible_s: Pos = 1.0         # a coasting track last seen near the arm is dropped once a ready camera
-                                       # has seen that place past the arm, with nobody there, this long
+    coast_visible_s: Pos = 1.0         # a coasting track last seen near the arm is dropped when every place the
+                                       # person could have reached has been seen, empty, this long
+    coast_reach_speed_mps: Pos = 2.0   # ... "could have reached": within Z_d + this speed x the time unseen
 
 
 class ServiceConfig(Strict):

@@ -26,7 +26,7 @@ from safetyd.config import ZoneConfig
 from safetyd.hardware import Clock, DetectionSource, Hardware
 from safetyd.line_of_sight import LineOfSight
 from safetyd.types import (Blob, Command, Event, Frame, JointState, PerceptionOutput, Reason,
-                           State, Track)
+                           State, Track, TrackStatus)
 
 
 @dataclass(frozen=True)
@@ -106,11 +106,12 @@ class Daemon:
             new["camera_health"] = {c.name: None for c in cameras}
             new["camera_last_stamp"] = {c.name: None for c in cameras}
             new["localiser"] = Localiser(cameras, cfg.tracking)
-            h = cfg.tracking.person_height_m
-            new["line_of_sight"] = LineOfSight({c.name: c.position_m for c in cfg.cameras},
-                                               body_heights_m=(0.6 * h, 0.9 * h))
         if old is None or old.tracking != cfg.tracking or cameras_changed:
             new["tracker"] = Tracker(cfg.tracking, room_size_m=tuple(cfg.room_size_m))
+            h = cfg.tracking.person_height_m
+            new["line_of_sight"] = LineOfSight(cameras, body_heights_m=(0.6 * h, 0.9 * h),
+                                               person_radius_m=cfg.tracking.person_radius_m)
+            new["_seen_people"] = ()
         for k, v in new.items():
             setattr(self, k, v)
         return cameras_changed
@@ -153,9 +154,11 @@ class Daemon:
                 cameras_changed = self._configure(cfg)
                 events.append(Event(now, "config", self.sup_state.state.name, self.sup_state.state.name,
                                     Reason.CONFIG_RELOADED.value))
-                if cameras_changed and self.sup_state.state != State.FAULT:
+                awaiting_reset = self.sup_state.state == State.STOP and self.sup_state.needs_reset
+                if cameras_changed and self.sup_state.state != State.FAULT and not awaiting_reset:
                     # new cameras start from nothing (no frame, no background model): that is a start-up,
-                    # arm held, not a stale camera to latch a FAULT on; a latched FAULT stays latched
+                    # arm held, not a stale camera to latch a FAULT on; a latched FAULT, and a STOP that
+                    # waits for an operator's reset, stay as they are
                     prev = self.sup_state.state.name
                     self.sup_state = self.supervisor.initial_state(now)
                     events.append(Event(now, "transition", prev, State.STARTUP.name, Reason.CONFIG_RELOADED.value,
@@ -189,11 +192,14 @@ class Daemon:
                 self.camera_last_stamp[h.camera] = h.stamp if prev is None else max(prev, h.stamp)
                 newest = h.stamp if newest is None else max(newest, h.stamp)
             blobs: list[Blob] = [b for out in outputs if out.health.ready for b in out.blobs]
-            self.line_of_sight.update(links, self._seeing_cameras(now))
-            self.tracker.set_line_of_sight(self.line_of_sight.sees)
+            self.line_of_sight.update(links, self._seeing_cameras(now), self._seen_people)
+            self.tracker.set_line_of_sight(self.line_of_sight.sees_disc)
             if outputs:
                 self.tracker.update(self.localiser.locate(blobs), now=newest)
             tracks = self.tracker.tracks_at(now)
+            # the people seen this cycle hide what stands behind them (next cycle's line of sight)
+            self._seen_people = tuple((t.xy, t.radius_m, t.height_m) for t in tracks
+                                      if t.status == TrackStatus.CONFIRMED)
             pose_error = self._check_pose(frames)
             if frames and self.sup_state.state == State.REORIENT:
                 self._reorient_servo().see(frames, self._joint_history)      # the mark, for the turn

@@ -88,3 +88,31 @@ def wrap_angle(a):
     w = np.mod(np.asarray(a, dtype=float) + np.pi, 2.0 * np.pi) - np.pi
     w = np.where(w == -np.pi, np.pi, w)
     return float(w) if np.ndim(w) == 0 else w
+
+
+def segment_distances(p0: FloatArray, p1: FloatArray, q0: FloatArray, q1: FloatArray) -> FloatArray:
+    """(N, M) smallest distances between the segments p0[i]-p1[i] (N, 3) and
+    q0[j]-q1[j] (M, 3), exact (the clamped closest points, Ericson 5.1.9),
+    vectorised; degenerate segments (points) included."""
+    p0, p1, q0, q1 = (np.asarray(v, float).reshape(-1, 3) for v in (p0, p1, q0, q1))
+    d1 = (p1 - p0)[:, None, :]
+    d2 = (q1 - q0)[None, :, :]
+    r = p0[:, None, :] - q0[None, :, :]
+    a = (d1 * d1).sum(-1)                                                     # (N, 1)
+    e = (d2 * d2).sum(-1)                                                     # (1, M)
+    b = (d1 * d2).sum(-1)
+    c = (d1 * r).sum(-1)
+    f = (d2 * r).sum(-1)
+    eps = 1e-12
+    a_s, e_s = np.maximum(a, eps), np.maximum(e, eps)
+    den = a * e - b * b
+    s = np.where(den > eps, np.clip((b * f - c * e) / np.where(den > eps, den, 1.0), 0.0, 1.0), 0.0)
+    t = (b * s + f) / e_s
+    s = np.where(t < 0.0, np.clip(-c / a_s, 0.0, 1.0), np.where(t > 1.0, np.clip((b - c) / a_s, 0.0, 1.0), s))
+    t = np.clip(t, 0.0, 1.0)
+    s = np.where(a <= eps, 0.0, s)                                  # p a point
+    t = np.where(a <= eps, np.clip(f / e_s, 0.0, 1.0), t)
+    t = np.where(e <= eps, 0.0, t)                                  # q a point
+    s = np.where(e <= eps, np.where(a <= eps, 0.0, np.clip(-c / a_s, 0.0, 1.0)), s)
+    diff = r + d1 * s[..., None] - d2 * t[..., None]
+    return np.sqrt((diff * diff).sum(-1))

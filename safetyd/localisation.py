@@ -318,10 +318,12 @@ class Localiser:
             res.append(_wrap(b.azimuth - math.atan2(s1, s0)) / sig_t)
             # alpha_top = atan2(rho, s_z) - asin(r_h / |s|)
             alpha, g0, g1, g2 = _edge_incidence(s0, s1, s2, r_head, -1.0)
-            a_obs, sig_top = _top_measurement(b, sig_a)
-            rows.append(((g0 * R0[0] + g1 * R1[0] + g2 * R2[0]) / sig_top, (g0 * R0[1] + g1 * R1[1] + g2 * R2[1]) / sig_top,
-                         (g0 * R0[2] + g1 * R1[2] + g2 * R2[2]) / sig_top))
-            res.append((a_obs - alpha) / sig_top)
+            if not (b.top_occluded and len(members) > 1):      # a hidden top is left to the other cameras
+                a_obs, sig_top = _top_measurement(b, sig_a)
+                rows.append(((g0 * R0[0] + g1 * R1[0] + g2 * R2[0]) / sig_top,
+                             (g0 * R0[1] + g1 * R1[1] + g2 * R2[1]) / sig_top,
+                             (g0 * R0[2] + g1 * R1[2] + g2 * R2[2]) / sig_top))
+                res.append((a_obs - alpha) / sig_top)
             # feet: alpha_bottom = atan2(rho, s_z) + asin(r / |s|), s at (x, y, r); used only
             # when both the blob and the model put them inside the view (else the lens clips them)
             a_clip = self._a_clip[b.camera]
@@ -422,13 +424,18 @@ def _wrap(a: float) -> float:
 
 
 def _top_measurement(b: Blob, sig_a: float) -> tuple[float, float]:
-    """(value, sigma) of the head-top incidence the fit uses.  A top the arm
+    """(value, sigma) of a single camera's head-top incidence.  A top the arm
     may hide (``Blob.top_occluded``) is only an upper bound: the true top is
     anywhere in [0, incidence_top], the person anywhere between the camera's
-    axis and the range the top suggests.  It keeps its value (so the person's
-    track keeps its detections) with a spread whose 3 sigma reaches 0: the
-    position's uncertainty, hence Z_d, then covers every nearer range.  With
-    a second camera that sees the head, that camera decides the range."""
+    axis and the range the top suggests.  With other cameras in the fit it is
+    left out (``_linearise``): their azimuths and tops fix the range.  Alone,
+    it keeps its value (so the person's track keeps its detections; a value
+    moved to the interval's middle starts a second track nearer the camera)
+    with a spread whose 3 sigma reaches 0, so one frame's Z_d covers every
+    nearer range.  Open: the tracker takes each frame's value as independent
+    noise, so a bound repeated for many frames narrows the track's spread
+    around the far end; a consider term for the occlusion (as for the height,
+    ``B``) is the fix."""
     if not b.top_occluded:
         return b.incidence_top, sig_a
     return b.incidence_top, math.hypot(sig_a, b.incidence_top / 3.0)

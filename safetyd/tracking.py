@@ -91,9 +91,12 @@ class _Track:
     h0: float
     confirmed: bool = False
     last_xy: tuple[float, float] = (0.0, 0.0)   # filtered position at the last detection
-    clear_since: float | None = None            # coasting: since when a ready camera sees last_xy past the arm
+    z_last: float = 0.0                         # Z_d at the last detection
+    evidence_lost: bool = False                 # coasting: some place the person could have reached went unseen
+    t_clear: float = -math.inf                  # coasting: when that whole reach was last seen, empty
 
 
+EVIDENCE_FRESH_S = 0.25       # the last clear view of a coasting person's reach must be this recent
 _Q_CACHE_SIZE = 256
 
 
@@ -111,15 +114,16 @@ class Tracker:
         self._tracks: list[_Track] = []
         self._next_id = 1
         self._t_latest = -math.inf
-        self._sees = None                                  # this cycle's line of sight: xy -> bool
+        self._clear = None                                 # this cycle's line of sight: (xy, radius) -> bool
         self.stats = {"updates": 0, "births": 0, "deleted": 0, "out_of_sequence": 0, "gated_out": 0}
 
-    def set_line_of_sight(self, sees) -> None:
-        """``sees(xy) -> bool`` for this cycle (safetyd.line_of_sight): does a
-        ready camera see a person at floor point xy past the arm?  Negative
-        evidence for coasting tracks last seen near the arm; None: no such
-        evidence (they are then kept until seen again)."""
-        self._sees = sees
+    def set_line_of_sight(self, clear) -> None:
+        """``clear(xy, radius) -> bool`` for this cycle
+        (``safetyd.line_of_sight.LineOfSight.sees_disc``): is every place a
+        person could stand within radius of xy seen by a ready camera?
+        Negative evidence for coasting tracks last seen near the arm; None:
+        no evidence this cycle (such tracks are then kept until seen again)."""
+        self._clear = clear
 
     # ------------------------------------------------------------------
     # model
@@ -196,7 +200,7 @@ class Tracker:
             self._lifecycle(self._t_latest)
         if now is not None:
             self._t_latest = max(self._t_latest, float(now))
-            self._lifecycle(self._t_latest)
+            self._lifecycle(self._t_latest, evidence=True)
 
     def _update_at(self, t: float, group: list[Detection]) -> None:
         meas = [self._measurement(d) for d in group]
@@ -244,7 +248,8 @@ class Tracker:
         tr.t = t
         tr.t_last_hit = t
         tr.last_xy = (float(tr.kf.x[0, 0]), float(tr.kf.x[1, 0]))
-        tr.clear_since = None
+        tr.z_last = _z_d(tr.kf.P[:2, :2])
+        tr.evidence_lost, tr.t_clear = False, -math.inf
         tr.hits += 1
         if tr.hits >= self.cfg.confirm_hits:
             tr.confirmed = True
@@ -269,9 +274,15 @@ class Tracker:
         self.stats["births"] += 1
 
     # ------------------------------------------------------------------
-    def _lifecycle(self, t: float) -> None:
+    def _lifecycle(self, t: float, evidence: bool = False) -> None:
+        """Delete the tracks that should go; with ``evidence`` (once per
+        processed frame set, ``update(..., now=t)``), first look whether the
+        cameras still see every place each coasting person near the arm
+        could have reached."""
         keep = []
         for tr in self._tracks:
+            if evidence:
+                self._watch(tr, t)
             if self._should_delete(tr, t):
                 self.stats["deleted"] += 1
             else:
@@ -296,19 +307,32 @@ class Tracker:
         # last seen away from the arm who came closer would have been seen again.  Such a track is
         # dropped after coast_max_s (its Z_d grows without bound, so the rule above alone would keep it
         # forever, covering the cell).  A person last seen near the arm (possibly hidden behind its
-        # column) is kept, coasting, until a ready camera has had a clear view of where they were last
-        # seen for coast_visible_s and reported nobody (safetyd.line_of_sight); with no view of it, until
-        # seen again: fail-safe.
-        last_range = math.hypot(*tr.last_xy)
-        near = self.arm_reach_m + self.cfg.person_radius_m + self.cfg.coast_keep_near_m
-        if last_range > near:
+        # column) is kept, coasting, until seen again, unless every place they could have walked to since
+        # (a disc around where they were last seen, growing at coast_reach_speed_mps) has been in a ready
+        # camera's clear view at every cycle, with nobody detected there, for coast_visible_s
+        # (safetyd.line_of_sight).  One unseen place, once, and the track is kept: fail-safe.
+        if not self._near_arm(tr):
             return unseen > self.cfg.coast_max_s
-        if self._sees is None or not self._sees(tr.last_xy):
-            tr.clear_since = None
-            return False
-        if tr.clear_since is None:
-            tr.clear_since = t
-        return t - tr.clear_since >= self.cfg.coast_visible_s
+        return (not tr.evidence_lost and t - tr.t_clear <= EVIDENCE_FRESH_S
+                and unseen >= self.cfg.coast_after_s + self.cfg.coast_visible_s)
+
+    def _near_arm(self, tr: _Track) -> bool:
+        return math.hypot(*tr.last_xy) <= self.arm_reach_m + self.cfg.person_radius_m + self.cfg.coast_keep_near_m
+
+    def _watch(self, tr: _Track, t: float) -> None:
+        """Negative evidence for a confirmed track unseen since t_last_hit and
+        last seen near the arm: is everything it could have reached since
+        (Z_d at the last detection + coast_reach_speed_mps x the time unseen)
+        in a ready camera's clear view now?  Once not, never again for this
+        gap: the person may have stepped into the unseen place."""
+        unseen = t - tr.t_last_hit
+        if not tr.confirmed or tr.evidence_lost or unseen <= 0.0 or not self._near_arm(tr):
+            return
+        reach = tr.z_last + self.cfg.coast_reach_speed_mps * unseen
+        if self._clear is not None and self._clear(tr.last_xy, reach):
+            tr.t_clear = t
+        else:
+            tr.evidence_lost = True
 
     def _outside_room(self, xy: FloatArray, cov: FloatArray) -> bool:
         """The 3-sigma ellipse lies wholly beyond one of the room's walls."""

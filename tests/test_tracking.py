@@ -335,30 +335,70 @@ def _column(x, y, top=2.0, r=0.15):
     return LinkState("column", np.array([x, y, 0.0]), np.array([x, y, top]), r, z, z)
 
 
-def test_line_of_sight_is_blocked_by_a_link_between_camera_and_person():
+@pytest.fixture(scope="module")
+def one_cam():
+    from safetyd.camera.fisheye import FisheyeCamera
+    from safetyd.config import load_zones
+    return FisheyeCamera.from_config(load_zones("zones/one_camera.yaml").cameras[0])     # at (0.35, 0, 0.45)
+
+
+def test_line_of_sight_is_blocked_by_links_and_people_and_gives_nothing_on_bad_input(one_cam):
     from safetyd.line_of_sight import LineOfSight
-    los = LineOfSight({"c": (0.0, 0.0, 0.45)})
-    los.update([_column(0.6, 0.0)], ["c"])
-    assert not los.sees((1.2, 0.0))             # the column stands on the sight line
-    assert los.sees((0.0, 1.2))                 # a quarter turn away it does not
-    assert los.sees((1.2, 0.5))                 # beside it, past 0.15 m + the margin
-    los.update([_column(0.6, 0.0)], [])         # no ready camera: no evidence at all
-    assert not los.sees((0.0, 1.2))
+    los = LineOfSight([one_cam], body_heights_m=(1.05, 1.58))
+    name = one_cam.name
+    los.update([_column(0.95, 0.0)], [name])
+    assert not los.sees((1.55, 0.0))            # the column stands on the sight line
+    assert los.sees((0.35, 1.2))                # a quarter turn away it does not
+    assert los.sees((1.55, 0.6))                # beside it, past 0.15 m + the margin
+    assert not los.sees_disc((1.8, 0.6), 0.8)   # a disc reaching into the column's shadow
+    assert los.sees_disc((0.35, 1.6), 0.5)      # one in the open
+    los.update([], [name], people=[((0.35, 1.0), 0.25, 1.75)])
+    assert not los.sees((0.35, 2.0))            # hidden behind a person seen there
+    assert los.sees((0.35, 1.0))                # that person's own place is not hidden by them
+    los.update([_column(0.95, 0.0)], [])        # no ready camera: no evidence at all
+    assert not los.sees((0.35, 1.2)) and not los.sees_disc((0.35, 1.6), 0.1)
+    bad = _column(0.95, 0.0)
+    bad.b[2] = float("nan")
+    los.update([bad], [name])                   # a non-finite link: no evidence either
+    assert not los.sees((0.35, 1.2))
 
 
-@pytest.mark.parametrize("visible, kept", [(True, False), (False, True)])
-def test_a_coasting_track_near_the_arm_is_dropped_only_after_a_clear_view_of_its_place(visible, kept):
-    # walked to 0.9 m from the arm's axis, then no detections for 10 s
-    trk = Tracker(CFG)
+def _walk_then_vanish(trk, clear):
+    """Walked to 0.9 m from the arm's axis, then no detections for 10 s."""
     t = feed(trk, lambda t: (3.0 - 1.05 * t, 0.3), 0.0, 2.0)
-    trk.set_line_of_sight(lambda xy: visible)
+    trk.set_line_of_sight(clear)
     alive = []
     for k in range(1, 151):
         trk.update([], now=t + k / 15.0)
         alive.append(bool(trk.tracks_at(t + k / 15.0)))
+    return t, alive
+
+
+def test_a_coasting_track_near_the_arm_goes_only_once_all_it_could_reach_was_seen_empty():
+    asked = []
+
+    def clear(xy, radius):
+        asked.append((tuple(np.round(xy, 2)), radius))
+        return True
+
+    trk = Tracker(CFG)
+    t, alive = _walk_then_vanish(trk, clear)
     assert alive[0]
-    if kept:
-        assert all(alive)                        # never seen there: kept (fail-safe)
-    else:
-        gone = alive.index(False) / 15.0         # unseen > coast_after_s, then clear for coast_visible_s
-        assert CFG.coast_visible_s <= gone <= CFG.coast_after_s + CFG.coast_visible_s + 0.15
+    gone = (alive.index(False) + 1) / 15.0           # unseen > coast_after_s + coast_visible_s, seen all along
+    assert CFG.coast_after_s + CFG.coast_visible_s <= gone <= CFG.coast_after_s + CFG.coast_visible_s + 0.1
+    # asked about the place it was last seen, with a reach growing at coast_reach_speed_mps
+    assert all(np.hypot(xy[0] - 0.9, xy[1] - 0.3) < 0.15 for xy, _ in asked)
+    growth = (asked[-1][1] - asked[0][1]) / ((len(asked) - 1) / 15.0)
+    assert growth == pytest.approx(CFG.coast_reach_speed_mps, rel=1e-6)
+
+
+@pytest.mark.parametrize("pattern", ["never", "once"])
+def test_a_coasting_track_near_the_arm_is_kept_once_any_place_it_could_reach_went_unseen(pattern):
+    calls = [0]
+
+    def clear(xy, radius):
+        calls[0] += 1
+        return pattern == "once" and calls[0] != 3    # seen, seen, one unseen moment, then seen again
+    trk = Tracker(CFG)
+    _, alive = _walk_then_vanish(trk, clear)
+    assert all(alive)                                 # fail-safe: kept until seen again

@@ -155,10 +155,11 @@ class CameraPerception:
         raw = self.model.classify(crop, valid, self._raw)
         raw_count = cv2.countNonZero(raw)
         self.last_raw_fraction = raw_count / max(valid_count, 1)
-        light_changed = self.illumination.is_sudden_change(raw, raw_count, valid, valid_count) or \
+        sudden = self.illumination.is_sudden_change(raw, raw_count, valid, valid_count)
+        light_changed = sudden or \
             self.illumination.is_gain_change(self.illumination.sector_gains(crop, self.model.mu, valid), GAIN_TOL)
         if light_changed:
-            self._rebuild(crop, valid)
+            self._rebuild(crop, valid, copy_frame=sudden)
             if self._provisional_count:
                 self._reveal(crop, valid)
             raw = self.model.classify(crop, valid, self._raw)
@@ -245,14 +246,18 @@ class CameraPerception:
             cv2.subtract(prov, reveal, prov)
             self._provisional_count = cv2.countNonZero(self._provisional)
 
-    def _rebuild(self, crop: np.ndarray, valid: np.ndarray) -> None:
-        """Rebuild the model after a sudden illumination change (see
-        safetyd.perception.illumination)."""
+    def _rebuild(self, crop: np.ndarray, valid: np.ndarray, copy_frame: bool = True) -> None:
+        """Rebuild the model after an illumination change (see
+        safetyd.perception.illumination).  copy_frame: take the new frame
+        itself where the previous frame was background (a sudden change);
+        for a gradual one (the gain test) only relight the old model, so that
+        a person who walked in since the last frame is not copied into it."""
         # not trusted: the previous frame's foreground and the arm, dilated (people and the arm move)
         unsure = cv2.dilate(cv2.bitwise_or(self._fg, self.arm.mask), self._dilate)
         known = cv2.subtract(valid, unsure)
         mu = relight(self.model.mu, crop, known)
-        cv2.copyTo(crop.astype(np.float32), known, mu)
+        if copy_frame:
+            cv2.copyTo(crop.astype(np.float32), known, mu)
         self.model.replace(mu)
         arm_unsure = cv2.dilate(self.arm.mask, self._dilate)
         self._set_provisional(cv2.bitwise_or(self._provisional, arm_unsure))

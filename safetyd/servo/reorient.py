@@ -95,6 +95,8 @@ class ReorientServo:
             cap = min(cap, command.max_joint_speed)
         cap = max(cap, 0.0)
         qdot1 = float(np.clip(self.gain * dq, -cap, cap))
+        if not math.isfinite(qdot1):
+            raise ValueError(f"joint-1 velocity {qdot1!r} (mark theta error {dq!r}, cap {cap!r})")
         if (q[0] >= self.arm.upper[0] and qdot1 > 0) or (q[0] <= self.arm.lower[0] and qdot1 < 0):
             qdot1 = 0.0
         return replace(command, joint1_velocity=qdot1)
