@@ -172,3 +172,37 @@ def test_a_reload_that_changes_the_cameras_restarts_them_in_startup_not_in_fault
     assert after[-1] != State.STARTUP                             # and out again once they are ready
     restart = [e for e in Log.events if e.kind == "transition" and e.to_state == "STARTUP"]
     assert len(restart) == 1 and restart[0].reason == "config_reloaded"
+
+
+@pytest.mark.parametrize("held", ["FAULT", "STOP awaiting reset"])
+def test_a_camera_reload_does_not_release_a_latched_fault_or_a_stop_that_awaits_reset(held):
+    from dataclasses import replace
+
+    from safetyd.daemon import Daemon
+    from safetyd.types import State
+    from sim.hardware import SimHardware
+    from sim.replay import SimClock, world_spec
+    from sim.world import World
+
+    ls = load_scenario(DATA / "short.yaml")
+    world = World(world_spec(ls))
+    clock = SimClock()
+
+    class Log:
+        def write_all(self, events):
+            pass
+
+    d = Daemon(ls.zones, SimHardware(world, detections=True), clock, Log(), use_detections=True)
+    for k in range(2 * 30):
+        clock.t = k / 30
+        world.step_to(clock.t)
+        d.step()
+    st = State.FAULT if held == "FAULT" else State.STOP
+    d.sup_state = replace(d.sup_state, state=st, needs_reset=held != "FAULT")
+    perception = ls.zones.perception.model_copy(update={"k_sigma": ls.zones.perception.k_sigma + 0.5})
+    d.request_reload(ls.zones.model_copy(update={"perception": perception}))
+    clock.t += 1 / 30
+    world.step_to(clock.t)
+    res = d.step()
+    world.close()
+    assert res.state == st                       # not STARTUP, from which it would run again by itself
