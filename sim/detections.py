@@ -212,17 +212,6 @@ class SimDetections:
         pts[:, 2] = cols[0]
         return pts
 
-    def visible_fraction(self, cam, person, occluders) -> float:
-        """Fraction of body_points inside the lens's view and not hidden
-        behind any occluder capsule (a, b, radius)."""
-        if not occluders:
-            pts = self.body_points(cam, person)
-            _, alpha = cam.bearing_base(pts)
-            return float(np.mean(alpha <= cam.max_incidence))
-        return self._visible(_Lens(cam), person, np.array([o[0] for o in occluders], dtype=float),
-                             np.array([o[1] for o in occluders], dtype=float),
-                             np.array([o[2] for o in occluders], dtype=float))
-
     def _visible(self, lens: _Lens, person, q0, q1, r) -> float:
         pts = self.body_points(lens, person)
         _, alpha = lens.bearing_base(pts)

@@ -136,12 +136,6 @@ class _Problem:
         return e, J.reshape(-1, 6)
 
 
-def _residual_and_jacobian(cameras, obs, points_tool, X_BT, weights=None):
-    """e (2M,) pixels and J (2M, 6) for the tool body twist, over observed
-    points, each point's rows scaled by the square root of its weight."""
-    return _Problem(cameras, obs, points_tool, weights).residual_and_jacobian(X_BT)
-
-
 def estimate_tool_pose(cameras: Sequence, observations, X_init: FloatArray,
                        points_tool: Mapping[str, FloatArray] | None = None,
                        settings: EstimatorSettings = EstimatorSettings(),
