@@ -260,6 +260,8 @@ def regression_replay(path: str | Path) -> tuple[bool, str]:
             got = decision_dict(res)
             want = dict(c.decision or {})
             want.pop("cycle", None)
+            if isinstance(want.get("command"), dict):      # recorded before commands carried joint 1's velocity
+                want["command"] = {"joint1_velocity": None, **want["command"]}
             for key in ("state", "reason", "command", "speed_scale", "separation_m", "protective_distance_m"):
                 if got.get(key) != want.get(key):
                     log.close()

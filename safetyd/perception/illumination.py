@@ -50,6 +50,9 @@ class IlluminationMonitor:
         self._ys, self._xs = ys * grid_step, xs * grid_step
         az = incidence_to_azimuth[self._ys, self._xs]
         self._sector = ((az + np.pi) / (2 * np.pi) * self.n_sectors).astype(int) % self.n_sectors
+        # the gain test's sparser samples (every 4th), and each sector's share of them
+        self._gys, self._gxs = self._ys[::4], self._xs[::4]
+        self._gsec = [np.flatnonzero(self._sector[::4] == s) for s in range(self.n_sectors)]
 
     def sector_fractions(self, raw: np.ndarray, valid: np.ndarray) -> np.ndarray:
         """(n_sectors,) foreground share of each azimuth sector (grid sampled)."""
@@ -64,15 +67,15 @@ class IlluminationMonitor:
         (every 4th), of the luminance ratio frame / model, (n + 4) / (mu + 4):
         a light changing the whole scene moves every sector's median alike; a
         person or two, a minority of each sector's pixels, moves none."""
-        ys, xs, sec = self._ys[::4], self._xs[::4], self._sector[::4]
+        ys, xs = self._gys, self._gxs
         v = valid[ys, xs] > 0
         n = crop[ys, xs].astype(np.float32).mean(axis=1)
         m = mu[ys, xs].astype(np.float32).mean(axis=1)
         r = (n + 4.0) / (m + 4.0)
         out = np.ones(self.n_sectors)
-        for s in range(self.n_sectors):
-            sel = v & (sec == s)
-            if np.count_nonzero(sel) >= 8:
+        for s, idx in enumerate(self._gsec):
+            sel = idx[v[idx]]
+            if len(sel) >= 8:
                 out[s] = float(np.median(r[sel]))
         return out
 
