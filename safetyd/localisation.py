@@ -345,16 +345,28 @@ class Localiser:
         return rows, res, n_meas
 
 
-def _normal(rows: list[tuple[float, float, float]]) -> FloatArray:
-    """A^T A (3, 3) of the rows."""
-    n00 = n01 = n02 = n11 = n12 = n22 = 0.0
-    for a0, a1, a2 in rows:
+def _sums(rows: list[tuple[float, float, float]], res: list[float] | None = None) -> tuple[float, ...]:
+    """The six distinct entries of A^T A (n00, n01, n02, n11, n12, n22) and,
+    with residuals, A^T e (g0, g1, g2), accumulated in scalar arithmetic."""
+    n00 = n01 = n02 = n11 = n12 = n22 = g0 = g1 = g2 = 0.0
+    for k, (a0, a1, a2) in enumerate(rows):
         n00 += a0 * a0
         n01 += a0 * a1
         n02 += a0 * a2
         n11 += a1 * a1
         n12 += a1 * a2
         n22 += a2 * a2
+        if res is not None:
+            e = res[k]
+            g0 += a0 * e
+            g1 += a1 * e
+            g2 += a2 * e
+    return n00, n01, n02, n11, n12, n22, g0, g1, g2
+
+
+def _normal(rows: list[tuple[float, float, float]]) -> FloatArray:
+    """A^T A (3, 3) of the rows."""
+    n00, n01, n02, n11, n12, n22 = _sums(rows)[:6]
     return np.array([[n00, n01, n02], [n01, n11, n12], [n02, n12, n22]])
 
 
@@ -366,17 +378,7 @@ def _gn_step(rows: list[tuple[float, float, float]], res: list[float]) -> tuple[
     """argmin |A dq - e|: the normal equations by a 3x3 Cholesky factorisation
     in scalar arithmetic, or numpy's least squares (minimum norm) when A^T A is
     (nearly) singular."""
-    n00 = n01 = n02 = n11 = n12 = n22 = g0 = g1 = g2 = 0.0
-    for (a0, a1, a2), e in zip(rows, res):
-        n00 += a0 * a0
-        n01 += a0 * a1
-        n02 += a0 * a2
-        n11 += a1 * a1
-        n12 += a1 * a2
-        n22 += a2 * a2
-        g0 += a0 * e
-        g1 += a1 * e
-        g2 += a2 * e
+    n00, n01, n02, n11, n12, n22, g0, g1, g2 = _sums(rows, res)
     if n00 > 0.0:
         l00 = math.sqrt(n00)
         l10, l20 = n01 / l00, n02 / l00

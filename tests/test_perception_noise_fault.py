@@ -45,5 +45,7 @@ def test_noisy_camera_reports_rebuilding_and_recovers(scene, sigma):
     # (blobs of a camera that is not ready never reach localisation: safetyd/daemon.py drops them)
     back = next(k for k in range(NOISE_TO, N_FRAMES) if outs[k].health.ready)
     assert back - NOISE_TO <= 10, f"ready again {back - NOISE_TO} frames after the noise ended"
-    # and it sees the two walking people again
-    assert min(len(o.blobs) for o in outs[back + 5:back + 15]) >= 1
+    # and it sees again every person truly in view (the scene's person-id masks), frame by frame
+    for k in range(back + 5, N_FRAMES):
+        in_view = int(np.count_nonzero(np.unique(scene.ids[k]) > 0))
+        assert len(outs[k].blobs) >= in_view, (k, len(outs[k].blobs), in_view)
