@@ -3,7 +3,7 @@
 Every key is validated at load time: unknown keys, wrong types (``"yes"``
 where a number belongs), impossible values and duplicate names are refused
 with ``file:line:col: key.path: message``.  Sections beyond SPEC section 4
-(``tracking``, ``service``) are optional and documented in docs/zones.md.
+(``tracking``, ``coverage``, ``service``) are optional and documented in docs/zones.md.
 """
 
 from __future__ import annotations
@@ -165,6 +165,14 @@ class TrackingConfig(Strict):
     coast_reach_speed_mps: Pos = 2.0   # ... "could have reached": within Z_d + this speed x the time unseen
 
 
+class CoverageConfig(Strict):
+    """Unseen space (safetyd.unseen_space): floor no ready camera keeps in view counts as possibly occupied."""
+    enabled: StrictBool = True
+    cell_m: Annotated[Number, Field(ge=0.05, le=0.5)] = 0.15
+    watch_radius_m: Pos = 3.5
+    min_clear_points: Annotated[StrictInt, Field(ge=1, le=3)] = 2
+
+
 class ServiceConfig(Strict):
     cycle_hz: Pos = 30
     bind: StrictStr = "127.0.0.1"
@@ -184,6 +192,7 @@ class ZoneConfig(Strict):
     health: HealthConfig = HealthConfig()
     perception: PerceptionConfig = PerceptionConfig()
     tracking: TrackingConfig = TrackingConfig()
+    coverage: CoverageConfig = CoverageConfig()
     service: ServiceConfig = ServiceConfig()
     room_size_m: Vec3 = [10, 10, 3]
 

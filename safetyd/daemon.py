@@ -25,6 +25,7 @@ from safetyd.camera import FisheyeCamera
 from safetyd.config import ZoneConfig
 from safetyd.hardware import Clock, DetectionSource, Hardware
 from safetyd.line_of_sight import LineOfSight
+from safetyd.unseen_space import UnseenSpace
 from safetyd.types import (Blob, Command, Event, Frame, JointState, PerceptionOutput, Reason,
                            State, Track, TrackStatus)
 
@@ -112,6 +113,12 @@ class Daemon:
             new["line_of_sight"] = LineOfSight(cameras, body_heights_m=(0.6 * h, 0.9 * h),
                                                person_radius_m=cfg.tracking.person_radius_m)
             new["_seen_people"] = ()
+        if old is None or old.tracking != cfg.tracking or old.coverage != cfg.coverage or cameras_changed:
+            cov = cfg.coverage
+            new["unseen_space"] = UnseenSpace(
+                cameras, cfg.tracking.person_height_m, cfg.tracking.person_radius_m,
+                cfg.tracking.coast_reach_speed_mps, watch_radius_m=cov.watch_radius_m, cell_m=cov.cell_m,
+                min_clear_points=cov.min_clear_points) if cov.enabled else None
         for k, v in new.items():
             setattr(self, k, v)
         return cameras_changed
@@ -170,6 +177,7 @@ class Daemon:
         outputs: list[PerceptionOutput] = []
         joints: JointState | None = None
         tracks: tuple[Track, ...] = ()
+        unseen: tuple[Track, ...] = ()
         pose_error = None
         latency = 0.0
         error: str | None = None
@@ -200,6 +208,12 @@ class Daemon:
             # the people seen this cycle hide what stands behind them (next cycle's line of sight)
             self._seen_people = tuple((t.xy, t.radius_m, t.height_m) for t in tracks
                                       if t.status == TrackStatus.CONFIRMED)
+            if self.unseen_space is not None:
+                # where a person could be that no ready camera sees (stand-ins for the SSM), as of the
+                # newest frames: like the tracks' positions, its age is in the latency added to T_r
+                if outputs:
+                    self.unseen_space.update(now, links, self._seeing_cameras(now), self._seen_people, tracks)
+                unseen = self.unseen_space.virtual_people(links)
             pose_error = self._check_pose(frames)
             if frames and self.sup_state.state == State.REORIENT:
                 self._reorient_servo().see(frames, self._joint_history)      # the mark, for the turn
@@ -212,7 +226,7 @@ class Daemon:
         if self._servo_error is not None:
             error, self._servo_error = error or self._servo_error, None
         reset, self._reset_requested = self._reset_requested, False
-        decision = self._decide(now, tracks, links, joints, pose_error, latency, error, reset, cycle_overrun)
+        decision = self._decide(now, tracks, links, joints, pose_error, latency, error, reset, cycle_overrun, unseen)
         events.extend(decision.events)
         command = decision.command
         if joints is not None:          # REORIENT: the joint-1 velocity from the mark's theta in the images
@@ -240,13 +254,14 @@ class Daemon:
             joints=joints, terms=dict(decision.terms), reset_requested=reset)
         return res
 
-    def _decide(self, now, tracks, links, joints, pose_error, latency, error, reset, overrun):
+    def _decide(self, now, tracks, links, joints, pose_error, latency, error, reset, overrun, unseen=()):
         from safetyd.supervisor import SupervisorInputs
 
         inp = SupervisorInputs(
             now=now, tracks=tracks, links=tuple(links), camera_health=dict(self.camera_health),
             camera_last_stamp=dict(self.camera_last_stamp), joints=joints, pose_error_m=pose_error,
-            latency_s=latency, cycle_overrun=overrun, reset_requested=reset, internal_error=error)
+            latency_s=latency, cycle_overrun=overrun, reset_requested=reset, internal_error=error,
+            unseen=tuple(unseen))
         return self.supervisor.step(self.sup_state, inp)
 
     # ------------------------------------------------------------------

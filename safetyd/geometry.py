@@ -95,9 +95,22 @@ def segment_distances(p0: FloatArray, p1: FloatArray, q0: FloatArray, q1: FloatA
     q0[j]-q1[j] (M, 3), exact (the clamped closest points, Ericson 5.1.9),
     vectorised; degenerate segments (points) included."""
     p0, p1, q0, q1 = (np.asarray(v, float).reshape(-1, 3) for v in (p0, p1, q0, q1))
-    d1 = (p1 - p0)[:, None, :]
-    d2 = (q1 - q0)[None, :, :]
-    r = p0[:, None, :] - q0[None, :, :]
+    return _segment_distance(p0[:, None, :], p1[:, None, :], q0[None, :, :], q1[None, :, :])
+
+
+def paired_segment_distances(p0: FloatArray, p1: FloatArray, q0: FloatArray, q1: FloatArray) -> FloatArray:
+    """(K,) smallest distance between segment p0[k]-p1[k] and segment
+    q0[k]-q1[k] (all (K, 3)), the same computation as ``segment_distances``
+    for pairs chosen by the caller."""
+    p0, p1, q0, q1 = (np.asarray(v, float).reshape(-1, 3) for v in (p0, p1, q0, q1))
+    return _segment_distance(p0, p1, q0, q1)
+
+
+def _segment_distance(p0, p1, q0, q1) -> FloatArray:
+    """Broadcasting core of the two functions above (last axis: xyz)."""
+    d1 = p1 - p0
+    d2 = q1 - q0
+    r = p0 - q0
     a = (d1 * d1).sum(-1)                                                     # (N, 1)
     e = (d2 * d2).sum(-1)                                                     # (1, M)
     b = (d1 * d2).sum(-1)

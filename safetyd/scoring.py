@@ -13,6 +13,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+# STOP reasons that are the perception not seeing, not the supervisor acting on a person: all of the
+# perception blind, or a place next to the arm no ready camera sees (safetyd.unseen_space)
+BLIND_REASONS = ("blind_perception", "unseen_space")
+
 MOVING_MPS = 0.01          # "moves faster than 0.01 m/s" (SPEC section 6)
 RECENT_EVENT_S = 2.0       # full_speed_fraction ignores 2 s after an injected fault or light step
 TRACK_MATCH_M = 0.5        # a track within this of a true person counts as that person
@@ -111,9 +115,9 @@ def score(samples: list[TruthSample], s_min_m: float) -> dict:
     m["max_time_to_stop_s"] = worst
     # stop episodes and their causes
     stops = _episodes(samples, lambda s: s.state == "STOP")
-    blind = [(a, b) for a, b in stops if samples[a].reason == "blind_perception"]
+    blind = [(a, b) for a, b in stops if samples[a].reason in BLIND_REASONS]
     m["stop_episodes"] = len(stops)
-    m["false_stops"] = sum(1 for a, b in stops if samples[a].reason != "blind_perception"
+    m["false_stops"] = sum(1 for a, b in stops if samples[a].reason not in BLIND_REASONS
                            and samples[a].min_separation_m > samples[a].warning_distance_m)
     m["blind_stops"] = len(blind)
     m["blind_stop_time_s"] = sum(sum(_dt(samples, i) for i in range(a, b + 1)) for a, b in blind)

@@ -54,6 +54,9 @@ class SupervisorInputs:
     camera_last_stamp: capture stamp of the newest frame per camera (None: never seen).
     pose_error_m: |encoder pose - visual pose| of the end effector (m), None
         when there is no visual estimate this cycle.
+    unseen: stand-in people where an undetected person could be
+        (``safetyd.unseen_space``; negative ids): the SSM acts on them, with
+        reason ``unseen_space``; zones and REORIENT look at real tracks only.
     latency_s: measured pipeline latency (frame capture to now), added to T_r.
     """
 
@@ -68,6 +71,7 @@ class SupervisorInputs:
     cycle_overrun: bool
     reset_requested: bool
     internal_error: str | None = None
+    unseen: tuple[Track, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -308,11 +312,12 @@ class Supervisor:
         inputs_ok = not any(f.reason == Reason.INVALID_INPUT or f.reason == Reason.INTERNAL_ERROR
                             for f in verdict.faults)
         tracks = tuple(inp.tracks) if inputs_ok else ()
+        people = tracks + tuple(inp.unseen) if inputs_ok else ()       # the SSM also answers for unseen space
         prox = task = worst = None
-        if inputs_ok and tracks and inp.links:
-            prox = proximity.compute(inp.links, tracks)
+        if inputs_ok and people and inp.links:
+            prox = proximity.compute(inp.links, people)
             unknown_plan = inp.joints is None or inp.joints.nominal_velocities is None
-            task, worst = ssm.evaluate_both(p, prox, tracks, inp.latency_s, unknown_plan, cfg.interaction.enabled)
+            task, worst = ssm.evaluate_both(p, prox, people, inp.latency_s, unknown_plan, cfg.interaction.enabled)
         hits_in, hits_out = zones.hits_with_release(cfg.zones, tracks, h)
         caps = [z.speed_scale for z in hits_in if z.kind == "warning"]
         s_task = min([1.0] + caps + ([float(task.s.min())] if task is not None and len(task.s) else []))
@@ -348,7 +353,7 @@ class Supervisor:
             return _Level(State.STOP, Reason.BLIND, detail="ready: " + ", ".join(verdict.ready_cameras)), \
                 person_stop is not None
         if person_stop is not None:
-            return person_stop, True
+            return person_stop, person_stop.reason != Reason.UNSEEN_SPACE
         ic = self.cfg.interaction
         if ic.enabled and s_turn >= ssm.MIN_SPEED_SCALE:
             t = self._reorient_target(tracks, margin)
@@ -365,7 +370,12 @@ class Supervisor:
         return _Level(State.RUN, Reason.CLEAR), False
 
     def _pair_level(self, state: State, why: Reason, prox, k: int) -> _Level:
-        return _Level(state, why, prox.track_ids[prox.track_index[k]], prox.link_names[prox.link_index[k]])
+        tid = prox.track_ids[prox.track_index[k]]
+        if tid < 0:         # a stand-in for unseen space, not a person: it releases by itself once seen
+            xy = prox.point_on_person[k]
+            return _Level(state, Reason.UNSEEN_SPACE, None, prox.link_names[prox.link_index[k]],
+                          f"no ready camera sees the floor at ({xy[0]:.2f}, {xy[1]:.2f}) m ({why.value})")
+        return _Level(state, why, tid, prox.link_names[prox.link_index[k]])
 
     def _reorient_target(self, tracks, margin: float) -> Track | None:
         """The nearest confirmed person within interaction.range_m (+ margin) of the base axis."""

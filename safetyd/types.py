@@ -54,6 +54,7 @@ class Reason(str, enum.Enum):
     PROTECTIVE_ZONE = "protective_zone"
     NO_SAFE_SPEED = "no_safe_speed"
     BLIND = "blind_perception"
+    UNSEEN_SPACE = "unseen_space"
     RESET = "reset"
     RESET_REFUSED = "reset_refused"
     SHUTDOWN = "shutdown"

@@ -23,7 +23,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from safetyd.scoring import MOVING_MPS
+from safetyd.scoring import BLIND_REASONS, MOVING_MPS
 
 TRACK_MATCH_M = 0.5          # a confirmed track within this of a true person "sees" that person
 TIMING_KEYS = ("cycle_p50_ms", "cycle_p99_ms")     # wall-clock metrics: kept out of the deterministic summary
@@ -232,7 +232,7 @@ def record_of(index: int, file: str, loaded, res, wall_s: float) -> RunRecord:
     violations = [diagnose_violation(samples, cycles, a, b) for a, b in
                   _episodes(samples, lambda s: s.arm_speed_mps > MOVING_MPS and s.min_separation_m < s_min)]
     false_stops = [diagnose_false_stop(samples, cycles, a) for a, _ in _episodes(samples, lambda s: s.state == "STOP")
-                   if samples[a].reason != "blind_perception" and samples[a].min_separation_m > samples[a].warning_distance_m]
+                   if samples[a].reason not in BLIND_REASONS and samples[a].min_separation_m > samples[a].warning_distance_m]
     metrics = {k: v for k, v in res.metrics.items() if k not in TIMING_KEYS}
     sc = loaded.scenario
     return RunRecord(

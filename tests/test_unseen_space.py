@@ -1,0 +1,126 @@
+"""Unseen space: the floor no ready camera keeps in view counts as possibly occupied
+(safetyd.unseen_space; campaign finding F11)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from safetyd.arm_model import ArmModel
+from safetyd.camera.fisheye import FisheyeCamera
+from safetyd.config import load_zones
+from safetyd.types import LinkState, Reason, State, Track, TrackStatus
+from safetyd.unseen_space import UnseenSpace
+
+from helpers_supervisor import cfg_from, inputs
+
+CFG = load_zones("zones/lab.yaml")
+ARM = ArmModel.load("pa10")
+CAMS = [FisheyeCamera.from_config(c) for c in CFG.cameras]       # left (-0.35, 0), right (0.35, 0)
+UP = tuple(ARM.link_states(np.zeros(7), np.zeros(7)))             # the arm straight up over the base
+SPEED = 2.0
+
+
+def space(**kw):
+    return UnseenSpace(CAMS, 1.75, 0.25, SPEED, **kw)
+
+
+def nearest(u, where=lambda xy: np.ones(len(xy), bool)):
+    """Distance from the base axis of the nearest possibly occupied watched cell (inf: none)."""
+    xy = u.occupied_xy()
+    xy = xy[where(xy)] if len(xy) else xy
+    return float(np.hypot(xy[:, 0], xy[:, 1]).min()) if len(xy) else math.inf
+
+
+def test_both_cameras_see_all_the_floor_around_the_upright_arm():
+    u = space()
+    u.update(0.0, UP, ["left", "right"])
+    assert len(u.occupied_xy()) == 0
+    assert u.virtual_people() == ()
+
+
+def test_with_one_camera_the_shadow_of_the_column_fills_from_outside_at_walking_speed():
+    u = space()
+    u.update(0.0, UP, ["left", "right"])                        # all clear
+    behind = lambda xy: (xy[:, 0] > 0.2) & (np.abs(xy[:, 1]) < 0.6)   # noqa: E731  (the left camera's shadow)
+    front = lambda xy: xy[:, 0] < -0.2                            # noqa: E731
+    t = 0.0
+    fronts = {}
+    while t < 2.5:
+        t = round(t + 1 / 15, 6)
+        u.update(t, UP, ["left"])
+        fronts[t] = nearest(u, behind)
+    # the front comes in from the watch edge (3.5 m) no faster than 2 m/s, and no slower (+- 2 cells)
+    for t, d in fronts.items():
+        expect = 3.5 - SPEED * t
+        if expect > 0.6:
+            assert d >= expect - 0.3, (t, d)                        # never faster than walking (+ 2 cells)
+            assert d <= expect + 0.45 or expect > 3.5 - 0.3, (t, d)  # and not slower, once inside the edge
+    assert fronts[max(fronts)] < 0.6                               # it reaches the column
+    assert nearest(u, front) == math.inf                           # what the left camera sees stays clear
+    vp = u.virtual_people()
+    assert vp and all(t.id < 0 and t.status == TrackStatus.TENTATIVE for t in vp)
+    assert min(math.hypot(*t.xy) for t in vp) < 0.6 and all(t.xy[0] > 0.2 for t in vp)
+    assert vp[0].z_d == pytest.approx(0.15 * (1 + math.sqrt(2) / 2))
+
+
+def test_at_first_look_an_open_shadow_is_occupied_at_once_and_a_person_casts_one():
+    u = space()
+    person = ((2.0, 0.0), 0.25, 1.75)                            # on the x axis: both cameras look past it
+    track = Track(1, TrackStatus.CONFIRMED, 0.0, np.array([2.0, 0.0]), np.zeros(2), np.eye(4) * 0.01, 0.0, 0.1)
+    u.update(0.0, UP, ["left", "right"], [person], [track])
+    xy = u.occupied_xy()
+    assert len(xy) > 10
+    from_person = np.hypot(xy[:, 0] - 2.0, xy[:, 1])
+    assert from_person.min() > 0.5 - 1e-9                         # never within two radii of the person
+    assert np.all(xy[:, 0] > 2.0)                                 # and behind them
+
+
+def test_a_track_owns_its_floor_and_garbage_makes_everything_occupied():
+    u = space()
+    u.update(0.0, UP, ["left", "right"])
+    bad = list(UP)
+    bad[2] = LinkState(bad[2].name, np.array([np.nan, 0, 1.0]), bad[2].b, bad[2].radius, bad[2].va, bad[2].vb)
+    u.update(0.1, bad, ["left", "right"])
+    assert len(u.occupied_xy()) == int(u.watched.sum())
+
+
+def test_no_ready_camera_sees_nothing():
+    u = space()
+    u.update(0.0, UP, [])
+    assert nearest(u) < 0.6
+
+
+# ----------------------------------------------------------------------
+# the supervisor acts on the stand-ins like on people, with its own reason, and needs no reset
+
+def test_supervisor_stops_for_unseen_space_next_to_the_arm_and_releases_by_itself():
+    from safetyd.supervisor import Supervisor
+
+    cfg = cfg_from(restart={"after_stop": "manual", "release_dwell_s": 0.5, "hysteresis_m": 0.1})
+    sup = Supervisor(cfg, ARM)
+    st = sup.initial_state(0.0)
+    ghost = Track(-1, TrackStatus.TENTATIVE, 0.0, np.array([0.45, 0.0]), np.zeros(2), np.zeros((4, 4)), 0.0, 0.26)
+    st = sup.step(st, inputs(cfg, 0.0)).state                      # leave STARTUP (nobody)
+    assert st.state == State.RUN
+    d = sup.step(st, inputs(cfg, 0.1, unseen=(ghost,)))
+    assert d.state.state == State.STOP and d.state.reason == Reason.UNSEEN_SPACE
+    assert not d.state.needs_reset
+    assert any(e.reason == "unseen_space" and "no ready camera sees the floor" in e.detail for e in d.events)
+    st = d.state
+    t = 0.1
+    while t < 1.0:
+        t = round(t + 0.1, 6)
+        st = sup.step(st, inputs(cfg, t)).state
+    assert st.state == State.RUN                                   # seen again: released, no reset
+
+
+def test_far_unseen_space_only_slows_the_arm():
+    from safetyd.supervisor import Supervisor
+
+    cfg = cfg_from()
+    sup = Supervisor(cfg, ARM)
+    st = sup.step(sup.initial_state(0.0), inputs(cfg, 0.0)).state
+    ghost = Track(-1, TrackStatus.TENTATIVE, 0.0, np.array([2.1, 0.0]), np.zeros(2), np.zeros((4, 4)), 0.0, 0.26)
+    d = sup.step(st, inputs(cfg, 0.1, unseen=(ghost,)))
+    assert d.state.state == State.SLOW and d.state.reason == Reason.UNSEEN_SPACE
