@@ -181,8 +181,8 @@ class PlaybackClock:
 
 # ----------------------------------------------------------------------
 # timing
-STAGES = ("perception/camera", "localisation", "tracking", "arm model", "pose check", "proximity",
-          "SSM + state machine", "event log + command", "end to end", "end to end CPU")
+STAGES = ("perception/camera", "localisation", "tracking", "arm model", "line of sight + unseen space",
+          "pose check", "proximity", "SSM + state machine", "event log + command", "end to end", "end to end CPU")
 
 
 class StageTimer:
@@ -212,6 +212,11 @@ def instrument(daemon, timer: StageTimer) -> None:
     daemon.tracker.update = timer.wrap("tracking", daemon.tracker.update)
     daemon.tracker.tracks_at = timer.wrap("tracking", daemon.tracker.tracks_at)
     daemon.arm.link_states = timer.wrap("arm model", daemon.arm.link_states)
+    daemon.line_of_sight.update = timer.wrap("line of sight + unseen space", daemon.line_of_sight.update)
+    if daemon.unseen_space is not None:
+        for name in ("update", "virtual_people"):
+            setattr(daemon.unseen_space, name, timer.wrap("line of sight + unseen space",
+                                                          getattr(daemon.unseen_space, name)))
     daemon._check_pose = timer.wrap("pose check", daemon._check_pose)
     daemon._decide = timer.wrap("supervisor", daemon._decide)
     daemon.log.write_all = timer.wrap("event log + command", daemon.log.write_all)
@@ -279,7 +284,8 @@ def run_config(rec: Recording, n_cameras: int, workers: int = 1, stages: bool = 
             n_blobs.append(np.mean([len(o.blobs) for o in res.outputs]) if res.outputs else 0.0)
             c = timer.cycle
             rows["perception/camera"].append(c.get("perception", 0.0) / len(cfg.cameras))
-            for s in ("localisation", "tracking", "arm model", "pose check", "proximity", "event log + command"):
+            for s in ("localisation", "tracking", "arm model", "line of sight + unseen space", "pose check", "proximity",
+                      "event log + command"):
                 rows[s].append(c.get(s, 0.0))
             rows["SSM + state machine"].append(c.get("supervisor", 0.0) - c.get("proximity", 0.0))
             rows["end to end"].append(t_cycle)
