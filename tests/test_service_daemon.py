@@ -292,15 +292,18 @@ def test_ready_is_sent_once_the_cameras_stream_with_state_in_status(lifecycle):
     assert re.search(r"ready: cameras streaming \(left, right\)", log)
 
 
-def test_watchdog_pings_every_half_watchdog_usec_within_20_percent(lifecycle):
+def test_watchdog_pings_on_an_anchored_schedule_at_half_watchdog_usec(lifecycle):
     pings = [t for t in lifecycle["notify"].times("WATCHDOG") if lifecycle["t_ready"] <= t <= lifecycle["t_term"]]
     gaps = [b - a for a, b in zip(pings, pings[1:])]
     half = WATCHDOG_USEC / 2e6
     assert len(gaps) >= 6, gaps
-    # every interval within +-20 % of WATCHDOG_USEC/2 (measured: within +-1 % on a loaded 2-core machine)
-    assert all(abs(g - half) <= 0.2 * half for g in gaps), gaps
+    # the schedule is anchored: the mean interval is WATCHDOG_USEC/2 however late a single ping was
+    assert abs((pings[-1] - pings[0]) / len(gaps) - half) <= 0.02 * half, gaps
     assert abs(statistics.median(gaps) - half) <= 0.05 * half, gaps
-    assert max(gaps) < 2 * half, gaps            # never close to the watchdog timeout itself
+    # most intervals within +-20 % (measured: within +-1 % on a quiet machine; the other test worker can
+    # delay one ping by a cycle, and the anchored schedule then makes the next interval short)
+    assert sum(abs(g - half) <= 0.2 * half for g in gaps) >= 0.75 * len(gaps), gaps
+    assert max(gaps) < 0.8 * 2 * half, gaps      # never close to the watchdog timeout itself
 
 
 def test_good_reload_takes_effect_and_is_logged_with_its_sha256(lifecycle):
