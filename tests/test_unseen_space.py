@@ -124,3 +124,31 @@ def test_far_unseen_space_only_slows_the_arm():
     ghost = Track(-1, TrackStatus.TENTATIVE, 0.0, np.array([2.1, 0.0]), np.zeros(2), np.zeros((4, 4)), 0.0, 0.26)
     d = sup.step(st, inputs(cfg, 0.1, unseen=(ghost,)))
     assert d.state.state == State.SLOW and d.state.reason == Reason.UNSEEN_SPACE
+
+
+# ----------------------------------------------------------------------
+# safetyd check --coverage: the same computation, for the integrator laying out cameras
+
+def test_check_coverage_reports_each_camera_down_and_draws_the_map(tmp_path, capsys):
+    from safetyd.cli import main
+
+    assert main(["check", "zones/lab.yaml", "zones/four_cameras.yaml", "--coverage", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "zones/lab.yaml: ok" in out
+    lab = out.split("zones/four_cameras.yaml")[0]
+    assert "all cameras: every place within 3.5 m is seen" in lab
+    # in the lab, either camera down leaves the other's column shadow unseen, right next to the arm
+    for cam in ("left", "right"):
+        line = next(l for l in lab.splitlines() if l.strip().startswith(f"{cam} down:"))
+        assert float(line.split(" from ")[1].split(" m")[0]) < 0.6, line
+    four = out.split("zones/four_cameras.yaml")[1]
+    assert four.count("every place within 3.5 m is seen") == 5       # all up, and each of four down
+    assert (tmp_path / "lab-coverage.png").stat().st_size > 10_000
+    assert (tmp_path / "four_cameras-coverage.png").stat().st_size > 10_000
+
+
+def test_check_coverage_refuses_a_pose_of_the_wrong_length(tmp_path, capsys):
+    from safetyd.cli import main
+
+    assert main(["check", "zones/lab.yaml", "--coverage", str(tmp_path), "--pose-deg", "0,60"]) == 2
+    assert "--pose-deg: expected 7 joint angles for pa10, got 2" in capsys.readouterr().err

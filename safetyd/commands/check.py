@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from safetyd.errors import ConfigError
 
@@ -10,11 +11,17 @@ from safetyd.errors import ConfigError
 def add_parser(sub):
     p = sub.add_parser("check", help="validate zone and scenario files (exit 0 valid, 2 invalid)")
     p.add_argument("files", nargs="+", metavar="FILE")
+    p.add_argument("--coverage", metavar="DIR", default=None,
+                   help="for each zone file, also report the floor no ready camera sees (every camera up, and each "
+                        "one down) and draw it to DIR/<name>-coverage.png")
+    p.add_argument("--pose-deg", metavar="Q", default=None,
+                   help="the arm's joint angles for --coverage, comma-separated degrees (default: all zero)")
     return p
 
 
-def check_file(path: str) -> None:
-    """Validate one file, deciding zone or scenario by its content."""
+def check_file(path: str):
+    """Validate one file, deciding zone or scenario by its content; the zone
+    config for a zone file, None for a scenario."""
     from safetyd.yamlfile import load_yaml
 
     doc = load_yaml(path)
@@ -22,19 +29,46 @@ def check_file(path: str) -> None:
     if isinstance(data, dict) and ("humans" in data or "duration_s" in data or "expect" in data):
         from safetyd.scenario import load_scenario
         load_scenario(path)
-    else:
-        from safetyd.config import load_zones
-        load_zones(path)
+        return None
+    from safetyd.config import load_zones
+    return load_zones(path)
 
 
 def run(args) -> int:
+    q = None
+    if args.pose_deg is not None:
+        try:
+            q = [float(v) for v in args.pose_deg.split(",")]
+        except ValueError:
+            print(f"--pose-deg: expected comma-separated numbers, got {args.pose_deg!r}", file=sys.stderr)
+            return 2
     bad = 0
     for f in args.files:
         try:
-            check_file(f)
+            cfg = check_file(f)
             print(f"{f}: ok")
         except ConfigError as e:
             bad += 1
             for issue in e.issues:
                 print(str(issue), file=sys.stderr)
+            continue
+        if args.coverage is not None and cfg is not None:
+            if not _coverage(f, cfg, q, Path(args.coverage)):
+                bad += 1
     return 2 if bad else 0
+
+
+def _coverage(path: str, cfg, q, out: Path) -> bool:
+    from safetyd import coverage
+
+    n = len(cfg.cameras)
+    try:
+        cases = coverage.coverage_cases(cfg, q)
+    except ValueError as e:          # a pose of the wrong length or beyond the joint limits
+        print(f"{path}: --pose-deg: {e}", file=sys.stderr)
+        return False
+    for case in cases:
+        print("  " + coverage.describe(case, cfg.coverage.watch_radius_m))
+    png = coverage.plot(cases, cfg, out / f"{Path(path).stem}-coverage.png")
+    print(f"  coverage map: {png}  ({n} cameras; the arm at {'zero' if q is None else q} deg)")
+    return True
