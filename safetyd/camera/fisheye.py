@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -60,9 +61,12 @@ class FisheyeCamera:
     def max_incidence(self) -> float:
         return 0.5 * self.fov
 
-    @property
+    @cached_property
     def X_CB(self) -> FloatArray:
-        return geometry.invert(self.X_BC)
+        """The base in the camera frame, computed once (read-only: the camera is immutable)."""
+        X = geometry.invert(self.X_BC)
+        X.setflags(write=False)
+        return X
 
     @property
     def position_B(self) -> FloatArray:
