@@ -124,7 +124,7 @@ class UnseenSpace:
             return
         a, b, r = occ
         seen = np.zeros(self.n * self.n, bool)
-        seen[self._w] = self._seen(cams, a, b, r)
+        seen[self._w] = self._seen(cams, a, b, r, len(links))
         free = seen.copy()
         if len(track_xy):
             near = np.zeros(len(self._w), bool)
@@ -199,22 +199,56 @@ class UnseenSpace:
             return None
         return a, b, r
 
-    def _seen(self, cams, a, b, r) -> np.ndarray:
-        """(W,) watched cells seen by some ready camera."""
+    def _seen(self, cams, a, b, r, n_links: int) -> np.ndarray:
+        """(W,) watched cells seen by some ready camera; occluders 0..n_links-1
+        are the arm's links (exact 3-D test), the rest upright people."""
         out = np.zeros(len(self._w), bool)
+        la, lb, lr = a[:n_links], b[:n_links], r[:n_links]
+        people = [(a[j, :2], r[j], b[j, 2]) for j in range(n_links, len(r))]
         for pos, tgt, in_fov, az, rho in cams:
             clear = in_fov.copy()                                         # (W, H)
-            if len(r):
-                j, ci, hi = self._near_lines(pos, az, rho, tgt, a, b, r)
-                keep = in_fov[ci, hi]
+            if len(lr):
+                j, ci, hi = self._near_lines(pos, az, rho, tgt, la, lb, lr)
+                keep = clear[ci, hi]
                 j, ci, hi = j[keep], ci[keep], hi[keep]
                 if len(j):
                     t = tgt[ci, hi]
-                    d = paired_segment_distances(np.broadcast_to(pos, t.shape), t, a[j], b[j])
-                    hit = d < r[j]
+                    d = paired_segment_distances(np.broadcast_to(pos, t.shape), t, la[j], lb[j])
+                    hit = d < lr[j]
                     clear[ci[hit], hi[hit]] = False
+            for xy, rp, height in people:
+                self._behind_person(clear, pos, az, rho, tgt, xy, rp, height)
             out |= clear.sum(axis=1) >= self.need
         return out
+
+    @staticmethod
+    def _behind_person(clear, pos, az, rho, tgt, xy, rp, height) -> None:
+        """Clear sight lines that pass within rp of an upright person at xy
+        (from the floor to ``height``) are no longer clear.  For an upright
+        axis the distance to a sight line is the floor distance of the axis
+        from the line's floor projection, wherever the line is between the
+        axis's end heights (exact; above the head it is not blocked)."""
+        d = np.asarray(xy, float) - pos[:2]
+        dp = math.hypot(d[0], d[1])
+        order, az_sorted = az
+        if dp <= rp:                                                      # the camera is inside the capsule
+            clear[:] = False
+            return
+        mid, half = math.atan2(d[1], d[0]), math.asin(min(1.0, rp / dp)) + 1e-6
+        lo = (mid - half + math.pi) % (2 * math.pi) - math.pi
+        hi = (mid + half + math.pi) % (2 * math.pi) - math.pi
+        i0, i1 = np.searchsorted(az_sorted, (lo, hi))
+        idx = order[i0:i1] if lo <= hi else np.concatenate([order[i0:], order[:i1]])
+        idx = idx[rho[idx] >= dp - rp]
+        if len(idx) == 0:
+            return
+        c = tgt[idx, 0, :2] - pos[:2]                                     # (K, 2) floor vectors to the cells
+        L2 = np.einsum("ij,ij->i", c, c)
+        s = np.clip(c @ d / np.maximum(L2, 1e-18), 0.0, 1.0)              # along the line, at the closest approach
+        foot = c * s[:, None]
+        near = np.hypot(foot[:, 0] - d[0], foot[:, 1] - d[1]) < rp
+        z = pos[2] + (tgt[idx, :, 2] - pos[2]) * s[:, None]               # (K, H) the line's height there
+        clear[idx] &= ~(near[:, None] & (z <= height + rp))
 
     @staticmethod
     def _near_lines(pos, az, rho, tgt, a, b, r):
