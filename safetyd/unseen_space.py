@@ -58,7 +58,7 @@ from safetyd.geometry import paired_segment_distances, segment_distances
 from safetyd.types import FloatArray, LinkState, Track, TrackStatus
 
 AXIS_FRACTIONS = (0.3, 0.6, 0.9)        # sample points on a standing person's axis (fraction of the height)
-MAX_GROW_CELLS = 64                     # a gap of more than this many cells' walk saturates the growth
+MAX_GROW_CELLS = 64                     # a gap of more than this many cells' walk: anywhere unseen
 _KERNELS = (cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3)), np.ones((3, 3), np.uint8))
 _ZERO2 = np.zeros(2)
 
@@ -123,42 +123,46 @@ class UnseenSpace:
             self._t, self._carry = float(now), 0.0
             return
         a, b, r = occ
-        seen = np.zeros(self.n * self.n, bool)
-        seen[self._w] = self._seen(cams, a, b, r, len(links))
-        free = seen.copy()
+        outside = ~self.watched
+        grown = None if self._t is None else self._grown(now)
+        if grown is None:                       # first look: all cells
+            sel = np.ones(len(self._w), bool)
+        else:                                   # only cells someone could have reached can become occupied
+            sel = grown.ravel()[self._w]
+        W = np.zeros(self.n * self.n, bool)
+        seen = W.copy()
+        seen[self._w] = self._seen(cams, a, b, r, len(links), sel)
+        free = seen
         if len(track_xy):
             near = np.zeros(len(self._w), bool)
             wxy = self._xy[self._w]
             for t in track_xy:
                 near |= np.hypot(wxy[:, 0] - t[0], wxy[:, 1] - t[1]) <= 2.0 * self.person_radius
             free[self._w[near]] = True
-        arm = np.zeros(self.n * self.n, bool)
+        arm = W.copy()
         n_links = len(links)
         if n_links:
-            arm[self._w] = self._inside_arm(a[:n_links], b[:n_links], r[:n_links] - self.margin)
+            arm[self._w] = self._inside_arm(a[:n_links], b[:n_links], r[:n_links] - self.margin, sel)
         keep_out = (free | arm).reshape(self.n, self.n)
-        outside = ~self.watched
-        if self._t is None:
-            # first look: every unseen cell connected to the outside through unseen cells
+        if grown is None:
+            # every unseen cell connected to the outside through unseen cells
             grown = self._flood(outside, ~keep_out)
-        else:
-            grown = self._grown(now, keep_out)
         self.occupied = (grown & ~keep_out) | outside
         self._t = float(now)
 
-    def _grown(self, now: float, keep_out: np.ndarray) -> np.ndarray:
-        """The possibly occupied set grown by the walk since the last update."""
+    def _grown(self, now: float) -> np.ndarray:
+        """The possibly occupied set grown by the walk since the last update
+        (every cell when that walk is longer than MAX_GROW_CELLS)."""
         dt = max(0.0, float(now) - self._t)
         self._carry += self.speed * dt
         steps = int(self._carry // self.cell)
         self._carry -= steps * self.cell
-        grown = self.occupied.astype(np.uint8)
-        for k in range(min(steps, MAX_GROW_CELLS)):
-            grown = cv2.dilate(grown, _KERNELS[k % 2])
-        grown = grown.astype(bool)
         if steps > MAX_GROW_CELLS:
-            grown = self._flood(grown, ~keep_out)
-        return grown
+            return np.ones((self.n, self.n), bool)
+        grown = self.occupied.astype(np.uint8)
+        for k in range(steps):
+            grown = cv2.dilate(grown, _KERNELS[k % 2])
+        return grown.astype(bool)
 
     def occupied_xy(self) -> FloatArray:
         """(K, 2) centres of the watched cells possibly occupied now."""
@@ -199,16 +203,17 @@ class UnseenSpace:
             return None
         return a, b, r
 
-    def _seen(self, cams, a, b, r, n_links: int) -> np.ndarray:
-        """(W,) watched cells seen by some ready camera; occluders 0..n_links-1
-        are the arm's links (exact 3-D test), the rest upright people."""
+    def _seen(self, cams, a, b, r, n_links: int, sel: np.ndarray) -> np.ndarray:
+        """(W,) watched cells seen by some ready camera, among the cells
+        ``sel`` (W,) (False elsewhere); occluders 0..n_links-1 are the arm's
+        links (exact 3-D test), the rest upright people."""
         out = np.zeros(len(self._w), bool)
         la, lb, lr = a[:n_links], b[:n_links], r[:n_links]
         people = [(a[j, :2], r[j], b[j, 2]) for j in range(n_links, len(r))]
         for pos, tgt, in_fov, az, rho in cams:
-            clear = in_fov.copy()                                         # (W, H)
+            clear = in_fov & sel[:, None]                                 # (W, H)
             if len(lr):
-                j, ci, hi = self._near_lines(pos, az, rho, tgt, la, lb, lr)
+                j, ci, hi = self._near_lines(pos, az, rho, tgt, la, lb, lr, sel)
                 keep = clear[ci, hi]
                 j, ci, hi = j[keep], ci[keep], hi[keep]
                 if len(j):
@@ -217,12 +222,12 @@ class UnseenSpace:
                     hit = d < lr[j]
                     clear[ci[hit], hi[hit]] = False
             for xy, rp, height in people:
-                self._behind_person(clear, pos, az, rho, tgt, xy, rp, height)
+                self._behind_person(clear, pos, az, rho, tgt, xy, rp, height, sel)
             out |= clear.sum(axis=1) >= self.need
         return out
 
     @staticmethod
-    def _behind_person(clear, pos, az, rho, tgt, xy, rp, height) -> None:
+    def _behind_person(clear, pos, az, rho, tgt, xy, rp, height, sel) -> None:
         """Clear sight lines that pass within rp of an upright person at xy
         (from the floor to ``height``) are no longer clear.  For an upright
         axis the distance to a sight line is the floor distance of the axis
@@ -239,7 +244,7 @@ class UnseenSpace:
         hi = (mid + half + math.pi) % (2 * math.pi) - math.pi
         i0, i1 = np.searchsorted(az_sorted, (lo, hi))
         idx = order[i0:i1] if lo <= hi else np.concatenate([order[i0:], order[:i1]])
-        idx = idx[rho[idx] >= dp - rp]
+        idx = idx[(rho[idx] >= dp - rp) & sel[idx]]
         if len(idx) == 0:
             return
         c = tgt[idx, 0, :2] - pos[:2]                                     # (K, 2) floor vectors to the cells
@@ -251,7 +256,7 @@ class UnseenSpace:
         clear[idx] &= ~(near[:, None] & (z <= height + rp))
 
     @staticmethod
-    def _near_lines(pos, az, rho, tgt, a, b, r):
+    def _near_lines(pos, az, rho, tgt, a, b, r, sel):
         """(occluder, cell, height) index arrays of the sight lines from
         ``pos`` to the targets that may pass within r[j] of capsule j: a
         conservative prefilter of the exact test.  A line qualifies when its
@@ -275,14 +280,14 @@ class UnseenSpace:
         js, cis = [], []
         for m in range(len(r)):
             if dmin[m] <= r[m] or half[m] >= math.pi:                    # the capsule is over the camera
-                idx = order
+                idx = order[sel[order]]
             else:
                 lo, hi = mid[m] - half[m], mid[m] + half[m]
                 lo = (lo + math.pi) % (2 * math.pi) - math.pi
                 hi = (hi + math.pi) % (2 * math.pi) - math.pi
                 i0, i1 = np.searchsorted(az_sorted, (lo, hi))
                 idx = order[i0:i1] if lo <= hi else np.concatenate([order[i0:], order[:i1]])
-                idx = idx[rho[idx] >= dmin[m] - r[m]]
+                idx = idx[(rho[idx] >= dmin[m] - r[m]) & sel[idx]]
             if len(idx):
                 js.append(np.full(len(idx), m))
                 cis.append(idx)
@@ -300,15 +305,17 @@ class UnseenSpace:
         k, hi = np.nonzero((np.maximum(z1, z2) >= zlo) & (np.minimum(z1, z2) <= zhi))
         return j[k], ci[k], hi
 
-    def _inside_arm(self, a, b, r) -> np.ndarray:
-        """(W,) watched cells where a person's axis would be closer to a link
-        than the two radii (no person stands there)."""
+    def _inside_arm(self, a, b, r, sel=None) -> np.ndarray:
+        """(W,) watched cells (among ``sel``, default all) where a person's
+        axis would be closer to a link than the two radii (no person stands
+        there)."""
         wxy = self._xy[self._w]
         out = np.zeros(len(wxy), bool)
         lo, hi = AXIS_FRACTIONS[0] * self.person_height, AXIS_FRACTIONS[-1] * self.person_height
         reach = float(np.max(np.hypot(np.r_[a[:, 0], b[:, 0]], np.r_[a[:, 1], b[:, 1]]))) + float(r.max()) \
             + self.person_radius
-        ci = np.flatnonzero(np.hypot(wxy[:, 0], wxy[:, 1]) <= reach)
+        inside = np.hypot(wxy[:, 0], wxy[:, 1]) <= reach
+        ci = np.flatnonzero(inside if sel is None else inside & sel)
         if len(ci) == 0:
             return out
         p0 = np.c_[wxy[ci], np.full(len(ci), lo)]

@@ -152,3 +152,16 @@ def test_check_coverage_refuses_a_pose_of_the_wrong_length(tmp_path, capsys):
 
     assert main(["check", "zones/lab.yaml", "--coverage", str(tmp_path), "--pose-deg", "0,60"]) == 2
     assert "--pose-deg: expected 7 joint angles for pa10, got 2" in capsys.readouterr().err
+
+
+def test_blind_the_unseen_floor_closes_in_at_walking_speed_and_after_a_long_gap_is_everywhere():
+    v = space()
+    v.update(0.0, UP, ["left", "right"])
+    assert len(v.occupied_xy()) == 0
+    v.update(0.05, UP, [])                            # 10 cm of walk: not a whole cell yet
+    assert len(v.occupied_xy()) == 0
+    v.update(1.0, UP, [])                             # 2 m of walk in from the 3.5 m edge
+    assert 1.5 - 0.3 <= nearest(v) <= 1.5 + 0.45
+    v.update(1.0 + 10.0, UP, [])                      # 20 m of walk without a look: anywhere but the arm
+    a, b, r = v._occluders(UP, [])
+    assert len(v.occupied_xy()) == int(v.watched.sum()) - int(v._inside_arm(a, b, r - v.margin).sum())
