@@ -13,21 +13,24 @@ occupied* or not:
 
 - Beyond the watched disc, every cell is possibly occupied: anyone may come
   from there.
-- Every cycle the possibly occupied set grows by the distance a person can
-  walk since the last cycle (``tracking.coast_reach_speed_mps`` x dt, in
+- Every update the possibly occupied set grows by the distance a person can
+  walk since the last update (``tracking.coast_reach_speed_mps`` x dt, in
   whole cells, the remainder carried), alternating 4- and 8-neighbour
-  dilations (an octagon, within 8 % of a disc, on the outside).
+  dilations (an octagon, within 8 % of a disc, on the outside); after a gap
+  longer than MAX_GROW_CELLS cells of walk, to every cell.
 - Then every cell a ready camera sees clear is emptied, and so is every cell
-  within a person radius of a track (that person is tracked; the SSM answers
+  within two person radii of a track (that person is tracked; the SSM answers
   for them), and every cell the arm itself fills (a person's axis closer to a
   link than the two radii).
 
 A cell is *seen* by a camera when, of three points on the axis of a person
 standing there (at 0.3, 0.6 and 0.9 of ``tracking.person_height_m``), at
 least ``coverage.min_clear_points`` are inside the camera's field of view and
-their sight lines pass at least ``margin_m`` outside every link capsule and
-every detected person's capsule (exact segment distances): enough of the body
-in the open for perception to report a blob.
+their sight lines pass at least ``margin_m`` outside every link capsule (exact
+segment distances, after a sector and height prefilter) and every detected
+person's upright capsule (exact on the floor, with the line's height there):
+enough of the body in the open for perception to report a blob.  Only cells
+the grown set reaches are tested: no other cell can become occupied.
 
 At the first update the possibly occupied set is every unseen cell connected
 to the outside through unseen cells (a flood fill), so that a person already
