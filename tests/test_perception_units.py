@@ -19,7 +19,7 @@ from safetyd.perception.background import GaussianBackground
 from safetyd.perception.egomotion import ArmMask
 from safetyd.perception.foreground import extract_blobs
 from safetyd.perception.illumination import relight
-from safetyd.perception.initial import median_network
+from safetyd.perception.initial import MedianInitialiser, median_network
 from safetyd.perception.roi import Roi
 from safetyd.types import Frame
 
@@ -102,6 +102,61 @@ def test_median_network_is_the_elementwise_lower_median():
         xs = [rng.integers(0, 256, size=(7, 9, 3), dtype=np.uint8) for _ in range(n)]
         ref = np.sort(np.stack(xs), axis=0)[(n - 1) // 2]
         assert np.array_equal(median_network([x.copy() for x in xs]), ref)
+
+
+def _initial_model(sample, shape=(72, 96), seed=7):
+    """The median model of 16 samples ``sample(k, bg)`` (int16 images) of a
+    smooth background with noise 2, before and after ``heal_trails``:
+    (bg, median, healed, pixels changed, k sigma)."""
+    rng = np.random.default_rng(seed)
+    bg = cv2.GaussianBlur(rng.integers(60, 200, size=shape + (3,)).astype(np.uint8), (0, 0), 6.0).astype(np.int16)
+    init = MedianInitialiser(shape, 16, 1)
+    everywhere = np.full(shape, 255, np.uint8)
+    for k in range(16):
+        img = np.clip(sample(k, bg.copy()) + rng.normal(0.0, 2.0, bg.shape), 0, 255).astype(np.uint8)
+        init.add(img, everywhere, everywhere)
+    median, sigma_n = init.result()
+    thr = CFG.k_sigma * max(sigma_n, CFG.sigma_floor)
+    healed = median.copy()
+    n = init.heal_trails(healed, thr, np.zeros(shape, np.uint8))
+    return bg, median, healed, n, thr
+
+
+_TRAIL = (slice(20, 44), slice(30, 50))
+
+
+def _passer_by(k, img):
+    """Someone covers the trail in samples 3-11 (9 of 16), their shading changing as they walk."""
+    if 3 <= k <= 11:
+        img[_TRAIL] = np.array([40, 40, 120]) + 10 * (k - 3)
+    return img
+
+
+def test_a_passer_by_who_covered_half_the_window_leaves_no_trail():
+    bg, median, healed, n, thr = _initial_model(_passer_by)
+    off = lambda m: np.abs(m.astype(int) - bg).max(axis=2)
+    assert (off(median)[_TRAIL] > thr).all()                 # the median alone: the whole trail is a ghost
+    assert (off(healed)[_TRAIL] <= thr).all()                # healed: the background, within k sigma
+    changed = (healed != median).any(axis=2)
+    trail = np.zeros(changed.shape, bool)
+    trail[_TRAIL] = True
+    assert n == np.count_nonzero(changed) and not (changed & ~trail).any()
+
+
+def test_a_person_who_arrives_next_to_a_trail_and_stays_is_not_learned():
+    """The same trail, and next to it someone who arrives and stands still for
+    the last 8 samples: the last value of half the window, but not the first
+    one and not a colour of the scene around.  Nothing is changed."""
+    person = (40, 40, 160)
+
+    def sample(k, img):
+        img = _passer_by(k, img)
+        if k >= 8:
+            img[20:44, 50:64] = person
+        return img
+    bg, median, healed, n, thr = _initial_model(sample)
+    assert n == 0 and np.array_equal(healed, median)
+    assert (np.abs(healed[20:44, 50:64].astype(int) - person).max(axis=2) > thr).all()   # they are foreground
 
 
 def test_roi_is_the_lens_circle_and_optional_incidence_band():

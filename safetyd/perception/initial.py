@@ -15,6 +15,24 @@ the window (``n_samples * every`` frames).  What a person standing still for
 longer leaves behind is a ghost, removed later by the frame-level ghost test
 (safetyd.perception.foreground, point 4).
 
+A passer-by's trail.  Someone walking slowly, radially (the fisheye sees a
+person as a radial stroke, which then overlaps itself for a long time), can
+cover a pixel for about half the window and then leave it.  The median there
+is not a value the pixel kept showing: fewer than half the samples lie within
+the model's own threshold (k sigma, every channel) of it.  Where that is so, and the last
+sample's value is also the first sample's (the background seen before the
+person came and after they left), the pixel is on a *trail*; also, connected
+to a trail, a pixel whose last value is shared by at least half the samples
+(the end of the trail where the person stood at the window's start).  Such a
+region is taken as background only on the ghost test's own evidence
+(``revealed_background``: its last values have colours the median model has
+around it, and its outline is an edge of the median, not of the last
+sample); it then takes the mean of the samples within k sigma of the last
+one.  A person who arrives and stops has the last value but not the first,
+and their colours are not those of the scene around them.  (The benchmark's
+steady sequence: a 800-pixel trail attached to a walking person's blob, so no
+blob-level ghost test could see it, for the first 11 frames after ready.)
+
 The arm's own pixels are not samples of the background: a sample keeps, under
 the arm's mask, the value the pixel had in the previous sample.  Pixels the
 arm covered in every sample (``never_seen``) have no background yet; they
@@ -34,6 +52,10 @@ import math
 
 import cv2
 import numpy as np
+
+from safetyd.perception.foreground import extract_blobs, revealed_background
+
+TRAIL_MIN_PX = 8           # smallest trail region tested (revealed_background's own minimum)
 
 
 def batcher_pairs(n: int) -> list[tuple[int, int]]:
@@ -118,7 +140,46 @@ class MedianInitialiser:
 
     def result(self) -> tuple[np.ndarray, float]:
         """(mu (h, w, 3) uint8, sigma_n) once ``add`` returned True."""
-        mu = median_network(list(self._samples)).copy()
+        mu = median_network([s.copy() for s in self._samples])
         # sigma_n = median|dn| / (0.6745 sqrt 2)
         sigma = (float(np.median(self._noise)) if self._noise else 0.0) / (0.6745 * math.sqrt(2.0))
         return mu, sigma
+
+    def heal_trails(self, mu: np.ndarray, thr: float, arm: np.ndarray) -> int:
+        """Passers-by's trails (module doc) in the median ``mu`` (in place);
+        ``thr`` is the model's k sigma, ``arm`` (h, w) uint8 the arm's mask
+        now.  Returns the number of pixels changed."""
+        t = int(math.ceil(thr))
+        n = self.n_samples
+        samples, last = self._samples, self._samples[-1]
+        support = np.zeros(self.shape, np.uint8)            # samples within t of the median
+        lo, hi = cv2.subtract(mu, t), cv2.add(mu, t)
+        for s in samples:
+            cv2.add(support, cv2.inRange(s, lo, hi) // 255, support)
+        unsupported = (support < n // 2) & (self.never_seen == 0)
+        if not unsupported.any():
+            return 0
+        # the last sample's cluster: the samples within t of it, their number and mean
+        lo, hi = cv2.subtract(last, t), cv2.add(last, t)
+        members = [cv2.inRange(s, lo, hi) for s in samples]
+        count = np.zeros(self.shape, np.uint8)
+        total = np.zeros(self.shape + (3,), np.float32)
+        for s, m in zip(samples, members):
+            cv2.add(count, m // 255, count)
+            cv2.accumulate(s, total, mask=m)
+        stronger = unsupported & (count > support)
+        trail = stronger & (members[0] > 0)
+        if not trail.any():
+            return 0
+        half = stronger & (count >= n // 2)
+        region = (trail | half).astype(np.uint8) * 255
+        changed = 0
+        for b in extract_blobs(region, TRAIL_MIN_PX):
+            rows, cols = slice(b.y, b.y + b.h), slice(b.x, b.x + b.w)
+            sel = b.mask > 0
+            if not trail[rows, cols][sel].any() or not revealed_background(last, mu, b, arm):
+                continue
+            mean = total[rows, cols][sel] / count[rows, cols][sel][:, None]
+            mu[rows, cols][sel] = np.rint(mean).astype(np.uint8)
+            changed += int(np.count_nonzero(sel))
+        return changed

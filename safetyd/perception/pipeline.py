@@ -142,7 +142,9 @@ class CameraPerception:
                 self.initialiser.reset()                      # the light changed mid-window: start again
             if self.initialiser.add(crop, self.arm.not_arm, self.roi.mask):
                 mu, sigma_n = self.initialiser.result()
-                self.model.reset(mu, max(sigma_n, self.cfg.sigma_floor))
+                sigma = max(sigma_n, self.cfg.sigma_floor)
+                self.initialiser.heal_trails(mu, self.cfg.k_sigma * sigma, self.arm.mask)
+                self.model.reset(mu, sigma)
                 self._set_provisional(self.initialiser.never_seen)
                 self.phase = Phase.READY
             self._fg.fill(0)
