@@ -53,6 +53,12 @@ class IlluminationMonitor:
         # the gain test's sparser samples (every 4th), and each sector's share of them
         self._gys, self._gxs = self._ys[::4], self._xs[::4]
         self._gsec = [np.flatnonzero(self._sector[::4] == s) for s in range(self.n_sectors)]
+        # the same as one (n_sectors, longest) table of sample indices, padded with a sample index
+        # past the end (always left out), so that every sector's median comes from one sort
+        longest = max((len(i) for i in self._gsec), default=0)
+        self._gtable = np.full((self.n_sectors, longest), len(self._gys), np.intp)
+        for s, idx in enumerate(self._gsec):
+            self._gtable[s, :len(idx)] = idx
 
     def sector_fractions(self, raw: np.ndarray, valid: np.ndarray) -> np.ndarray:
         """(n_sectors,) foreground share of each azimuth sector (grid sampled)."""
@@ -69,15 +75,25 @@ class IlluminationMonitor:
         person or two, a minority of each sector's pixels, moves none."""
         ys, xs = self._gys, self._gxs
         v = valid[ys, xs] > 0
-        n = crop[ys, xs].astype(np.float32).mean(axis=1)
-        m = mu[ys, xs].astype(np.float32).mean(axis=1)
+        # channel means in float32, summed in the order np.mean sums them (its per-call cost is most of
+        # this function's at ~1,300 samples)
+        c = crop[ys, xs].astype(np.float32)
+        n = (c[:, 0] + c[:, 1] + c[:, 2]) / np.float32(3.0)
+        c = mu[ys, xs] if mu.dtype == np.float32 else mu[ys, xs].astype(np.float32)
+        m = (c[:, 0] + c[:, 1] + c[:, 2]) / np.float32(3.0)
         r = (n + 4.0) / (m + 4.0)
-        out = np.ones(self.n_sectors)
-        for s, idx in enumerate(self._gsec):
-            sel = idx[v[idx]]
-            if len(sel) >= 8:
-                out[s] = float(np.median(r[sel]))
-        return out
+        # each sector's median of r over its valid samples, as np.median takes it (the middle value, or
+        # the float32 mean of the two middle ones), for all sectors at once: invalid samples and the
+        # padding are +inf, so each sorted row starts with its k valid values
+        if self._gtable.shape[1] == 0:
+            return np.ones(self.n_sectors)
+        R = np.append(np.where(v, r, np.float32(np.inf)), np.float32(np.inf))[self._gtable]
+        R.sort(axis=1)
+        k = np.count_nonzero(np.append(v, False)[self._gtable], axis=1)
+        rows = np.arange(self.n_sectors)
+        lo, hi = R[rows, np.maximum((k - 1) // 2, 0)], R[rows, np.minimum(k // 2, R.shape[1] - 1)]
+        med = np.where(k % 2 == 1, hi, (lo + hi) / np.float32(2.0))
+        return np.where(k >= 8, med.astype(np.float64), 1.0)
 
     def is_gain_change(self, gains: np.ndarray, tol: float) -> bool:
         """Most sectors (min_sector_share) brighter, or most darker, than the
@@ -85,8 +101,9 @@ class IlluminationMonitor:
         slow ramp moves the frame away from the model before its raw
         foreground covers ``fraction`` of the image; in between, a ready
         camera would report the brightened or darkened background as blobs)."""
-        up = np.mean(gains > 1.0 + tol)
-        down = np.mean(gains < 1.0 / (1.0 + tol))
+        n = max(len(gains), 1)
+        up = np.count_nonzero(gains > 1.0 + tol) / n
+        down = np.count_nonzero(gains < 1.0 / (1.0 + tol)) / n
         return bool(max(up, down) >= self.min_sector_share)
 
     def is_sudden_change(self, raw: np.ndarray, raw_count: int, valid: np.ndarray, valid_count: int) -> bool:
