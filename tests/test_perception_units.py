@@ -159,6 +159,23 @@ def test_a_person_who_arrives_next_to_a_trail_and_stays_is_not_learned():
     assert (np.abs(healed[20:44, 50:64].astype(int) - person).max(axis=2) > thr).all()   # they are foreground
 
 
+def test_a_trail_next_to_someone_standing_still_is_left_to_the_ghost_test():
+    """The same trail with someone standing still next to it for the last 5
+    samples (the median there is the background): healing the trail would
+    split their blob when the frame level first judges whether it is an object
+    (tests/data/startup-ghost.yaml's left camera), so it is left as it is;
+    walking, they do not hold it back."""
+    def sample(k, img, walking):
+        img = _passer_by(k, img)
+        if k >= 11:
+            img[20:44, 50:64] = (40, 40, 160 + (12 * (k - 11) if walking else 0))
+        return img
+    _, median, healed, n, _ = _initial_model(lambda k, img: sample(k, img, False))
+    assert n == 0 and np.array_equal(healed, median)
+    _, median, healed, n, _ = _initial_model(lambda k, img: sample(k, img, True))
+    assert n == 24 * 20
+
+
 def test_roi_is_the_lens_circle_and_optional_incidence_band():
     cam = camera()
     full = Roi.from_camera(cam)

@@ -29,9 +29,16 @@ region is taken as background only on the ghost test's own evidence
 around it, and its outline is an edge of the median, not of the last
 sample); it then takes the mean of the samples within k sigma of the last
 one.  A person who arrives and stops has the last value but not the first,
-and their colours are not those of the scene around them.  (The benchmark's
-steady sequence: a 800-pixel trail attached to a walking person's blob, so no
-blob-level ghost test could see it, for the first 11 frames after ready.)
+and their colours are not those of the scene around them.  A trail that
+touches someone standing still at the window's end (a region of the last
+sample off the median, static since the sample before, and not itself
+revealed background) is left alone: healing it would cut the ghost off their
+blob just when the frame level first judges whether that blob is an object,
+and that judgement then changes (tests/data/startup-ghost.yaml's left camera:
+the standing person alone failed the ``relit_model`` test and was absorbed).
+(The benchmark's steady sequence: a 800-pixel trail attached to a walking
+person's blob, so no blob-level ghost test could see it, for the first 11
+frames after ready.)
 
 The arm's own pixels are not samples of the background: a sample keeps, under
 the arm's mask, the value the pixel had in the previous sample.  Pixels the
@@ -56,6 +63,7 @@ import numpy as np
 from safetyd.perception.foreground import extract_blobs, revealed_background
 
 TRAIL_MIN_PX = 8           # smallest trail region tested (revealed_background's own minimum)
+TRAIL_NEAR_PX = 2          # what lies this near a trail touches it
 
 
 def batcher_pairs(n: int) -> list[tuple[int, int]]:
@@ -101,6 +109,8 @@ class MedianInitialiser:
         self.every = int(every)
         self._samples = [np.zeros(shape + (3,), np.uint8) for _ in range(self.n_samples)]
         self.never_seen = np.zeros(shape, np.uint8)       # 255 where the arm covered every sample
+        self._near = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * TRAIL_NEAR_PX + 1,) * 2)
+        self._open = cv2.getStructuringElement(cv2.MORPH_RECT, (3, 3))
         self.reset()
 
     def reset(self) -> None:
@@ -173,13 +183,38 @@ class MedianInitialiser:
             return 0
         half = stronger & (count >= n // 2)
         region = (trail | half).astype(np.uint8) * 255
+        # what differs from the median at the end besides the candidates (opened, as the frame level
+        # opens the raw mask): people in view now, and what is left of ghosts; still if under
+        # max(3, 1 %) of their pixels changed by more than t since the sample before
+        present = (cv2.absdiff(last, mu).max(axis=2) > t) & (region == 0) & (arm == 0) & (self.never_seen == 0)
+        present = cv2.morphologyEx(present.astype(np.uint8), cv2.MORPH_OPEN, self._open)
+        n_present, labels = cv2.connectedComponents(present, connectivity=8)
+        moved = cv2.absdiff(last, samples[-2]).max(axis=2) > t
+        size = np.bincount(labels.ravel(), minlength=n_present)
+        moving = np.bincount(labels.ravel(), weights=moved.ravel(), minlength=n_present)
+        still = moving < np.maximum(3, 0.01 * size)
         changed = 0
         for b in extract_blobs(region, TRAIL_MIN_PX):
             rows, cols = slice(b.y, b.y + b.h), slice(b.x, b.x + b.w)
             sel = b.mask > 0
             if not trail[rows, cols][sel].any() or not revealed_background(last, mu, b, arm):
                 continue
+            # a trail next to someone standing still is left to the frame-level ghost test: healing it
+            # would split their blob just when the never-moved test first judges it.  (Still and
+            # revealed background itself, the rest of a ghost, is no one.)
+            near = np.zeros(self.shape, np.uint8)
+            near[rows, cols] = b.mask
+            touched = np.unique(labels[cv2.dilate(near, self._near) > 0])
+            if any(self._someone(last, mu, labels == j, arm) for j in touched[touched > 0] if still[j]):
+                continue
             mean = total[rows, cols][sel] / count[rows, cols][sel][:, None]
             mu[rows, cols][sel] = np.rint(mean).astype(np.uint8)
             changed += int(np.count_nonzero(sel))
         return changed
+
+    @staticmethod
+    def _someone(last: np.ndarray, mu: np.ndarray, comp: np.ndarray, arm: np.ndarray) -> bool:
+        """Could this still region of the last sample be a person: not background
+        the median got wrong (``revealed_background`` on its largest part)?"""
+        parts = extract_blobs(comp.astype(np.uint8) * 255, TRAIL_MIN_PX)
+        return bool(parts) and not revealed_background(last, mu, parts[0], arm)
