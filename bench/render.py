@@ -48,14 +48,17 @@ def main() -> int:
     ap.add_argument("--zones", default=str(ROOT / "zones" / "lab.yaml"))
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--faces", default="128,160,192,256")
+    ap.add_argument("--supersample", type=int, default=1, help="WorldSpec.supersample (antialiasing)")
     args = ap.parse_args()
     zones = load_zones(args.zones)
     names = [c.name for c in zones.cameras]
-    print(f"zones: {args.zones} ({len(names)} cameras), {args.frames} frames each, 640x480 output")
+    print(f"zones: {args.zones} ({len(names)} cameras), {args.frames} frames each, 640x480 output, "
+          f"supersample {args.supersample}")
     print("(fps from wall time; CPU ms per call in brackets: robust to other load on the machine)")
     print(f"{'face px':>8} {'1 cam raw fps':>18} {'1 cam fps':>18} {'all cams fps':>18}")
     for face in (int(f) for f in args.faces.split(",")):
-        w = World(WorldSpec(zones=zones, humans=PEOPLE, arm_task="sweep", face_px=face))
+        w = World(WorldSpec(zones=zones, humans=PEOPLE, arm_task="sweep", face_px=face,
+                            supersample=args.supersample))
         w.apply(Command(0.0, CommandMode.MOVE, 1.0))
         w.step_to(1.0)
         cam = names[0]

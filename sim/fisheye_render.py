@@ -22,6 +22,17 @@ i + 0.5, and flips rows; measured, see tests/test_sim_render.py).
 Only the arm and the people are rasterised per frame: the static room is
 rendered once per camera (``capture_background``) with its depth, and each
 frame's bodies are composited over it where they are nearer.
+
+Antialiasing (``supersample`` = k > 1): the faces are rasterised, and
+composited, at k x their size (the same frustum, k x k samples per face
+pixel), and each block of k x k samples is averaged (``cv2.INTER_AREA``) into
+one face pixel before the remap: a real sensor integrates the light over each
+pixel's area, the TinyRenderer samples one point per pixel, and the colour
+mark's sphere centroids inherit that aliasing (docs/servoing.md section 4).
+The averaged pixel I sits at the mean of its samples' positions, k I +
+(k - 1)/2 in sample units, so the remap's coordinates shift by -(k - 1)/(2k)
+in columns and, rows being flipped, by +(k - 1)/(2k) in rows.  The body ids
+come from the nearest sample.
 """
 
 from __future__ import annotations
@@ -76,9 +87,12 @@ class FisheyeRenderer:
     body unique id seen there (-1 for none / outside the circle).
     """
 
-    def __init__(self, camera: FisheyeCamera, face_px: int = 192):
+    def __init__(self, camera: FisheyeCamera, face_px: int = 192, supersample: int = 1):
         self.camera = camera
         self.face_px = int(face_px)
+        self.supersample = int(supersample)
+        if self.supersample < 1:
+            raise ValueError(f"supersample must be >= 1, got {supersample}")
         H, W = camera.height, camera.width
         cols, rows = np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float))
         px = np.stack([cols.ravel(), rows.ravel()], axis=1)
@@ -124,16 +138,26 @@ class FisheyeRenderer:
         self.atlas_shape = (row0 + 1, max(fc.width for fc in faces))
         self.map_x = map_x.reshape(H, W)
         self.map_y = map_y.reshape(H, W)
-        self._m1, self._m2 = cv2.convertMaps(self.map_x, self.map_y, cv2.CV_16SC2)
-        # nearest atlas pixel for the segmentation (flat index, -1 outside)
-        ix = np.clip(np.rint(map_x), 0, self.atlas_shape[1] - 1).astype(np.int64)
-        iy = np.clip(np.rint(map_y), 0, self.atlas_shape[0] - 1).astype(np.int64)
-        sentinel = (self.atlas_shape[0] - 1) * self.atlas_shape[1]
-        self._nearest = np.where(inside, iy * self.atlas_shape[1] + ix, sentinel).reshape(H, W)
-        self._atlas_rgb = np.zeros(self.atlas_shape + (3,), dtype=np.uint8)
-        self._atlas_seg = np.full(self.atlas_shape, -1, dtype=np.int32)
-        self._bg_rgb = np.zeros(self.atlas_shape + (3,), dtype=np.uint8)
-        self._bg_depth = np.ones(self.atlas_shape, dtype=np.float32)
+        k = self.supersample
+        # k x k samples averaged into one face pixel: it sits at their mean (see the module's doc)
+        shift = np.float32((k - 1) / (2 * k))
+        mx = np.where(inside, map_x - shift, map_x).reshape(H, W)
+        my = np.where(inside, map_y + shift, map_y).reshape(H, W)
+        self._m1, self._m2 = cv2.convertMaps(mx, my, cv2.CV_16SC2)
+        # the sampled (k x) atlas: rasterised, composited, then averaged down to atlas_shape
+        self.sample_shape = (self.atlas_shape[0] * k, self.atlas_shape[1] * k)
+        # nearest sample for the segmentation (flat index, the sentinel row outside);
+        # sample coordinates: (k map_x, k map_y + k - 1)
+        ix = np.clip(np.rint(k * map_x), 0, self.sample_shape[1] - 1).astype(np.int64)
+        iy = np.clip(np.rint(k * map_y + (k - 1)), 0, self.sample_shape[0] - 1).astype(np.int64)
+        sentinel = (self.sample_shape[0] - 1) * self.sample_shape[1]
+        self._nearest = np.where(inside, iy * self.sample_shape[1] + ix, sentinel).reshape(H, W)
+        self._samples_rgb = np.zeros(self.sample_shape + (3,), dtype=np.uint8)
+        # the atlas the remap reads (the samples themselves when k = 1)
+        self._atlas_rgb = self._samples_rgb if k == 1 else np.zeros(self.atlas_shape + (3,), dtype=np.uint8)
+        self._atlas_seg = np.full(self.sample_shape, -1, dtype=np.int32)
+        self._bg_rgb = np.zeros(self.sample_shape + (3,), dtype=np.uint8)
+        self._bg_depth = np.ones(self.sample_shape, dtype=np.float32)
 
     # ------------------------------------------------------------------
     def view_matrices(self) -> list[tuple]:
@@ -150,27 +174,31 @@ class FisheyeRenderer:
         return out
 
     def _render_faces(self, client: int, with_segmentation: bool):
-        """Yield (face, rgba (h, w, 4), depth (h, w), seg (h, w) | None)."""
+        """Yield (face, rgba (h, w, 4), depth (h, w), seg (h, w) | None), with
+        (h, w) the face's size times ``supersample``."""
         flags = 0 if with_segmentation else p.ER_NO_SEGMENTATION_MASK
+        k = self.supersample
         for fc, V in zip(self.faces, self.view_matrices()):
-            res = p.getCameraImage(fc.width, fc.height, V, fc.projection,
+            w, h = fc.width * k, fc.height * k
+            res = p.getCameraImage(w, h, V, fc.projection,
                                    lightDirection=LIGHT_DIRECTION, shadow=0,
                                    lightAmbientCoeff=LIGHT_AMBIENT, lightDiffuseCoeff=LIGHT_DIFFUSE,
                                    lightSpecularCoeff=LIGHT_SPECULAR,
                                    renderer=p.ER_TINY_RENDERER, flags=flags, physicsClientId=client)
-            rgba = np.asarray(res[2], dtype=np.uint8).reshape(fc.height, fc.width, 4)
-            depth = np.asarray(res[3], dtype=np.float32).reshape(fc.height, fc.width)
-            seg = np.asarray(res[4], dtype=np.int32).reshape(fc.height, fc.width) if with_segmentation else None
+            rgba = np.asarray(res[2], dtype=np.uint8).reshape(h, w, 4)
+            depth = np.asarray(res[3], dtype=np.float32).reshape(h, w)
+            seg = np.asarray(res[4], dtype=np.int32).reshape(h, w) if with_segmentation else None
             yield fc, rgba, depth, seg
 
     def capture_background(self, client: int) -> None:
         """Render the static scene (everything now in ``client``) once; later
         ``render`` calls draw only what is in the client then, over it."""
-        bg = np.zeros(self.atlas_shape + (3,), dtype=np.uint8)
-        bg_depth = np.ones(self.atlas_shape, dtype=np.float32)
+        k = self.supersample
+        bg = np.zeros(self.sample_shape + (3,), dtype=np.uint8)
+        bg_depth = np.ones(self.sample_shape, dtype=np.float32)
         for fc, rgba, depth, _ in self._render_faces(client, False):
-            bg[fc.row0:fc.row0 + fc.height, :fc.width] = rgba[:, :, 2::-1]
-            bg_depth[fc.row0:fc.row0 + fc.height, :fc.width] = depth
+            bg[k * fc.row0:k * (fc.row0 + fc.height), :k * fc.width] = rgba[:, :, 2::-1]
+            bg_depth[k * fc.row0:k * (fc.row0 + fc.height), :k * fc.width] = depth
         self._bg_rgb = bg
         self._bg_depth = bg_depth
 
@@ -179,18 +207,22 @@ class FisheyeRenderer:
 
         Returns the BGR image (H, W, 3) uint8 and, when asked, the body unique
         id per pixel (H, W) int32 (-1: background or outside the circle)."""
-        atlas = self._atlas_rgb
+        k = self.supersample
+        atlas = self._samples_rgb
         seg_atlas = self._atlas_seg
         np.copyto(atlas, self._bg_rgb)
         seg_atlas.fill(-1)
         for fc, rgba, depth, seg in self._render_faces(client, True):
-            rows = slice(fc.row0, fc.row0 + fc.height)
-            cols = slice(0, fc.width)
+            rows = slice(k * fc.row0, k * (fc.row0 + fc.height))
+            cols = slice(0, k * fc.width)
             # a dynamic body wins where it was drawn and is nearer than the static scene
             fg = (seg >= 0) & (depth < self._bg_depth[rows, cols])
             np.copyto(atlas[rows, cols], rgba[:, :, 2::-1], where=fg[:, :, None])
             # pybullet packs (link + 1) << 24 into the id of a link's pixels: keep the body id
             np.copyto(seg_atlas[rows, cols], seg & 0xFFFFFF, where=fg)
+        if k > 1:                       # each k x k block of samples -> one face pixel
+            atlas = cv2.resize(atlas, (self.atlas_shape[1], self.atlas_shape[0]), dst=self._atlas_rgb,
+                               interpolation=cv2.INTER_AREA)
         # outside the circle the maps point off the atlas: border value 0
         img = cv2.remap(atlas, self._m1, self._m2, cv2.INTER_LINEAR,
                         borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))

@@ -89,6 +89,8 @@ class WorldSpec:
     zones: the validated zone file (cameras, robot timing).
     face_px: resolution of a full cube face of the fisheye renderer (pixels
         across 90 degrees); the speed/quality trade of sim.fisheye_render.
+    supersample: antialiasing of the fisheye renderer: k x k samples per face
+        pixel, averaged (1: one sample, the TinyRenderer's aliased edges).
     sensor_noise_sigma: grey levels of Gaussian noise on every frame.
     physics_hz: rate of the arm controller and of the kinematic arm's steps.
     """
@@ -104,5 +106,6 @@ class WorldSpec:
     physics_hz: float = 240.0
     dead_man_s: float = 0.25
     face_px: int = 160
+    supersample: int = 1
     sensor_noise_sigma: float = 2.0
     detection_noise: DetectionNoise = field(default_factory=DetectionNoise)

@@ -70,7 +70,7 @@ class _RenderScene:
         self.client = c = p.connect(p.DIRECT)
         # static room: render once per camera, then park it (see sim.room.Room)
         self.room = build_room(c, spec.room_size_m)
-        self.renderers = {n: FisheyeRenderer(cam, spec.face_px) for n, cam in world.cameras.items()}
+        self.renderers = {n: FisheyeRenderer(cam, spec.face_px, spec.supersample) for n, cam in world.cameras.items()}
         for r in self.renderers.values():
             r.capture_background(c)
         self.room.park()
