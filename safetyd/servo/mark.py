@@ -21,9 +21,11 @@ a whole sphere would have there: a partly hidden sphere's centroid is the
 centroid of its visible part.  With the arm's occlusion prediction
 (``safetyd.servo.occlusion``: which side of the sphere the arm hides) the
 centroid is moved back to the sphere's centre by the centroid offset of a
-disc cut by a chord that leaves the observed area; points showing less than
-``min_visible`` of a sphere are dropped, the others weighted by the fraction
-shown.  Points not found are absent from the result.
+disc cut by a chord that leaves the observed area, in the direction the
+prediction gives or, when less than ``chord_from_shape_below`` of the
+sphere shows, across the chord as the blob's own second moments give it;
+points showing less than ``min_visible`` of a sphere are dropped, the others
+weighted by the fraction shown.  Points not found are absent from the result.
 """
 
 from __future__ import annotations
@@ -69,6 +71,7 @@ def _hue_band(hue: np.ndarray, h0: int, tol: int) -> np.ndarray:
 class MarkBlob:
     px: FloatArray        # (2,) (col, row) centroid
     area_px: int          # pixels in the blob
+    cov: FloatArray | None = None   # (2, 2) second central moments of the same weights (px^2)
 
 
 @dataclass(frozen=True)
@@ -160,14 +163,15 @@ class MarkDetector:
             blob[ly0 - wy0:ly1 - wy0, lx0 - wx0:lx1 - wx0] = labels[ly0:ly1, lx0:lx1] == best
             ry0, ry1, rx0, rx1 = r0 + wy0, r0 + wy1, c0 + wx0, c0 + wx1
             near_hue = _hue_band(hue[ry0:ry1, rx0:rx1], h0, 2 * self.hue_tol)
-            cx, cy = self._centroid(box[ry0:ry1, rx0:rx1], blob, near_hue)
-            out[name] = MarkBlob(np.array([cx + C0 + rx0, cy + R0 + ry0]), int(area))
+            cx, cy, cov = self._centroid(box[ry0:ry1, rx0:rx1], blob, near_hue)
+            out[name] = MarkBlob(np.array([cx + C0 + rx0, cy + R0 + ry0]), int(area), cov)
         return out
 
     @staticmethod
-    def _centroid(roi_bgr: np.ndarray, blob: np.ndarray, near_hue: np.ndarray) -> tuple[float, float]:
-        """(col, row) in the ROI of the blob's coverage-weighted centroid
-        (blob: uint8 0/1; near_hue: 255 where the hue is close enough to grow into)."""
+    def _centroid(roi_bgr: np.ndarray, blob: np.ndarray, near_hue: np.ndarray) -> tuple[float, float, FloatArray]:
+        """(col, row) in the ROI of the blob's coverage-weighted centroid, and
+        the (2, 2) second central moments of those weights (blob: uint8 0/1;
+        near_hue: 255 where the hue is close enough to grow into)."""
         b, g, r = cv2.split(roi_bgr)
         # chroma = max(B, G, R) - min(B, G, R)
         ch = cv2.subtract(cv2.max(cv2.max(b, g), r), cv2.min(cv2.min(b, g), r)).astype(np.float32)
@@ -182,7 +186,9 @@ class MarkDetector:
         w[interior > 0] = 1.0
         w[grown == 0] = 0.0
         mo = cv2.moments(w)
-        return mo["m10"] / mo["m00"], mo["m01"] / mo["m00"]
+        m00 = mo["m00"]
+        cov = np.array([[mo["mu20"], mo["mu11"]], [mo["mu11"], mo["mu02"]]]) / m00
+        return mo["m10"] / m00, mo["m01"] / m00, cov
 
 
 def predict_mark_px(camera, mark_points_B: Mapping[str, FloatArray]) -> dict[str, FloatArray]:
@@ -243,10 +249,34 @@ def disc_cut_offset(f: float) -> float:
     return float(np.interp(min(max(f, 0.0), 1.0), _CUT_F, _CUT_X, right=0.0))
 
 
+def _chord_correction(cov: FloatArray, offset: FloatArray, f: float, area: float,
+                      theta: float, alpha: float) -> FloatArray:
+    """(2,) image vector from a cut sphere's image centre to its blob's centroid,
+    with the chord's normal from the blob's own second moments.
+
+    The whole sphere's image is an ellipse of radius k beta radially and
+    k beta alpha/sin(alpha) tangentially (``expected_area_px``); scaled back to
+    a disc (tangential axis by sin(alpha)/alpha), a disc cut by a chord is
+    narrowest across the chord, so the moments' minor axis is the direction of
+    the visible part's centroid from the centre (the sign: the occlusion
+    model's offset), at ``disc_cut_offset(f)`` radii."""
+    c, s = math.cos(theta), math.sin(theta)
+    Rm = np.array([[c, s], [-s, c]])                       # image -> (radial, tangential)
+    stretch = alpha / math.sin(alpha) if alpha > 1e-6 else 1.0
+    S = np.array([1.0, 1.0 / stretch])
+    cn = (Rm @ cov @ Rm.T) * np.outer(S, S)
+    _, vec = np.linalg.eigh(cn)
+    e = vec[:, 0]
+    if e @ (S * (Rm @ offset)) < 0:
+        e = -e
+    k_beta = math.sqrt(area / (math.pi * stretch))
+    return Rm.T @ (disc_cut_offset(f) * k_beta * e / S)
+
+
 def observe_weighted(camera, image_bgr: np.ndarray, mark_points_B: Mapping[str, FloatArray],
                      detector: MarkDetector | None = None, occlusion: Mapping | None = None,
                      min_visible: float = 0.3, whole_area_ratio: float = 0.94,
-                     ) -> tuple[dict[str, FloatArray], dict[str, float]]:
+                     chord_from_shape_below: float = 0.8) -> tuple[dict[str, FloatArray], dict[str, float]]:
     """({name: (col, row)}, {name: weight}) of the mark's points found near
     their prediction (mark_points_B: {name: (3,)} from the encoder pose).
 
@@ -260,7 +290,12 @@ def observe_weighted(camera, image_bgr: np.ndarray, mark_points_B: Mapping[str, 
     min_visible <= f < 0.98 do: above, the correction is under 0.02 radii), a point predicted
     partly hidden is moved back toward its centre, against the predicted
     offset's direction, by ``disc_cut_offset(f)`` sphere radii; points with
-    f < min_visible are dropped and the others weighted w = f.
+    f < min_visible are dropped and the others weighted w = f.  Below
+    f = ``chord_from_shape_below`` the direction is the one across the chord
+    from the blob's second moments (``_chord_correction``; the prediction
+    only picks the sign): the ray-cast shapes are not the rendered ones, and
+    on random poses the predicted direction was the larger error there
+    (docs/servoing.md section 4; 0.8: where the two errors cross).
 
     Without it the centroids are taken as they are, points whose area ratio
     is under 0.6 dropped and the rest weighted ((ratio - 0.6)/0.35)^2 <= 1."""
@@ -296,7 +331,11 @@ def observe_weighted(camera, image_bgr: np.ndarray, mark_points_B: Mapping[str, 
         offset, visible = occlusion.get(n, (None, 1.0))
         norm = float(np.hypot(*offset)) if offset is not None else 0.0
         if visible < 0.98 and norm > 1e-6:
-            px = px - offset / norm * (disc_cut_offset(f) * math.sqrt(area / math.pi))
+            i = names.index(n)
+            if f < chord_from_shape_below and b.cov is not None:
+                px = px - _chord_correction(b.cov, offset, f, area, float(theta[i]), float(alpha[i]))
+            else:
+                px = px - offset / norm * (disc_cut_offset(f) * math.sqrt(area / math.pi))
         obs[n] = px
         wts[n] = f
     return obs, wts
