@@ -351,6 +351,61 @@ def test_arm_mask_covers_the_arm_and_nothing_far_from_it():
     assert 0 < cv2.countNonZero(m) < 0.5 * roi.count
 
 
+def test_arm_mask_keeps_the_previous_silhouette_and_reuses_a_still_one():
+    cam = camera()
+    roi = Roi.from_camera(cam)
+    arm = ArmModel.load("pa10")
+    A = ArmMask(cam, roi)
+    first = A.draw(arm.link_states(np.radians([30.0, 30.0, 0.0, 60.0, 0.0, 45.0, 0.0]), np.zeros(7))).copy()
+    moved = arm.link_states(np.radians([80.0, 30.0, 0.0, 60.0, 0.0, 45.0, 0.0]), np.zeros(7))
+    second = A.draw(moved).copy()
+    assert np.array_equal(A.previous, first) and cv2.countNonZero(cv2.absdiff(first, second)) > 500
+    assert np.array_equal(A.not_arm, cv2.bitwise_not(second))
+    again = A.draw(moved)                                # not moved: the same silhouette, from the cache
+    assert np.array_equal(again, second) and np.array_equal(A.previous, second)
+    assert np.array_equal(A.not_arm, cv2.bitwise_not(second))
+    assert cv2.countNonZero(A.draw([])) == 0 and cv2.countNonZero(A.not_arm) == roi.mask.size
+
+
+def test_blobs_found_in_a_box_are_those_of_the_whole_mask():
+    rng = np.random.default_rng(3)
+    for trial in range(20):
+        mask = np.zeros((120, 160), np.uint8)
+        for _ in range(rng.integers(1, 6)):
+            x, y = int(rng.integers(-10, 150)), int(rng.integers(-10, 110))
+            cv2.ellipse(mask, (x, y), (int(rng.integers(3, 25)), int(rng.integers(3, 25))), float(rng.uniform(0, 180)),
+                        0, 360, 255, -1)
+        mask[rng.random(mask.shape) < 0.02] = 0              # holes
+        box = cv2.boundingRect(mask)
+        whole, boxed = extract_blobs(mask, 30), extract_blobs(mask, 30, box)
+        assert len(whole) == len(boxed) > 0
+        for a, b in zip(whole, boxed):
+            assert (a.x, a.y, a.w, a.h, a.area, a.cx, a.cy) == (b.x, b.y, b.w, b.h, b.area, b.cx, b.cy)
+            assert np.array_equal(a.mask, b.mask) and np.array_equal(a.contour, b.contour)
+
+
+def test_light_gains_sampled_from_the_full_frame_equal_those_from_the_crop():
+    cam = camera()
+    synth = Synth(cam)
+    p = CameraPerception(cam, CFG)
+    frame, _ = synth.frame()
+    crop = p.roi.crop(frame.image)
+    rng = np.random.default_rng(1)
+    mu = (crop.astype(np.float32) * rng.uniform(0.7, 1.3, crop.shape[:2])[..., None]).astype(np.float32)
+    valid = p.roi.mask.copy()
+    valid[:, :valid.shape[1] // 3] = 0
+    g_frame = p.illumination.sector_gains(crop, mu, valid, frame.image)
+    g_crop = p.illumination.sector_gains(crop, mu, valid)
+    strided_mu = np.zeros(mu.shape[:2] + (4,), np.float32)[..., :3]   # neither is contiguous: the fancy-index path
+    strided_mu[...] = mu
+    strided_valid = np.zeros((valid.shape[0], 2 * valid.shape[1]), np.uint8)[:, ::2]
+    strided_valid[...] = valid
+    assert not (strided_mu.flags.c_contiguous or strided_valid.flags.c_contiguous)
+    g_slow = p.illumination.sector_gains(crop, strided_mu, strided_valid)
+    assert np.array_equal(g_frame, g_crop) and np.array_equal(g_crop, g_slow)
+    assert np.ptp(g_frame) > 0.05                        # the gains do vary: the comparison is not vacuous
+
+
 def test_small_blobs_are_dropped_and_areas_counted():
     mask = np.zeros((100, 120), np.uint8)
     mask[10:30, 10:40] = 255                             # 600 px

@@ -49,119 +49,116 @@ class ArmMask:
         self.margin_px = int(margin_px)
         self.tool_radius_m = float(tool_radius_m)
         self.n = int(samples_per_link)
-        self.mask = np.zeros(roi.shape, np.uint8)
-        self.not_arm = np.full(roi.shape, 255, np.uint8)
+        self.mask = np.zeros(roi.shape, np.uint8)           # this frame's silhouette
+        self.previous = np.zeros(roi.shape, np.uint8)       # the previous frame's (swapped, never copied)
+        self._not_arm = np.full(roi.shape, 255, np.uint8)
+        self._not_arm_fresh = True
         self._s = np.linspace(0.0, 1.0, self.n)
         self._c_B = camera.X_BC[:3, 3].copy()
         self._R_BC = np.ascontiguousarray(camera.X_BC[:3, :3])
         self._k = 2.0 * camera.radius_px / math.pi
-        self._last: tuple[np.ndarray, np.ndarray] | None = None     # (segments, radii) of the last mask drawn
-        self._last_mask = np.zeros(roi.shape, np.uint8)
-
-    def _to_px(self, p_B: np.ndarray) -> np.ndarray:
-        """(..., 3) base-frame points -> (..., 2) crop pixel coordinates."""
-        cam = self.camera
-        p_C = (p_B - self._c_B) @ cam.X_BC[:3, :3]
-        theta, alpha = cam.ray_to_bearing(p_C)
-        r = (2.0 * cam.radius_px / math.pi) * alpha
-        return np.stack([cam.cx + r * np.cos(theta) - self.roi.x0, cam.cy + r * np.sin(theta) - self.roi.y0], axis=-1)
+        self._s_list = self._s.tolist()
+        self._R_list = np.asarray(camera.X_BC[:3, :3], float).tolist()
+        self._c_list = self._c_B.tolist()
+        self._ox, self._oy = float(camera.cx - roi.x0), float(camera.cy - roi.y0)
+        self._last: tuple[np.ndarray, np.ndarray] | None = None     # (segments, radii) of ``previous``
 
     def draw(self, links: Sequence[LinkState]) -> np.ndarray:
         """The arm's mask (h, w) uint8 (255 on the arm) for these link
-        capsules; also fills ``not_arm`` (its complement)."""
+        capsules, in ``mask``; the one drawn before moves to ``previous``."""
+        self.previous, self.mask = self.mask, self.previous
+        self._not_arm_fresh = False
         m = self.mask
         if not links:
             m.fill(0)
             self._last = None
+            return m
+        ab = np.array([(l.a, l.b) for l in links], dtype=float)                    # (L, 2, 3)
+        radii = np.array([l.radius for l in links], dtype=float)
+        last = self._last
+        if last is not None and np.array_equal(ab, last[0]) and np.array_equal(radii, last[1]):
+            np.copyto(m, self.previous)                       # the arm has not moved: the same silhouette
         else:
-            ab = np.array([(l.a, l.b) for l in links], dtype=float)                    # (L, 2, 3)
-            radii = np.array([l.radius for l in links], dtype=float)
-            last = self._last
-            if last is not None and np.array_equal(ab, last[0]) and np.array_equal(radii, last[1]):
-                np.copyto(m, self._last_mask)                 # the arm has not moved: the same silhouette
-            else:
-                m.fill(0)
-                self._draw(ab, radii)
-                np.copyto(self._last_mask, m)
-                self._last = (ab, radii)
-        cv2.bitwise_not(m, self.not_arm)
+            m.fill(0)
+            self._draw(ab, radii)
+            self._last = (ab, radii)
         return m
+
+    @property
+    def not_arm(self) -> np.ndarray:
+        """(h, w) uint8, the complement of ``mask`` (computed when first asked for after a draw)."""
+        if not self._not_arm_fresh:
+            cv2.bitwise_not(self.mask, self._not_arm)
+            self._not_arm_fresh = True
+        return self._not_arm
 
     def _draw(self, ab: np.ndarray, radii: np.ndarray) -> None:
         """Fill the silhouette of capsules ab (L, 2, 3) (segment ends, base
-        frame) with radii (L,) into ``mask``: every link's outline and end
-        points projected in one pass, then one fillPoly, one polylines and
-        a disc per end."""
-        rho = radii + self.margin_m
+        frame) with radii (L,) into ``mask``: one fillPoly of every link's
+        outline, one polylines (the margin) and a disc per distinct end
+        point.  The ~100 outline points are computed with Python floats: at
+        this size numpy's cost is its per-call overhead, several times the
+        arithmetic (docs/performance.md)."""
+        rho = (radii + self.margin_m).tolist()
         rho[-1] = max(rho[-1], self.tool_radius_m)
-        a, b = ab[:, 0], ab[:, 1]
-        seg = b - a
-        length = np.sqrt(np.einsum("ij,ij->i", seg, seg))
-        d = seg / np.maximum(length, 1e-9)[:, None]
-        short = length < 1e-9
-        if short.any():
-            d[short] = (0.0, 0.0, 1.0)
-        P = a[:, None, :] + self._s[None, :, None] * seg[:, None, :]              # (L, n, 3) samples
-        sight = P - self._c_B
-        if np.any(np.einsum("lnk,lnk->ln", sight, sight) <= (rho * rho)[:, None]):
-            self.mask.fill(255)                                                   # the lens is inside the arm
-            return
-        e = _cross(np.broadcast_to(d[:, None, :], sight.shape), sight)            # (L, n, 3)
-        en = np.sqrt(np.einsum("lnk,lnk->ln", e, e))[..., None]
-        if (en > 1e-9).all():
-            e = e / en
-        else:                               # the line of sight runs along the axis: any perpendicular
-            helper = np.where(np.abs(d[:, 2:3]) < 0.9, np.array([[0.0, 0.0, 1.0]]), np.array([[1.0, 0.0, 0.0]]))
-            fallback = _cross(d, helper)
-            fallback /= np.sqrt(np.einsum("ij,ij->i", fallback, fallback))[:, None]
-            e = np.where(en > 1e-9, e / np.maximum(en, 1e-12), fallback[:, None, :])
-        r3 = rho[:, None, None] * e
-        # polygon per link: cap a, left side a->b, cap b, right side b->a; then the 2L sphere centres
-        L, n = P.shape[0], P.shape[1]
-        m_pts = 2 * n + 2
-        pts = np.empty((L * m_pts + 2 * L, 3))
-        outline = pts[:L * m_pts].reshape(L, m_pts, 3)
-        outline[:, 0] = a - rho[:, None] * d
-        outline[:, 1:n + 1] = P + r3
-        outline[:, n + 1] = b + rho[:, None] * d
-        outline[:, n + 2:] = (P - r3)[:, ::-1]
-        ends = pts[L * m_pts:]
-        ends[:L] = a
-        ends[L:] = b
-        # to the camera frame, bearings, equidistant radius r = (2R/pi) alpha
-        p_C = (pts - self._c_B) @ self._R_BC
-        x, y, z = p_C[:, 0], p_C[:, 1], p_C[:, 2]
-        theta = np.arctan2(y, x)
-        hxy = np.hypot(x, y)
-        alpha = np.arctan2(hxy, z)
-        r = self._k * alpha
-        cam = self.camera
-        px = np.empty((len(pts), 2))
-        px[:, 0] = cam.cx + r * np.cos(theta) - self.roi.x0
-        px[:, 1] = cam.cy + r * np.sin(theta) - self.roi.y0
-        px = np.rint(np.clip(px, -20000, 20000)).astype(np.int32)
-        polys = list(px[:L * m_pts].reshape(L, m_pts, 2))
-        c_px = px[L * m_pts:]
-        # end discs: beta = asin(rho / dist), radius (2R/pi) beta max(1, alpha / sin alpha)
-        sight_e = p_C[L * m_pts:]
-        dist = np.sqrt(np.einsum("ij,ij->i", sight_e, sight_e))
-        rho2 = np.concatenate([rho, rho])
-        beta = np.arcsin(np.clip(rho2 / dist, 0.0, 1.0))
-        alpha_e = alpha[L * m_pts:]
-        stretch = np.clip(alpha_e / np.maximum(np.sin(alpha_e), 1e-6), 1.0, 4.0)
-        r_px = np.ceil(self._k * beta * stretch).astype(np.int32) + self.margin_px
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self._R_list
+        cx, cy, cz = self._c_list
+        k, ox, oy, s = self._k, self._ox, self._oy, self._s_list
+        atan2, hypot, sqrt = math.atan2, math.hypot, math.sqrt
+        outline: list[int] = []
+        discs: dict[tuple[int, int], int] = {}
+        for ((ax, ay, az), (bx, by, bz)), r in zip(ab.tolist(), rho):
+            # segment ends in the camera frame (the lens at the origin)
+            ax, ay, az = ax - cx, ay - cy, az - cz
+            ax, ay, az = ax * r00 + ay * r10 + az * r20, ax * r01 + ay * r11 + az * r21, ax * r02 + ay * r12 + az * r22
+            bx, by, bz = bx - cx, by - cy, bz - cz
+            bx, by, bz = bx * r00 + by * r10 + bz * r20, bx * r01 + by * r11 + bz * r21, bx * r02 + by * r12 + bz * r22
+            sx, sy, sz = bx - ax, by - ay, bz - az
+            length = sqrt(sx * sx + sy * sy + sz * sz)
+            if length < 1e-9:
+                dx, dy, dz = r20, r21, r22             # a ball: any axis (the base frame's z)
+            else:
+                dx, dy, dz = sx / length, sy / length, sz / length
+            left: list[tuple[float, float, float]] = []
+            right: list[tuple[float, float, float]] = []
+            for t in s:
+                px, py, pz = ax + t * sx, ay + t * sy, az + t * sz
+                if px * px + py * py + pz * pz <= r * r:
+                    self.mask.fill(255)                   # the lens is inside the arm
+                    return
+                # e = d x p: the outline's direction, perpendicular to the axis and the line of sight
+                ex, ey, ez = dy * pz - dz * py, dz * px - dx * pz, dx * py - dy * px
+                en = sqrt(ex * ex + ey * ey + ez * ez)
+                if en <= 1e-9:                          # the line of sight runs along the axis: any perpendicular
+                    hx, hy, hz = (0.0, 0.0, 1.0) if abs(dz) < 0.9 else (1.0, 0.0, 0.0)
+                    ex, ey, ez = dy * hz - dz * hy, dz * hx - dx * hz, dx * hy - dy * hx
+                    en = sqrt(ex * ex + ey * ey + ez * ez)
+                f = r / en
+                ex, ey, ez = ex * f, ey * f, ez * f
+                left.append((px + ex, py + ey, pz + ez))
+                right.append((px - ex, py - ey, pz - ez))
+            # polygon: cap a, left side a -> b, cap b, right side b -> a
+            for x, y, z in [(ax - r * dx, ay - r * dy, az - r * dz), *left,
+                            (bx + r * dx, by + r * dy, bz + r * dz), *reversed(right)]:
+                h = hypot(x, y)                         # equidistant: r_px = k alpha along the azimuth
+                g = k * atan2(h, z) / (h if h > 1e-12 else 1e-12)
+                outline.append(round(x * g + ox))          # round half to even, as np.rint
+                outline.append(round(y * g + oy))
+            # end discs: beta = asin(rho / dist), radius k beta max(1, alpha / sin alpha), one per joint
+            for x, y, z in ((ax, ay, az), (bx, by, bz)):
+                h = hypot(x, y)
+                alpha = atan2(h, z)
+                g = k * alpha / (h if h > 1e-12 else 1e-12)
+                c = (round(x * g + ox), round(y * g + oy))
+                beta = math.asin(min(r / sqrt(x * x + y * y + z * z), 1.0))
+                stretch = min(max(alpha / max(math.sin(alpha), 1e-6), 1.0), 4.0)
+                rr = math.ceil(k * beta * stretch) + self.margin_px
+                if discs.get(c, -1) < rr:
+                    discs[c] = rr
+        polys = list(np.array(outline, np.int32).reshape(len(rho), -1, 2))
         m = self.mask
         cv2.fillPoly(m, polys, 255)
         if self.margin_px > 0:
             cv2.polylines(m, polys, True, 255, thickness=2 * self.margin_px + 1)
-        for (u, v), rr in zip(c_px.tolist(), r_px.tolist()):
-            cv2.circle(m, (u, v), rr, 255, thickness=cv2.FILLED)
-
-
-def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """u x v over the last axis (np.cross without its per-call overhead)."""
-    out = np.empty(np.broadcast_shapes(u.shape, v.shape))
-    out[..., 0] = u[..., 1] * v[..., 2] - u[..., 2] * v[..., 1]
-    out[..., 1] = u[..., 2] * v[..., 0] - u[..., 0] * v[..., 2]
-    out[..., 2] = u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
-    return out
+        for c, rr in discs.items():
+            cv2.circle(m, c, rr, 255, thickness=cv2.FILLED)

@@ -138,10 +138,27 @@ def identical(crop: np.ndarray, prev: np.ndarray) -> bool:
     return cv2.norm(crop, prev, cv2.NORM_INF) == 0
 
 
-def extract_blobs(mask: np.ndarray, min_area: float) -> list[RawBlob]:
+def union_box(boxes: list[tuple[int, int, int, int]]) -> tuple[int, int, int, int]:
+    """The smallest (x, y, w, h) holding every box (x, y, w, h) of a non-empty list."""
+    x0 = min(b[0] for b in boxes)
+    y0 = min(b[1] for b in boxes)
+    x1 = max(b[0] + b[2] for b in boxes)
+    y1 = max(b[1] + b[3] for b in boxes)
+    return x0, y0, x1 - x0, y1 - y0
+
+
+def extract_blobs(mask: np.ndarray, min_area: float,
+                  box: tuple[int, int, int, int] | None = None) -> list[RawBlob]:
     """Connected components of ``mask`` (h, w) uint8 with at least
-    ``min_area`` pixels, largest first."""
-    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    ``min_area`` pixels, largest first.  ``box`` (x, y, w, h): a box outside
+    which ``mask`` is known to be zero (only it is scanned; the result is
+    the same)."""
+    if box is None:
+        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    else:
+        bx, by, bw, bh = box
+        contours, _ = cv2.findContours(mask[by:by + bh, bx:bx + bw], cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE,
+                                       offset=(bx, by))
     out: list[RawBlob] = []
     for c in contours:
         x, y, w, h = cv2.boundingRect(c)

@@ -41,8 +41,9 @@ class IlluminationMonitor:
 
     def __init__(self, roi_mask: np.ndarray, incidence_to_azimuth: np.ndarray,
                  fraction: float, n_sectors: int = 8, min_sector_share: float = 0.75,
-                 grid_step: int = 6):
-        """incidence_to_azimuth: (h, w) float32 azimuth of each crop pixel."""
+                 grid_step: int = 6, origin: tuple[int, int] = (0, 0)):
+        """incidence_to_azimuth: (h, w) float32 azimuth of each crop pixel;
+        origin: the crop's (x0, y0) in the full frame."""
         self.fraction = float(fraction)
         self.n_sectors = int(n_sectors)
         self.min_sector_share = float(min_sector_share)
@@ -59,6 +60,13 @@ class IlluminationMonitor:
         self._gtable = np.full((self.n_sectors, longest), len(self._gys), np.intp)
         for s, idx in enumerate(self._gsec):
             self._gtable[s, :len(idx)] = idx
+        # the same samples as flat indices, for np.take (a gather with two index arrays costs ~5x more):
+        # into the crop-sized arrays (valid, mu), and into full frames of a given width (cached)
+        self._gflat = self._gys * roi_mask.shape[1] + self._gxs
+        self._gsector = self._sector[::4]
+        self._origin = (int(origin[0]), int(origin[1]))
+        self._frame_flat: tuple[int, np.ndarray] | None = None
+        self._r = np.full(len(self._gys) + 1, np.inf, np.float32)      # ratios, then the +inf padding
 
     def sector_fractions(self, raw: np.ndarray, valid: np.ndarray) -> np.ndarray:
         """(n_sectors,) foreground share of each azimuth sector (grid sampled)."""
@@ -68,32 +76,52 @@ class IlluminationMonitor:
         k = np.bincount(self._sector[v & f], minlength=self.n_sectors)
         return k / np.maximum(n, 1)
 
-    def sector_gains(self, crop: np.ndarray, mu: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    def sector_gains(self, crop: np.ndarray, mu: np.ndarray, valid: np.ndarray,
+                     image: np.ndarray | None = None) -> np.ndarray:
         """(n_sectors,) the median, over each azimuth sector's grid samples
         (every 4th), of the luminance ratio frame / model, (n + 4) / (mu + 4):
         a light changing the whole scene moves every sector's median alike; a
-        person or two, a minority of each sector's pixels, moves none."""
-        ys, xs = self._gys, self._gxs
-        v = valid[ys, xs] > 0
+        person or two, a minority of each sector's pixels, moves none.
+        ``image``: the full frame ``crop`` is a view of (faster to sample),
+        with the crop at the constructor's ``origin``."""
+        if self._gtable.shape[1] == 0:
+            return np.ones(self.n_sectors)
+        v = np.take(valid.reshape(-1), self._gflat) > 0 if valid.flags.c_contiguous else \
+            valid[self._gys, self._gxs] > 0
         # channel means in float32, summed in the order np.mean sums them (its per-call cost is most of
         # this function's at ~1,300 samples)
-        c = crop[ys, xs].astype(np.float32)
+        if image is not None and image.flags.c_contiguous and image.ndim == 3:
+            c = np.take(image.reshape(-1, 3), self._frame_index(image.shape[1]), axis=0).astype(np.float32)
+        else:
+            c = crop[self._gys, self._gxs].astype(np.float32)
         n = (c[:, 0] + c[:, 1] + c[:, 2]) / np.float32(3.0)
-        c = mu[ys, xs] if mu.dtype == np.float32 else mu[ys, xs].astype(np.float32)
+        if mu.flags.c_contiguous:
+            c = np.take(mu.reshape(-1, 3), self._gflat, axis=0)
+        else:
+            c = mu[self._gys, self._gxs]
+        if c.dtype != np.float32:
+            c = c.astype(np.float32)
         m = (c[:, 0] + c[:, 1] + c[:, 2]) / np.float32(3.0)
-        r = (n + 4.0) / (m + 4.0)
         # each sector's median of r over its valid samples, as np.median takes it (the middle value, or
         # the float32 mean of the two middle ones), for all sectors at once: invalid samples and the
         # padding are +inf, so each sorted row starts with its k valid values
-        if self._gtable.shape[1] == 0:
-            return np.ones(self.n_sectors)
-        R = np.append(np.where(v, r, np.float32(np.inf)), np.float32(np.inf))[self._gtable]
+        r = self._r
+        np.divide(n + 4.0, m + 4.0, out=r[:-1])
+        r[:-1][~v] = np.inf
+        R = np.take(r, self._gtable)
         R.sort(axis=1)
-        k = np.count_nonzero(np.append(v, False)[self._gtable], axis=1)
+        k = np.bincount(self._gsector[v], minlength=self.n_sectors)
         rows = np.arange(self.n_sectors)
         lo, hi = R[rows, np.maximum((k - 1) // 2, 0)], R[rows, np.minimum(k // 2, R.shape[1] - 1)]
         med = np.where(k % 2 == 1, hi, (lo + hi) / np.float32(2.0))
         return np.where(k >= 8, med.astype(np.float64), 1.0)
+
+    def _frame_index(self, width: int) -> np.ndarray:
+        """Flat pixel indices of the gain samples in a full frame ``width`` wide."""
+        if self._frame_flat is None or self._frame_flat[0] != width:
+            x0, y0 = self._origin
+            self._frame_flat = (width, (self._gys + y0) * width + self._gxs + x0)
+        return self._frame_flat[1]
 
     def is_gain_change(self, gains: np.ndarray, tol: float) -> bool:
         """Most sectors (min_sector_share) brighter, or most darker, than the

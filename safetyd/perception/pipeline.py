@@ -25,7 +25,7 @@ from safetyd.config import PerceptionConfig
 from safetyd.perception.background import GaussianBackground
 from safetyd.perception.egomotion import ArmMask
 from safetyd.perception.foreground import (FrameLevel, RawBlob, changed_share, extract_blobs, identical, looks_like_object,
-                                          merge, relit_model, revealed_background)
+                                          merge, relit_model, revealed_background, union_box)
 from safetyd.perception.health import Phase, SignalCheck
 from safetyd.perception.illumination import IlluminationMonitor, relight
 from safetyd.perception.initial import MedianInitialiser
@@ -69,7 +69,8 @@ class CameraPerception:
         c = np.arange(self.roi.x0, self.roi.x1, dtype=np.float32) - camera.cx
         r = np.arange(self.roi.y0, self.roi.y1, dtype=np.float32) - camera.cy
         azimuth = np.arctan2(r[:, None], c[None, :]).astype(np.float32)
-        self.illumination = IlluminationMonitor(self.roi.mask, azimuth, cfg.illumination_change_fraction)
+        self.illumination = IlluminationMonitor(self.roi.mask, azimuth, cfg.illumination_change_fraction,
+                                                 origin=(self.roi.x0, self.roi.y0))
         self.frame_level = FrameLevel(shape, motion_threshold=math.ceil(cfg.k_sigma * cfg.sigma_floor))
         self.arm = ArmMask(camera, self.roi)
         self.signal = SignalCheck(self.roi.mask)
@@ -86,10 +87,10 @@ class CameraPerception:
         self._bg = np.zeros(shape, np.uint8)
         self._prev: np.ndarray | None = None
         self._settle = 0
-        self._arm_prev = np.zeros(shape, np.uint8)
         self._provisional = np.zeros(shape, np.uint8)
         self._open = np.zeros(shape, np.uint8)          # scratch: provisional pixels off the arm
         self._provisional_count = 0
+        self._provisional_box = (0, 0, 0, 0)          # (x, y, w, h) holding every provisional pixel
         self._objects = np.zeros(shape, np.uint8)     # the last frame's reported objects, while pixels are provisional
         gy, gx = np.nonzero(self.roi.mask[::12, ::12])
         self._grid = (gy * 12, gx * 12)
@@ -124,9 +125,8 @@ class CameraPerception:
             raise ValueError(f"camera {self.camera.name}: expected a {self.camera.width}x{self.camera.height} "
                              f"BGR uint8 image, got shape {img.shape} dtype {img.dtype}")
         crop = self.roi.crop(img)
-        self._arm_prev, self.arm.mask = self.arm.mask, self._arm_prev      # keep the previous arm mask
-        self.arm.draw(links)
-        valid = cv2.bitwise_and(self.roi.mask, self.arm.not_arm, self._valid)
+        self.arm.draw(links)                           # the previous frame's silhouette is kept in arm.previous
+        valid = cv2.subtract(self.roi.mask, self.arm.mask, self._valid)
 
         prev = self._prev
         self._prev = crop
@@ -159,7 +159,7 @@ class CameraPerception:
         self.last_raw_fraction = raw_count / max(valid_count, 1)
         sudden = self.illumination.is_sudden_change(raw, raw_count, valid, valid_count)
         light_changed = sudden or \
-            self.illumination.is_gain_change(self.illumination.sector_gains(crop, self.model.mu, valid), GAIN_TOL)
+            self.illumination.is_gain_change(self.illumination.sector_gains(crop, self.model.mu, valid, img), GAIN_TOL)
         if light_changed:
             self._rebuild(crop, valid, copy_frame=sudden)
             if self._provisional_count:
@@ -168,16 +168,17 @@ class CameraPerception:
             raw_count = cv2.countNonZero(raw)
         # frame level
         fg = self._fg
-        for x, y, w, h in self.frame_level.refine(raw, fg):
+        boxes = self.frame_level.refine(raw, fg)
+        for x, y, w, h in boxes:
             # a box the opening emptied (and no other box reaches into) has nothing to trim
             if cv2.countNonZero(fg[max(y - 1, 0):y + h + 1, max(x - 1, 0):x + w + 1]):
                 self.model.trim_edges(crop, fg, x, y, w, h)
         settling = self.phase == Phase.REBUILDING
         self.model.update(crop, self._background(valid, fg), rate=SETTLE_RATE if settling else None)
-        blobs = extract_blobs(fg, self.cfg.min_blob_area_px)
+        blobs = extract_blobs(fg, self.cfg.min_blob_area_px, union_box(boxes)) if boxes else []
         if not light_changed:                                 # across a light switch nothing is "motion"
             for b in blobs:
-                b.motion = self.frame_level.motion_in(crop, prev, self.arm.mask, self._arm_prev, b)
+                b.motion = self.frame_level.motion_in(crop, prev, self.arm.mask, self.arm.previous, b)
         out = self._blobs(frame, crop, blobs)
         if settling:
             self._settle -= 1
@@ -203,6 +204,10 @@ class CameraPerception:
     def _set_provisional(self, mask: np.ndarray) -> None:
         cv2.bitwise_and(mask, self.roi.mask, self._provisional)
         self._provisional_count = cv2.countNonZero(self._provisional)
+        # the set only shrinks until it is set again, so this box bounds it until then; ``_open`` is
+        # written only inside it, so it is zero outside
+        self._provisional_box = cv2.boundingRect(self._provisional)
+        self._open.fill(0)
 
     def _reveal(self, crop: np.ndarray, valid: np.ndarray) -> None:
         """Pixels whose model is only a guess (under the arm through the
@@ -220,10 +225,14 @@ class CameraPerception:
         whole silhouette."""
         # provisional pixels under the arm's own mask are already out of ``valid`` and never revealed
         # (the arm is within reach of them): only the others need the dilations, in their box
-        open_ = cv2.bitwise_and(self._provisional, self.arm.not_arm, self._open)
-        x, y, w, h = cv2.boundingRect(open_)
+        bx, by, bw, bh = self._provisional_box
+        box = (slice(by, by + bh), slice(bx, bx + bw))
+        cv2.subtract(self._provisional[box], self.arm.mask[box], self._open[box])
+        x, y, w, h = cv2.boundingRect(self._open[box])
         if w == 0:
             return
+        x, y = x + bx, y + by
+        open_ = self._open
         r = KNOWN_DILATE_PX // 2                  # the box grown by the dilation's reach: the arm just outside counts
         H, W = open_.shape
         x, y, w, h = max(x - r, 0), max(y - r, 0), min(x + w + r, W) - max(x - r, 0), min(y + h + r, H) - max(y - r, 0)
@@ -246,7 +255,7 @@ class CameraPerception:
             self.model.absorb(crop, reveal, x + rx, y + ry)
             prov = self._provisional[y + ry:y + ry + rh, x + rx:x + rx + rw]
             cv2.subtract(prov, reveal, prov)
-            self._provisional_count = cv2.countNonZero(self._provisional)
+            self._provisional_count = cv2.countNonZero(self._provisional[box])
 
     def _rebuild(self, crop: np.ndarray, valid: np.ndarray, copy_frame: bool = True) -> None:
         """Rebuild the model after an illumination change (see
