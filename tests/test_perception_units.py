@@ -365,6 +365,17 @@ def test_arm_mask_keeps_the_previous_silhouette_and_reuses_a_still_one():
     assert np.array_equal(again, second) and np.array_equal(A.previous, second)
     assert np.array_equal(A.not_arm, cv2.bitwise_not(second))
     assert cv2.countNonZero(A.draw([])) == 0 and cv2.countNonZero(A.not_arm) == roi.mask.size
+    for deg in range(0, 360, 15):                        # each buffer's box holds its silhouette
+        m = A.draw(arm.link_states(np.radians([deg, 40.0, 0.0, 70.0, 0.0, 45.0, 0.0]), np.zeros(7)))
+        x, y, w, h = cv2.boundingRect(m)
+        y0, y1, x0, x1 = A._box
+        assert w > 0 and x0 <= x and x + w <= x1 and y0 <= y and y + h <= y1
+        assert cv2.countNonZero(cv2.absdiff(m, _reference_arm_mask(cam, roi, A, arm, deg))) == 0
+
+
+def _reference_arm_mask(cam, roi, A, arm, deg):
+    """The silhouette drawn by a fresh ArmMask (no cache, no stale buffer)."""
+    return ArmMask(cam, roi).draw(arm.link_states(np.radians([deg, 40.0, 0.0, 70.0, 0.0, 45.0, 0.0]), np.zeros(7)))
 
 
 def test_blobs_found_in_a_box_are_those_of_the_whole_mask():

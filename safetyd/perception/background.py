@@ -150,9 +150,8 @@ class GaussianBackground:
         """Take the current values as background where ``mask`` (a patch at
         column x, row y of the crop) is set: used for ghosts."""
         h, w = mask.shape
-        sel = mask > 0
         rows, cols = slice(y, y + h), slice(x, x + w)
-        self.mu[rows, cols][sel] = crop[rows, cols][sel]
+        np.copyto(self.mu[rows, cols], crop[rows, cols], where=(mask > 0)[..., None])
         self._refresh(rows, cols)
 
     def replace(self, mu: np.ndarray) -> None:

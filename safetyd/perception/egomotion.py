@@ -61,27 +61,36 @@ class ArmMask:
         self._R_list = np.asarray(camera.X_BC[:3, :3], float).tolist()
         self._c_list = self._c_B.tolist()
         self._ox, self._oy = float(camera.cx - roi.x0), float(camera.cy - roi.y0)
-        self._last: tuple[np.ndarray, np.ndarray] | None = None     # (segments, radii) of ``previous``
+        self._last: tuple[list, list] | None = None     # (segments, radii) of the silhouette in ``previous``
+        self._box: tuple[int, int, int, int] | None = None        # (y0, y1, x0, x1) holding ``mask``'s silhouette
+        self._prev_box: tuple[int, int, int, int] | None = None   # ... and ``previous``'s (None: empty)
 
     def draw(self, links: Sequence[LinkState]) -> np.ndarray:
         """The arm's mask (h, w) uint8 (255 on the arm) for these link
-        capsules, in ``mask``; the one drawn before moves to ``previous``."""
+        capsules, in ``mask``; the one drawn before moves to ``previous``.
+        Each buffer keeps the box that holds its silhouette, so clearing and
+        copying touch that box only."""
         self.previous, self.mask = self.mask, self.previous
+        self._prev_box, self._box = self._box, self._prev_box
         self._not_arm_fresh = False
         m = self.mask
+        if self._box is not None:                             # this buffer's old silhouette
+            y0, y1, x0, x1 = self._box
+            m[y0:y1, x0:x1] = 0
         if not links:
-            m.fill(0)
+            self._box = None
             self._last = None
             return m
-        ab = np.array([(l.a, l.b) for l in links], dtype=float)                    # (L, 2, 3)
-        radii = np.array([l.radius for l in links], dtype=float)
-        last = self._last
-        if last is not None and np.array_equal(ab, last[0]) and np.array_equal(radii, last[1]):
-            np.copyto(m, self.previous)                       # the arm has not moved: the same silhouette
+        segs = [(_xyz(l.a), _xyz(l.b)) for l in links]
+        radii = [float(l.radius) for l in links]
+        if self._last is not None and self._last == (segs, radii):
+            self._box = box = self._prev_box                  # the arm has not moved: the same silhouette
+            if box is not None:
+                y0, y1, x0, x1 = box
+                m[y0:y1, x0:x1] = self.previous[y0:y1, x0:x1]
         else:
-            m.fill(0)
-            self._draw(ab, radii)
-            self._last = (ab, radii)
+            self._box = self._draw(segs, radii)
+            self._last = (segs, radii)
         return m
 
     @property
@@ -92,14 +101,16 @@ class ArmMask:
             self._not_arm_fresh = True
         return self._not_arm
 
-    def _draw(self, ab: np.ndarray, radii: np.ndarray) -> None:
-        """Fill the silhouette of capsules ab (L, 2, 3) (segment ends, base
-        frame) with radii (L,) into ``mask``: one fillPoly of every link's
-        outline, one polylines (the margin) and a disc per distinct end
-        point.  The ~100 outline points are computed with Python floats: at
-        this size numpy's cost is its per-call overhead, several times the
-        arithmetic (docs/performance.md)."""
-        rho = (radii + self.margin_m).tolist()
+    def _draw(self, segs: list, radii: list[float]) -> tuple[int, int, int, int]:
+        """Fill the silhouette of capsules ``segs`` [(a, b)] (segment ends,
+        base frame, [x, y, z] lists) with ``radii`` into ``mask`` (cleared):
+        one fillPoly of every link's outline, one polylines (the margin) and
+        a disc per distinct end point.  Returns the box (y0, y1, x0, x1)
+        that holds what was drawn.  The ~100 outline points are computed
+        with Python floats: at this size numpy's cost is its per-call
+        overhead, several times the arithmetic (docs/performance.md)."""
+        H, W = self.mask.shape
+        rho = [r + self.margin_m for r in radii]
         rho[-1] = max(rho[-1], self.tool_radius_m)
         (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self._R_list
         cx, cy, cz = self._c_list
@@ -107,7 +118,7 @@ class ArmMask:
         atan2, hypot, sqrt = math.atan2, math.hypot, math.sqrt
         outline: list[int] = []
         discs: dict[tuple[int, int], int] = {}
-        for ((ax, ay, az), (bx, by, bz)), r in zip(ab.tolist(), rho):
+        for ((ax, ay, az), (bx, by, bz)), r in zip(segs, rho):
             # segment ends in the camera frame (the lens at the origin)
             ax, ay, az = ax - cx, ay - cy, az - cz
             ax, ay, az = ax * r00 + ay * r10 + az * r20, ax * r01 + ay * r11 + az * r21, ax * r02 + ay * r12 + az * r22
@@ -125,7 +136,7 @@ class ArmMask:
                 px, py, pz = ax + t * sx, ay + t * sy, az + t * sz
                 if px * px + py * py + pz * pz <= r * r:
                     self.mask.fill(255)                   # the lens is inside the arm
-                    return
+                    return 0, H, 0, W
                 # e = d x p: the outline's direction, perpendicular to the axis and the line of sight
                 ex, ey, ez = dy * pz - dz * py, dz * px - dx * pz, dx * py - dy * px
                 en = sqrt(ex * ex + ey * ey + ez * ez)
@@ -162,3 +173,16 @@ class ArmMask:
             cv2.polylines(m, polys, True, 255, thickness=2 * self.margin_px + 1)
         for c, rr in discs.items():
             cv2.circle(m, c, rr, 255, thickness=cv2.FILLED)
+        # what was drawn: the outline's points grown by the thick line's reach, and the discs
+        pad = self.margin_px + 2
+        us, vs = outline[0::2], outline[1::2]
+        x0, x1, y0, y1 = min(us) - pad, max(us) + pad + 1, min(vs) - pad, max(vs) + pad + 1
+        for (u, v), rr in discs.items():
+            x0, x1, y0, y1 = min(x0, u - rr - 1), max(x1, u + rr + 2), min(y0, v - rr - 1), max(y1, v + rr + 2)
+        x0, x1, y0, y1 = max(x0, 0), min(x1, W), max(y0, 0), min(y1, H)
+        return (y0, y1, x0, x1) if x0 < x1 and y0 < y1 else None
+
+
+def _xyz(v) -> list[float]:
+    """A point as a list of three Python floats."""
+    return v.tolist() if isinstance(v, np.ndarray) else [float(c) for c in v]

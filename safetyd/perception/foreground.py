@@ -75,7 +75,8 @@ class FrameLevel:
         self.max_patches = int(max_patches)
         self._tmp = np.zeros(shape, np.uint8)
 
-    def refine(self, raw: np.ndarray, out: np.ndarray) -> list[tuple[int, int, int, int]]:
+    def refine(self, raw: np.ndarray, out: np.ndarray,
+               dirty: tuple[int, int, int, int] | None = None) -> list[tuple[int, int, int, int]]:
         """Opening (3x3) then closing (5x5) of the raw mask into ``out``.
 
         Applied patch by patch around the raw components: a component whose
@@ -85,14 +86,20 @@ class FrameLevel:
         (up to components closer than that reach) at the cost of the
         foreground's size, not the image's.  With more than ``max_patches``
         components (a light switch, heavy noise) the whole image is done.
-        Returns the boxes (x, y, w, h) that can hold foreground."""
+        ``dirty`` (x, y, w, h): a box outside which ``out`` is already zero
+        (default: unknown, all of it is cleared).  Returns the boxes
+        (x, y, w, h) that can hold foreground."""
         contours, _ = cv2.findContours(raw, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         boxes = [r for r in map(cv2.boundingRect, contours) if r[2] >= 3 and r[3] >= 3]
         if len(boxes) > self.max_patches:
             cv2.morphologyEx(raw, cv2.MORPH_OPEN, _OPEN, self._tmp)
             cv2.morphologyEx(self._tmp, cv2.MORPH_CLOSE, _CLOSE, out)
             return [(0, 0, raw.shape[1], raw.shape[0])]
-        out.fill(0)
+        if dirty is None:
+            out.fill(0)
+        else:
+            dx, dy, dw, dh = dirty
+            out[dy:dy + dh, dx:dx + dw] = 0
         grown = []
         H, W = raw.shape
         pad = 4
