@@ -457,6 +457,19 @@ def test_frozen_and_dark_images_are_flagged_and_give_no_blobs():
     assert black.health.dark and black.blobs == () and not black.health.frozen
 
 
+def test_dark_test_samples_the_full_frame_as_it_samples_the_crop():
+    cam = camera()
+    P = CameraPerception(cam, CFG)
+    rng = np.random.default_rng(4)
+    for level in (3, 40, 200):
+        img = np.clip(rng.normal(level, 5.0, (480, 640, 3)), 0, 255).astype(np.uint8)
+        crop = P.roi.crop(img)
+        m_full, s_full = P.signal.mean_std(crop, img)
+        m_crop, s_crop = P.signal.mean_std(crop)
+        assert np.array_equal(m_full, m_crop) and np.array_equal(s_full, s_crop)
+        assert abs(float(m_full.mean()) - level) < 2.0 and P.signal.is_dark(crop, img) == (level == 3)
+
+
 def test_wrong_image_size_is_refused_with_a_clear_message():
     P = CameraPerception(camera(), CFG)
     with pytest.raises(ValueError, match="expected a 640x480"):

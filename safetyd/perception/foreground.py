@@ -140,7 +140,7 @@ def identical(crop: np.ndarray, prev: np.ndarray) -> bool:
     sensor noise makes live frames differ almost everywhere."""
     h = crop.shape[0]
     for r in (h // 4, h // 2, 3 * h // 4):
-        if not np.array_equal(crop[r], prev[r]):
+        if crop[r].tobytes() != prev[r].tobytes():      # (np.array_equal's own cost is ~10x a row's compare)
             return False
     return cv2.norm(crop, prev, cv2.NORM_INF) == 0
 

@@ -29,13 +29,33 @@ class Phase(str, enum.Enum):
 class SignalCheck:
     """Dark and frozen tests on a (h, w, 3) crop, sampled on a sparse grid."""
 
-    def __init__(self, roi_mask: np.ndarray, dark_level: float = 12.0, dark_spread: float = 6.0, step: int = 16):
+    def __init__(self, roi_mask: np.ndarray, dark_level: float = 12.0, dark_spread: float = 6.0, step: int = 16,
+                 origin: tuple[int, int] = (0, 0)):
+        """origin: the crop's (x0, y0) in the full frame."""
         self.step = int(step)
         self._mask = np.ascontiguousarray(roi_mask[::step, ::step])
         self.dark_level = float(dark_level)
         self.dark_spread = float(dark_spread)
+        ys, xs = np.nonzero(self._mask)                       # the samples inside the ROI, row-major
+        self._ys, self._xs = ys * self.step, xs * self.step
+        self._origin = (int(origin[0]), int(origin[1]))
+        self._frame_flat: tuple[int, np.ndarray] | None = None
 
-    def is_dark(self, crop: np.ndarray) -> bool:
+    def mean_std(self, crop: np.ndarray, image: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Per-channel mean and standard deviation (3, 1) of the sampled ROI.
+        ``image``: the full frame ``crop`` is a view of, sampled directly
+        (the same samples: sums of integers are exact in any order, so the
+        figures are identical)."""
+        if image is not None and image.flags.c_contiguous and image.ndim == 3 and len(self._ys):
+            w = image.shape[1]
+            if self._frame_flat is None or self._frame_flat[0] != w:
+                x0, y0 = self._origin
+                self._frame_flat = (w, (self._ys + y0) * w + self._xs + x0)
+            samples = np.take(image.reshape(-1, 3), self._frame_flat[1], axis=0)
+            return cv2.meanStdDev(samples.reshape(-1, 1, 3))
         sub = np.ascontiguousarray(crop[::self.step, ::self.step])
-        mean, std = cv2.meanStdDev(sub, mask=self._mask)
+        return cv2.meanStdDev(sub, mask=self._mask)
+
+    def is_dark(self, crop: np.ndarray, image: np.ndarray | None = None) -> bool:
+        mean, std = self.mean_std(crop, image)
         return bool(mean.mean() < self.dark_level and std.mean() < self.dark_spread)

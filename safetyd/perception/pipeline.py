@@ -73,7 +73,7 @@ class CameraPerception:
                                                  origin=(self.roi.x0, self.roi.y0))
         self.frame_level = FrameLevel(shape, motion_threshold=math.ceil(cfg.k_sigma * cfg.sigma_floor))
         self.arm = ArmMask(camera, self.roi)
-        self.signal = SignalCheck(self.roi.mask)
+        self.signal = SignalCheck(self.roi.mask, origin=(self.roi.x0, self.roi.y0))
         self.pano = PanoramaMaps.build(camera, width=720, height=120,
                                        alpha_top=max(self.roi.alpha_min, math.radians(5.0)),
                                        alpha_bottom=self.roi.alpha_max)
@@ -133,7 +133,7 @@ class CameraPerception:
         prev = self._prev
         self._prev = crop
         frozen = prev is not None and identical(crop, prev)
-        dark = self.signal.is_dark(crop)
+        dark = self.signal.is_dark(crop, img)
         if dark or frozen:
             self._fg.fill(0)
             self._fg_box = (0, 0, 0, 0)
