@@ -27,8 +27,10 @@ Each configuration is run ``--runs`` times; the table shows the median over
 runs of each run's median and p99.
 
 Parallel cameras: the same cycles with ``perception_workers`` threads
-(safetyd/perception/parallel.py), speed-up = serial / parallel end-to-end
-median, and a check that the decisions are bit-identical to the serial run.
+(safetyd/perception/parallel.py) and with worker processes
+(``perception_processes``, safetyd/perception/processes.py), speed-up =
+serial / parallel end-to-end median, and a check that the decisions of both
+are bit-identical to the serial run.
 
 The last line is ``end to end, 2 cameras, 5 people: median M ms, p99 P ms``.
 """
@@ -247,7 +249,7 @@ class RunResult:
 
 
 def run_config(rec: Recording, n_cameras: int, workers: int = 1, stages: bool = True,
-               zones: ZoneConfig | None = None) -> RunResult:
+               zones: ZoneConfig | None = None, processes: bool = False) -> RunResult:
     """One pass of the recorded cycles through a fresh Daemon; times of the timed cycles."""
     from safetyd.daemon import Daemon
     from safetyd.eventlog import EventLog
@@ -256,7 +258,7 @@ def run_config(rec: Recording, n_cameras: int, workers: int = 1, stages: bool = 
     clock = PlaybackClock(hw)
     tmp = tempfile.TemporaryDirectory(prefix="safetyd-latency-")
     log = EventLog(Path(tmp.name) / "events.jsonl")
-    daemon = Daemon(cfg, hw, clock, log, perception_workers=workers)
+    daemon = Daemon(cfg, hw, clock, log, perception_workers=workers, perception_processes=processes)
     timer = StageTimer()
     patch = None
     if stages:
@@ -443,7 +445,7 @@ def main(argv=None) -> int:
     load0 = os.getloadavg()
     t_start = time.perf_counter()
     results: dict[tuple[int, int], list[RunResult]] = {}
-    parallel: dict[tuple[int, int], tuple[list[float], list[float], bool]] = {}
+    parallel: dict[tuple[int, int], tuple[list[float], list[float], list[float], bool]] = {}
     pixels: list[tuple[int, float, float]] = []
     prof = ""
     render_s = 0.0
@@ -456,14 +458,16 @@ def main(argv=None) -> int:
                 results.setdefault((nc, npp), []).append(run_config(rec, nc))
         if npp == 5 or (args.quick and npp == 5):
             for nc in par_cams:
-                ser, par, same = [], [], True
+                ser, par, prc, same = [], [], [], True
                 for r in range(runs):
                     a = run_config(rec, nc, workers=1, stages=False)
                     b = run_config(rec, nc, workers=args.workers, stages=False)
+                    c = run_config(rec, nc, workers=args.workers, stages=False, processes=True)
                     ser.append(float(np.median(a.stages["end to end"])) * 1e3)
                     par.append(float(np.median(b.stages["end to end"])) * 1e3)
-                    same &= a.decisions == b.decisions
-                parallel[(nc, npp)] = (ser, par, same)
+                    prc.append(float(np.median(c.stages["end to end"])) * 1e3)
+                    same &= a.decisions == b.decisions == c.decisions
+                parallel[(nc, npp)] = (ser, par, prc, same)
             if not args.quick:
                 for f in (0.5, 1.0, 1.5):
                     srec, scfg = scaled(rec, CAMERA_NAMES[:2], f)
@@ -499,13 +503,16 @@ def main(argv=None) -> int:
         lines += [f"| {p} | {m:.2f} | {q:.2f} |" for p, m, q in pixels]
         lines += ["", f"Fit: {a:.2f} ms + {b * 1e6:.2f} ms per megapixel (R^2 {r2:.3f})."]
     if parallel:
-        lines += ["", f"Cameras in parallel ({args.workers} perception threads, `Daemon(perception_workers="
-                  f"{args.workers})`), 5 people, end-to-end median ms per run:", "",
-                  "| cameras | serial | parallel | speed-up | decisions identical |", "|---:|---|---|---:|---|"]
-        for (nc, npp), (ser, par, same) in sorted(parallel.items()):
+        lines += ["", f"Cameras in parallel, {args.workers} lanes: threads (`Daemon(perception_workers={args.workers})`) "
+                  f"and processes (`perception_processes=True`: this process and {args.workers - 1} worker(s)), "
+                  "5 people, end-to-end median ms per run:", "",
+                  "| cameras | serial | threads | speed-up | processes | speed-up | decisions identical |",
+                  "|---:|---|---|---:|---|---:|---|"]
+        for (nc, npp), (ser, par, prc, same) in sorted(parallel.items()):
             sp = float(np.median(ser)) / float(np.median(par))
+            sq = float(np.median(ser)) / float(np.median(prc))
             lines.append(f"| {nc} | {', '.join(f'{v:.2f}' for v in ser)} | {', '.join(f'{v:.2f}' for v in par)} | "
-                         f"{sp:.2f} | {'yes' if same else 'NO'} |")
+                         f"{sp:.2f} | {', '.join(f'{v:.2f}' for v in prc)} | {sq:.2f} | {'yes' if same else 'NO'} |")
     block = "\n".join(lines)
     print(block)
     if prof:

@@ -66,16 +66,21 @@ class Daemon:
 
     def __init__(self, cfg: ZoneConfig, hardware: Hardware, clock: Clock, event_log,
                  *, use_detections: bool = False, keep_frames: bool = False,
-                 pose_check_every: int = 3, perception_workers: int = 1):
+                 pose_check_every: int = 3, perception_workers: int = 1, perception_processes: bool = False):
         self.hw = hardware
         self.clock = clock
         self.log = event_log
         self.use_detections = use_detections
         self.keep_frames = keep_frames
         self.pose_check_every = pose_check_every
-        # perception_workers > 1: the cameras of a cycle on that many threads (same outputs as serial)
-        from safetyd.perception.parallel import ParallelPerception
-        self._perception_pool = ParallelPerception(perception_workers)
+        # perception_workers > 1: the cameras of a cycle on that many threads, or worker processes with
+        # perception_processes (same outputs as serial; with processes the pipelines live in the workers)
+        if perception_processes:
+            from safetyd.perception.processes import ProcessPerception
+            self._perception_pool = ProcessPerception(perception_workers)
+        else:
+            from safetyd.perception.parallel import ParallelPerception
+            self._perception_pool = ParallelPerception(perception_workers)
         self._pending_cfg: ZoneConfig | None = None
         self._reset_requested = False
         self._frame_sets = 0
@@ -299,3 +304,8 @@ class Daemon:
         st = self.sup_state.state.name
         self.log.write(Event(now, "transition", st, State.STOP.name, reason.value))
         self.hw.send(Command.hold(now))
+        self.close()
+
+    def close(self) -> None:
+        """Stop the perception workers (threads or processes), if any."""
+        self._perception_pool.close()

@@ -27,6 +27,9 @@ def add_parser(sub):
     p.add_argument("--fidelity", choices=("detections", "pixels"), help="simulator fidelity (default: the scenario's)")
     p.add_argument("--event-log", metavar="PATH",
                    help="event log (default: service.event_log, relative to $STATE_DIRECTORY or the working directory)")
+    p.add_argument("--perception-processes", type=int, default=1, metavar="N",
+                   help="process the cameras in N lanes: this process and N - 1 worker processes "
+                        "(same decisions as 1, the default; docs/performance.md)")
     p.add_argument("--sim-socket", metavar="PATH",
                    help="Unix socket of the simulator (default: a new directory under $RUNTIME_DIRECTORY or /tmp); "
                         "its status file is PATH.status.json")
@@ -89,6 +92,7 @@ def run(args) -> int:
              f"status {sim.status_path}")
     server = None
     event_log = None
+    daemon = None
     try:
         try:
             hw = RemoteHardware(sock_path, is_alive=sim.alive)
@@ -97,7 +101,9 @@ def run(args) -> int:
             return 1
         event_log = EventLog(ev_path)
         log.info(f"event log {ev_path}")
-        daemon = Daemon(cfg, hw, hw.clock, event_log, use_detections=(fidelity == "detections"))
+        lanes = max(1, int(args.perception_processes))
+        daemon = Daemon(cfg, hw, hw.clock, event_log, use_detections=(fidelity == "detections"),
+                        perception_workers=lanes, perception_processes=lanes > 1)
         metrics = ServiceMetrics(CollectorRegistry(), [c.name for c in cfg.cameras])
         runner = Runner(daemon, hw, zones, event_log=event_log, notifier=notifier, metrics=metrics, log=log,
                         signals=signals, hooks=hooks, child=sim)
@@ -114,6 +120,8 @@ def run(args) -> int:
         log.info(f"http: listening on {host}:{port} (/metrics, /status, /healthz)")
         return runner.run()
     finally:
+        if daemon is not None:
+            daemon.close()
         if server is not None:
             server.close()
         code = sim.stop()

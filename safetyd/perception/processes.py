@@ -1,0 +1,263 @@
+"""Cameras processed in parallel on worker processes.
+
+Threads (``safetyd.perception.parallel``) give no speed-up: about half of a
+frame's perception is Python holding the GIL.  Here the cameras are split
+into ``workers`` lanes: the first lane's cameras are processed in the
+caller's process, each other lane's in a worker process that holds those
+cameras' ``CameraPerception``, so the cameras of a cycle run on separate
+cores.  The caller sends the workers their frames, processes its own lane,
+then collects the workers' outputs.
+
+- Frames travel through shared memory: each worker camera has ``SLOTS`` frame-sized
+  slots, written in turn by the caller, so the slot a worker reads this cycle
+  and the one its pipeline keeps as the previous frame are never the one
+  being written.  A frame of another shape or type than the camera's (which
+  the pipeline refuses with its own message) is sent through the pipe.
+  Only the small messages (slot, seq, stamp, the arm's link capsules as
+  lists of floats, the outputs) are pickled: sending the image itself costs
+  ~1.6 ms a round trip, the links as numpy arrays ~0.2 ms.
+- The worker lanes' pipelines are moved to the workers once, when the set of
+  pipelines changes (the daemon built new ones for a new configuration).
+  From then on the caller's objects for those cameras are stale: their state
+  lives in the workers (``fetch`` returns copies).  Use the serial or
+  threaded loop where the pipelines' internals are read (the demo's
+  annotated frames).
+- Same outputs as the serial loop: the same code on the same frames, in the
+  same order per camera; outputs in frame order.  An exception in a camera
+  (or a worker that died) is raised to the caller once every worker has
+  answered, like the threaded pool; the daemon turns it into FAULT.
+
+``workers <= 1`` or a single camera runs the serial loop in the caller.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from collections.abc import Mapping, Sequence
+from multiprocessing import shared_memory
+
+import numpy as np
+
+from safetyd.perception.parallel import process_serial
+from safetyd.types import Frame, LinkState, PerceptionOutput
+
+SLOTS = 3                  # frame slots per camera: this cycle's, the pipeline's previous one, one more
+
+
+class ProcessPerception:
+    """``process`` returns exactly what ``process_serial`` returns for the
+    same pipelines and frames; the cameras are spread over ``workers``
+    lanes (round robin, in the pipelines' order), lane 0 in this process."""
+
+    def __init__(self, workers: int):
+        self.workers = max(1, int(workers))
+        self._key: tuple | None = None           # identities of the pipelines the workers hold
+        self._procs: list = []
+        self._conns: list = []
+        self._owner: dict[str, int] = {}         # worker camera -> worker index (lane - 1)
+        self._local: list[str] = []              # the cameras processed in this process
+        self._shm: dict[str, shared_memory.SharedMemory] = {}
+        self._slots: dict[str, np.ndarray] = {}  # camera -> (SLOTS, H, W, 3) uint8 view of its shared memory
+        self._next_slot: dict[str, int] = {}
+        self._local_pipelines: dict[str, object] = {}
+
+    def process(self, pipelines: Mapping[str, object], frames: Sequence[Frame],
+                links: Sequence[LinkState]) -> list[PerceptionOutput]:
+        jobs: dict[str, list[int]] = {}
+        for i, f in enumerate(frames):
+            if f.camera in pipelines:
+                jobs.setdefault(f.camera, []).append(i)
+        if self.workers <= 1 or len(pipelines) <= 1:
+            return process_serial(pipelines, frames, links)
+        self._start(pipelines)
+        remote_links = tuple(LinkState(l.name, _floats(l.a), _floats(l.b), float(l.radius), _floats(l.va),
+                                       _floats(l.vb)) for l in links)
+        results: dict[int, PerceptionOutput] = {}
+        first_error: tuple[int, BaseException] | None = None
+        pending = {cam: list(idx) for cam, idx in jobs.items()}
+        while any(pending.values()):
+            # at most SLOTS - 1 frames of a camera per round, so no slot in use is overwritten
+            batch: dict[int, list[tuple[str, list[int]]]] = {}
+            local: list[tuple[str, list[int]]] = []
+            for cam, idx in pending.items():
+                if cam not in self._owner:
+                    local.append((cam, idx))
+                    pending[cam] = []
+                    continue
+                take, pending[cam] = idx[:SLOTS - 1], idx[SLOTS - 1:]
+                if take:
+                    batch.setdefault(self._owner[cam], []).append((cam, take))
+            for w, items in batch.items():
+                self._send(w, ("frames", [(cam, [self._put(frames[i]) for i in take]) for cam, take in items],
+                               remote_links))
+            answers = {cam: _run(pipelines[cam], [frames[i] for i in take], links) for cam, take in local}
+            for w, items in batch.items():
+                answers.update(self._receive(w))
+            for cam, take in local + [it for items in batch.values() for it in items]:
+                outs, err = answers[cam]
+                results.update(zip(take, outs))
+                if err is not None:
+                    at = take[len(outs)]
+                    if first_error is None or at < first_error[0]:
+                        first_error = (at, err)
+                    pending[cam] = []                 # as the serial loop: a camera stops at its error
+        if first_error is not None:
+            raise first_error[1]
+        return [results[i] for i in sorted(results)]
+
+    def fetch(self) -> dict[str, object]:
+        """Copies of the pipelines as the workers hold them now (their models,
+        patterns, last foreground), by camera name."""
+        out: dict[str, object] = dict(self._local_pipelines)
+        for w in range(len(self._conns)):
+            self._send(w, ("fetch",))
+            out.update(self._receive(w))
+        return out
+
+    # ------------------------------------------------------------------
+    def _start(self, pipelines: Mapping[str, object]) -> None:
+        key = tuple((name, id(p)) for name, p in pipelines.items())
+        if key == self._key:
+            return
+        self.close()
+        ctx = mp.get_context("spawn")            # no fork of a process that may run threads
+        names = list(pipelines)
+        lanes = min(self.workers, len(names))
+        self._local = names[0::lanes]
+        self._local_pipelines = {name: pipelines[name] for name in self._local}
+        remote = [name for name in names if name not in self._local_pipelines]
+        n = lanes - 1                            # worker processes
+        for name in remote:
+            cam = pipelines[name].camera
+            shape = (SLOTS, cam.height, cam.width, 3)
+            shm = shared_memory.SharedMemory(create=True, size=int(np.prod(shape)))
+            self._shm[name] = shm
+            self._slots[name] = np.ndarray(shape, np.uint8, buffer=shm.buf)
+            self._next_slot[name] = 0
+        for w in range(n):
+            mine = names[w + 1::lanes]
+            parent, child = ctx.Pipe()
+            proc = ctx.Process(target=_worker, args=(child,), name=f"safetyd-perception-{w}", daemon=True)
+            proc.start()
+            child.close()
+            self._procs.append(proc)
+            self._conns.append(parent)
+            for name in mine:
+                self._owner[name] = w
+            self._send(w, ("init", {name: (pipelines[name], self._shm[name].name, self._slots[name].shape)
+                                    for name in mine}))
+        for w in range(n):
+            self._receive(w)                      # the worker holds its pipelines
+        self._key = key
+
+    def _put(self, f: Frame):
+        """A frame as the worker reads it: (slot, seq, stamp), the image in the camera's next slot."""
+        slots = self._slots[f.camera]
+        img = f.image
+        if not isinstance(img, np.ndarray) or img.shape != slots.shape[1:] or img.dtype != np.uint8:
+            return (img, f.seq, f.stamp)         # the pipeline refuses it with its own message
+        k = self._next_slot[f.camera]
+        self._next_slot[f.camera] = (k + 1) % SLOTS
+        np.copyto(slots[k], img)
+        return (k, f.seq, f.stamp)
+
+    def _send(self, w: int, msg) -> None:
+        try:
+            self._conns[w].send(msg)
+        except (OSError, EOFError) as e:
+            raise RuntimeError(f"perception worker {w} is gone: {e}") from e
+
+    def _receive(self, w: int):
+        try:
+            kind, payload = self._conns[w].recv()
+        except (OSError, EOFError) as e:
+            raise RuntimeError(f"perception worker {w} died (exit code {self._procs[w].exitcode})") from e
+        if kind == "error":
+            raise payload
+        return payload
+
+    def close(self) -> None:
+        """Stop the workers and free the shared memory."""
+        for c in self._conns:
+            try:
+                c.send(None)
+            except (OSError, EOFError):
+                pass
+        for p in self._procs:
+            p.join(timeout=5.0)
+            if p.is_alive():
+                p.terminate()
+                p.join(timeout=1.0)
+        for c in self._conns:
+            c.close()
+        self._slots.clear()
+        for shm in self._shm.values():
+            shm.close()
+            try:
+                shm.unlink()
+            except FileNotFoundError:
+                pass
+        self._procs, self._conns, self._owner, self._shm, self._next_slot = [], [], {}, {}, {}
+        self._local, self._local_pipelines = [], {}
+        self._key = None
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - interpreter shutdown
+            pass
+
+
+def _run(pipeline, frames: list[Frame], links) -> tuple[list[PerceptionOutput], BaseException | None]:
+    """One camera's frames, oldest first; stops at the first exception and returns it."""
+    outs = []
+    try:
+        for f in frames:
+            outs.append(pipeline.process(f, links))
+    except Exception as e:  # noqa: BLE001 - handed to the caller
+        return outs, e
+    return outs, None
+
+
+def _floats(v) -> list[float]:
+    return v.tolist() if isinstance(v, np.ndarray) else [float(c) for c in v]
+
+
+def _worker(conn) -> None:
+    """A worker: holds some cameras' pipelines and processes their frames."""
+    import cv2
+    cv2.setNumThreads(1)
+    pipelines: dict = {}
+    shms: list = []
+    slots: dict[str, np.ndarray] = {}
+    try:
+        while True:
+            msg = conn.recv()
+            if msg is None:
+                break
+            if msg[0] == "init":
+                for name, (pipeline, shm_name, shape) in msg[1].items():
+                    shm = shared_memory.SharedMemory(name=shm_name)
+                    shms.append(shm)
+                    slots[name] = np.ndarray(shape, np.uint8, buffer=shm.buf)
+                    pipelines[name] = pipeline
+                conn.send(("ok", None))
+                continue
+            if msg[0] == "fetch":
+                conn.send(("ok", pipelines))
+                continue
+            _, work, links = msg
+            answer = {cam: _run(pipelines[cam], [Frame(cam, seq, stamp, slots[cam][image] if isinstance(image, int)
+                                                         else image) for image, seq, stamp in items], links)
+                      for cam, items in work}
+            try:
+                conn.send(("ok", answer))
+            except Exception:  # noqa: BLE001 - an exception that does not pickle: send its text
+                conn.send(("ok", {cam: (o, None if e is None else RuntimeError(f"{type(e).__name__}: {e}"))
+                                  for cam, (o, e) in answer.items()}))
+    except (EOFError, OSError, KeyboardInterrupt):
+        pass
+    finally:
+        slots.clear()
+        for shm in shms:
+            shm.close()

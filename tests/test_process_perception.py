@@ -1,0 +1,155 @@
+"""Cameras on worker processes (safetyd/perception/processes.py): the same outputs as the serial loop."""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from safetyd.perception.parallel import process_serial
+from safetyd.perception.processes import SLOTS, ProcessPerception
+from safetyd.types import CameraHealth, Frame, PerceptionOutput
+from test_parallel_perception import _Clock, _pipelines, _Playback, recorded  # noqa: F401 - the fixture
+
+
+def test_outputs_and_models_are_identical_to_the_serial_run(recorded):  # noqa: F811
+    from safetyd.arm_model import ArmModel
+    zones, cycles = recorded
+    arm = ArmModel.load(zones.robot.model)
+    serial, parallel = _pipelines(zones), _pipelines(zones)
+    pool = ProcessPerception(2)
+    n_blobs = 0
+    try:
+        for frames, joints in cycles:
+            links = tuple(arm.link_states(joints.positions, joints.velocities))
+            a = process_serial(serial, frames, links)
+            b = pool.process(parallel, frames, links)
+            assert a == b
+            n_blobs += sum(len(o.blobs) for o in a)
+        assert len(pool._procs) == 1 and pool._local == ["left"]      # two lanes: this process and one worker
+        held = pool.fetch()
+    finally:
+        pool.close()
+    assert n_blobs > 20
+    for name in serial:
+        assert held[name].ready
+        assert np.array_equal(serial[name].model.mu, held[name].model.mu)
+        assert np.array_equal(serial[name].model.mad, held[name].model.mad)
+        assert np.array_equal(serial[name].last_foreground, held[name].last_foreground)
+
+
+class _Stub:
+    """A stand-in pipeline: checks that the frame it is given, and the one it
+    kept from the call before, still hold what they held when sent (no slot
+    overwritten while in use); can fail on one seq."""
+
+    def __init__(self, name: str, fail_seq: int | None = None):
+        self.name, self.fail_seq, self.seen = name, fail_seq, []
+        self.camera = SimpleNamespace(width=5, height=4)
+        self._prev: tuple[int, np.ndarray] | None = None
+
+    def process(self, frame: Frame, links) -> PerceptionOutput:
+        if frame.seq == self.fail_seq:
+            raise RuntimeError(f"{self.name} failed at {frame.seq}")
+        assert np.all(frame.image == _value(self.name, frame.seq)), "frame overwritten before use"
+        if self._prev is not None:
+            seq, img = self._prev
+            assert np.all(img == _value(self.name, seq)), "previous frame overwritten"
+        self._prev = (frame.seq, frame.image)
+        self.seen.append(frame.seq)
+        return PerceptionOutput(CameraHealth(self.name, frame.stamp, frame.seq, True, False, False, False), ())
+
+
+def _value(cam: str, seq: int) -> int:
+    return (seq * 7 + ord(cam[0])) % 256
+
+
+def _frame(cam: str, seq: int) -> Frame:
+    return Frame(cam, seq, seq / 15.0, np.full((4, 5, 3), _value(cam, seq), np.uint8))
+
+
+def test_frames_in_order_per_camera_across_slot_rounds_outputs_in_frame_order():
+    pipes = {"a": _Stub("a"), "b": _Stub("b"), "c": _Stub("c")}
+    ref = {k: _Stub(k) for k in pipes}
+    pool = ProcessPerception(3)
+    try:
+        for cycle in range(4):
+            s = 10 * cycle
+            # camera b gets more frames in one cycle than it has slots: they go in several rounds
+            frames = [_frame("b", s + 1), _frame("a", s + 1), _frame("x", s + 1), _frame("b", s + 2),
+                      _frame("c", s + 1), _frame("b", s + 3), _frame("a", s + 2), _frame("b", s + 4)]
+            assert sum(f.camera == "b" for f in frames) > SLOTS
+            out = pool.process(pipes, frames, ())
+            assert out == process_serial(ref, frames, ())
+            assert [(o.health.camera, o.health.seq) for o in out] == \
+                [(f.camera, f.seq) for f in frames if f.camera != "x"]
+        held = pool.fetch()
+    finally:
+        pool.close()
+    assert held["b"].seen == ref["b"].seen == [10 * c + k for c in range(4) for k in (1, 2, 3, 4)]
+    assert held["a"].seen == ref["a"].seen and held["c"].seen == ref["c"].seen
+
+
+def test_an_exception_is_raised_after_every_camera_answered_the_first_in_frame_order():
+    pipes = {"a": _Stub("a"), "b": _Stub("b", fail_seq=1), "c": _Stub("c", fail_seq=2)}
+    frames = [_frame("a", 1), _frame("b", 1), _frame("c", 1), _frame("c", 2), _frame("a", 2)]
+    pool = ProcessPerception(3)
+    try:
+        with pytest.raises(RuntimeError, match="b failed at 1"):
+            pool.process(pipes, frames, ())
+        held = pool.fetch()
+    finally:
+        pool.close()
+    assert held["a"].seen == [1, 2] and held["c"].seen == [1]        # a ran in this process, c in a worker
+
+
+def test_a_frame_of_the_wrong_size_gets_the_pipelines_own_error(recorded):  # noqa: F811
+    zones, cycles = recorded
+    pool = ProcessPerception(2)
+    try:
+        frames, _ = cycles[0]
+        bad = [f if f.camera == "left" else Frame(f.camera, f.seq, f.stamp, f.image[:240]) for f in frames]
+        with pytest.raises(ValueError, match="camera right: expected a 640x480 BGR uint8 image"):
+            pool.process(_pipelines(zones), bad, ())
+    finally:
+        pool.close()
+
+
+def test_a_worker_that_died_is_an_error_not_a_hang():
+    pipes = {"a": _Stub("a"), "b": _Stub("b")}
+    pool = ProcessPerception(2)
+    try:
+        pool.process(pipes, [_frame("a", 1), _frame("b", 1)], ())
+        pool._procs[0].kill()
+        pool._procs[0].join(timeout=5.0)
+        with pytest.raises(RuntimeError, match="perception worker 0"):
+            pool.process(pipes, [_frame("a", 2), _frame("b", 2)], ())
+    finally:
+        pool.close()
+    assert pool._procs == [] and pool._shm == {}
+
+
+def test_daemon_with_perception_processes_decides_bit_for_bit_as_the_serial_daemon(recorded):  # noqa: F811
+    from safetyd.daemon import Daemon
+    from safetyd.eventlog import EventLog
+    zones, cycles = recorded
+    runs = []
+    for workers, processes in ((1, False), (2, True)):
+        hw = _Playback(cycles)
+        with tempfile.TemporaryDirectory() as tmp, EventLog(Path(tmp) / "events.jsonl") as log:
+            d = Daemon(zones, hw, _Clock(hw), log, perception_workers=workers, perception_processes=processes)
+            out = []
+            try:
+                for k in range(len(cycles)):
+                    hw.k = k
+                    r = d.step()
+                    out.append((r.state, r.reason, r.command, r.separation_m, r.protective_distance_m, r.latency_s,
+                                tuple((t.id, tuple(t.xy), t.z_d) for t in r.tracks), r.outputs))
+            finally:
+                d._perception_pool.close()
+            runs.append(out)
+    assert runs[0] == runs[1]
+    assert any(r[6] for r in runs[0])
