@@ -44,12 +44,14 @@ def _pipelines(zones):
     return {c.name: CameraPerception(FisheyeCamera.from_config(c), zones.perception) for c in zones.cameras}
 
 
-def test_parallel_outputs_and_models_are_identical_to_the_serial_run(recorded):
+def assert_same_as_serial(recorded, pool, held=None) -> None:
+    """Run the recorded cycles through ``pool`` and through the serial loop: the same outputs every
+    cycle, and the same models at the end (``held(pool, pipelines)``: the pipelines' state as the pool
+    holds it; default the pipelines passed in)."""
     from safetyd.arm_model import ArmModel
     zones, cycles = recorded
     arm = ArmModel.load(zones.robot.model)
     serial, parallel = _pipelines(zones), _pipelines(zones)
-    pool = ParallelPerception(2)
     n_blobs = 0
     try:
         for frames, joints in cycles:
@@ -58,6 +60,8 @@ def test_parallel_outputs_and_models_are_identical_to_the_serial_run(recorded):
             b = pool.process(parallel, frames, links)
             assert a == b
             n_blobs += sum(len(o.blobs) for o in a)
+        if held is not None:
+            parallel = held(pool, parallel)
     finally:
         pool.close()
     assert n_blobs > 20                                   # people were seen: the comparison is not of empty lists
@@ -66,6 +70,10 @@ def test_parallel_outputs_and_models_are_identical_to_the_serial_run(recorded):
         assert np.array_equal(serial[name].model.mu, parallel[name].model.mu)
         assert np.array_equal(serial[name].model.mad, parallel[name].model.mad)
         assert np.array_equal(serial[name].last_foreground, parallel[name].last_foreground)
+
+
+def test_parallel_outputs_and_models_are_identical_to_the_serial_run(recorded):
+    assert_same_as_serial(recorded, ParallelPerception(2))
 
 
 class _Recorder:

@@ -12,33 +12,14 @@ import pytest
 from safetyd.perception.parallel import process_serial
 from safetyd.perception.processes import SLOTS, ProcessPerception
 from safetyd.types import CameraHealth, Frame, PerceptionOutput
-from test_parallel_perception import _Clock, _pipelines, _Playback, recorded  # noqa: F401 - the fixture
+from test_parallel_perception import _Clock, _pipelines, _Playback, assert_same_as_serial, recorded  # noqa: F401
 
 
 def test_outputs_and_models_are_identical_to_the_serial_run(recorded):  # noqa: F811
-    from safetyd.arm_model import ArmModel
-    zones, cycles = recorded
-    arm = ArmModel.load(zones.robot.model)
-    serial, parallel = _pipelines(zones), _pipelines(zones)
-    pool = ProcessPerception(2)
-    n_blobs = 0
-    try:
-        for frames, joints in cycles:
-            links = tuple(arm.link_states(joints.positions, joints.velocities))
-            a = process_serial(serial, frames, links)
-            b = pool.process(parallel, frames, links)
-            assert a == b
-            n_blobs += sum(len(o.blobs) for o in a)
+    def held(pool, pipelines):
         assert len(pool._procs) == 1 and pool._local == ["left"]      # two lanes: this process and one worker
-        held = pool.fetch()
-    finally:
-        pool.close()
-    assert n_blobs > 20
-    for name in serial:
-        assert held[name].ready
-        assert np.array_equal(serial[name].model.mu, held[name].model.mu)
-        assert np.array_equal(serial[name].model.mad, held[name].model.mad)
-        assert np.array_equal(serial[name].last_foreground, held[name].last_foreground)
+        return pool.fetch()
+    assert_same_as_serial(recorded, ProcessPerception(2), held)
 
 
 class _Stub:
@@ -118,7 +99,7 @@ def test_a_frame_of_the_wrong_size_gets_the_pipelines_own_error(recorded):  # no
         pool.close()
 
 
-def test_a_worker_that_died_is_an_error_not_a_hang():
+def test_a_worker_that_died_is_an_error_and_the_pool_stays_failed_until_new_pipelines():
     pipes = {"a": _Stub("a"), "b": _Stub("b")}
     pool = ProcessPerception(2)
     try:
@@ -127,9 +108,36 @@ def test_a_worker_that_died_is_an_error_not_a_hang():
         pool._procs[0].join(timeout=5.0)
         with pytest.raises(RuntimeError, match="perception worker 0"):
             pool.process(pipes, [_frame("a", 2), _frame("b", 2)], ())
+        assert pool._procs == [] and pool._shm == {}
+        with pytest.raises(RuntimeError, match="failed earlier .*worker 0"):     # not resumed from a stale copy
+            pool.process(pipes, [_frame("a", 3), _frame("b", 3)], ())
+        fresh = {"a": _Stub("a"), "b": _Stub("b")}                              # a new configuration
+        out = pool.process(fresh, [_frame("a", 4), _frame("b", 4)], ())
+        assert [o.health.seq for o in out] == [4, 4]
     finally:
         pool.close()
-    assert pool._procs == [] and pool._shm == {}
+
+
+class _Slow(_Stub):
+    def process(self, frame, links):
+        if frame.seq == 2:
+            import time
+            time.sleep(3.0)
+        return super().process(frame, links)
+
+
+def test_a_worker_that_does_not_answer_in_time_is_an_error_and_its_late_answer_is_never_used():
+    pipes = {"a": _Stub("a"), "b": _Slow("b")}
+    pool = ProcessPerception(2, timeout_s=0.5)
+    try:
+        pool.process(pipes, [_frame("a", 1), _frame("b", 1)], ())
+        with pytest.raises(RuntimeError, match="worker 0 did not answer within 0.5 s"):
+            pool.process(pipes, [_frame("a", 2), _frame("b", 2)], ())
+        assert pool._procs == []                                              # stopped at once
+        with pytest.raises(RuntimeError, match="failed earlier"):
+            pool.process(pipes, [_frame("a", 3), _frame("b", 3)], ())
+    finally:
+        pool.close()
 
 
 def test_daemon_with_perception_processes_decides_bit_for_bit_as_the_serial_daemon(recorded):  # noqa: F811

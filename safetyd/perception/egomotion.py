@@ -53,13 +53,10 @@ class ArmMask:
         self.previous = np.zeros(roi.shape, np.uint8)       # the previous frame's (swapped, never copied)
         self._not_arm = np.full(roi.shape, 255, np.uint8)
         self._not_arm_fresh = True
-        self._s = np.linspace(0.0, 1.0, self.n)
-        self._c_B = camera.X_BC[:3, 3].copy()
-        self._R_BC = np.ascontiguousarray(camera.X_BC[:3, :3])
         self._k = 2.0 * camera.radius_px / math.pi
-        self._s_list = self._s.tolist()
-        self._R_list = np.asarray(camera.X_BC[:3, :3], float).tolist()
-        self._c_list = self._c_B.tolist()
+        self._s_list = np.linspace(0.0, 1.0, self.n).tolist()               # sample positions along a link
+        self._R_list = np.asarray(camera.X_BC[:3, :3], float).tolist()      # base -> camera: p_C = (p_B - c) R
+        self._c_list = np.asarray(camera.X_BC[:3, 3], float).tolist()       # the lens centre, base frame
         self._ox, self._oy = float(camera.cx - roi.x0), float(camera.cy - roi.y0)
         self._last: tuple[list, list] | None = None     # (segments, radii) of the silhouette in ``previous``
         self._box: tuple[int, int, int, int] | None = None        # (y0, y1, x0, x1) holding ``mask``'s silhouette

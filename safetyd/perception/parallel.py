@@ -46,6 +46,15 @@ def process_serial(pipelines: Mapping[str, object], frames: Sequence[Frame],
     return out
 
 
+def camera_jobs(pipelines: Mapping[str, object], frames: Sequence[Frame]) -> dict[str, list[int]]:
+    """The indices of each camera's frames, in frame order (cameras without a pipeline left out)."""
+    jobs: dict[str, list[int]] = {}
+    for i, f in enumerate(frames):
+        if f.camera in pipelines:
+            jobs.setdefault(f.camera, []).append(i)
+    return jobs
+
+
 class ParallelPerception:
     """Runs ``CameraPerception.process`` for the cameras of one cycle on
     ``workers`` threads.  ``process`` returns exactly what
@@ -62,11 +71,7 @@ class ParallelPerception:
 
     def process(self, pipelines: Mapping[str, object], frames: Sequence[Frame],
                 links: Sequence[LinkState]) -> list[PerceptionOutput]:
-        # frame indices per camera, in frame order
-        jobs: dict[str, list[int]] = {}
-        for i, f in enumerate(frames):
-            if f.camera in pipelines:
-                jobs.setdefault(f.camera, []).append(i)
+        jobs = camera_jobs(pipelines, frames)
         if self.workers <= 1 or len(jobs) <= 1:
             return process_serial(pipelines, frames, links)
         pool = self._executor()

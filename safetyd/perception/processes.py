@@ -24,8 +24,13 @@ then collects the workers' outputs.
   annotated frames).
 - Same outputs as the serial loop: the same code on the same frames, in the
   same order per camera; outputs in frame order.  An exception in a camera
-  (or a worker that died) is raised to the caller once every worker has
-  answered, like the threaded pool; the daemon turns it into FAULT.
+  is raised to the caller once every worker has answered, like the threaded
+  pool; the daemon turns it into FAULT.
+- A worker that dies, or does not answer within ``timeout_s``, is an error
+  too, and the pool stays failed: the workers are stopped and every later
+  call raises, until the caller passes new pipelines (a new configuration),
+  which start new workers.  A late answer is never taken for a later
+  cycle's, and no worker resumes from the caller's stale copy of its state.
 
 ``workers <= 1`` or a single camera runs the serial loop in the caller.
 """
@@ -38,7 +43,7 @@ from multiprocessing import shared_memory
 
 import numpy as np
 
-from safetyd.perception.parallel import process_serial
+from safetyd.perception.parallel import camera_jobs, process_serial
 from safetyd.types import Frame, LinkState, PerceptionOutput
 
 SLOTS = 3                  # frame slots per camera: this cycle's, the pipeline's previous one, one more
@@ -49,9 +54,12 @@ class ProcessPerception:
     same pipelines and frames; the cameras are spread over ``workers``
     lanes (round robin, in the pipelines' order), lane 0 in this process."""
 
-    def __init__(self, workers: int):
+    def __init__(self, workers: int, timeout_s: float = 2.0, start_timeout_s: float = 120.0):
         self.workers = max(1, int(workers))
+        self.timeout_s = float(timeout_s)        # a cycle's answer
+        self.start_timeout_s = float(start_timeout_s)   # a new worker: interpreter, imports, pipelines
         self._key: tuple | None = None           # identities of the pipelines the workers hold
+        self._failed: tuple[tuple, str] | None = None   # (key, why) of pipelines whose workers failed
         self._procs: list = []
         self._conns: list = []
         self._owner: dict[str, int] = {}         # worker camera -> worker index (lane - 1)
@@ -63,10 +71,7 @@ class ProcessPerception:
 
     def process(self, pipelines: Mapping[str, object], frames: Sequence[Frame],
                 links: Sequence[LinkState]) -> list[PerceptionOutput]:
-        jobs: dict[str, list[int]] = {}
-        for i, f in enumerate(frames):
-            if f.camera in pipelines:
-                jobs.setdefault(f.camera, []).append(i)
+        jobs = camera_jobs(pipelines, frames)
         if self.workers <= 1 or len(pipelines) <= 1:
             return process_serial(pipelines, frames, links)
         self._start(pipelines)
@@ -117,9 +122,14 @@ class ProcessPerception:
     # ------------------------------------------------------------------
     def _start(self, pipelines: Mapping[str, object]) -> None:
         key = tuple((name, id(p)) for name, p in pipelines.items())
+        if self._failed is not None and self._failed[0] == key:
+            raise RuntimeError(f"perception workers failed earlier ({self._failed[1]}); "
+                               "new pipelines (a new configuration) start new ones")
         if key == self._key:
             return
         self.close()
+        self._failed = None
+        self._key = key                          # (so that a failure while starting is remembered for it)
         ctx = mp.get_context("spawn")            # no fork of a process that may run threads
         names = list(pipelines)
         lanes = min(self.workers, len(names))
@@ -147,8 +157,7 @@ class ProcessPerception:
             self._send(w, ("init", {name: (pipelines[name], self._shm[name].name, self._slots[name].shape)
                                     for name in mine}))
         for w in range(n):
-            self._receive(w)                      # the worker holds its pipelines
-        self._key = key
+            self._receive(w, self.start_timeout_s)      # the worker holds its pipelines
 
     def _put(self, f: Frame):
         """A frame as the worker reads it: (slot, seq, stamp), the image in the camera's next slot."""
@@ -165,26 +174,36 @@ class ProcessPerception:
         try:
             self._conns[w].send(msg)
         except (OSError, EOFError) as e:
-            raise RuntimeError(f"perception worker {w} is gone: {e}") from e
+            self._fail(f"perception worker {w} is gone: {e}")
 
-    def _receive(self, w: int):
+    def _receive(self, w: int, timeout_s: float | None = None):
+        conn = self._conns[w]
+        timeout_s = self.timeout_s if timeout_s is None else timeout_s
         try:
-            kind, payload = self._conns[w].recv()
-        except (OSError, EOFError) as e:
-            raise RuntimeError(f"perception worker {w} died (exit code {self._procs[w].exitcode})") from e
-        if kind == "error":
-            raise payload
+            if not conn.poll(timeout_s):
+                self._fail(f"perception worker {w} did not answer within {timeout_s:g} s")
+            kind, payload = conn.recv()
+        except (OSError, EOFError):
+            self._fail(f"perception worker {w} died (exit code {self._procs[w].exitcode})")
         return payload
 
-    def close(self) -> None:
-        """Stop the workers and free the shared memory."""
-        for c in self._conns:
+    def _fail(self, why: str):
+        """Stop every worker, remember that these pipelines' workers failed, raise."""
+        key = self._key
+        self.close(graceful=False)
+        self._failed = (key, why)
+        raise RuntimeError(why)
+
+    def close(self, graceful: bool = True) -> None:
+        """Stop the workers (asked to exit, or at once) and free the shared memory."""
+        for c in self._conns if graceful else ():
             try:
                 c.send(None)
             except (OSError, EOFError):
                 pass
         for p in self._procs:
-            p.join(timeout=5.0)
+            if graceful:
+                p.join(timeout=5.0)
             if p.is_alive():
                 p.terminate()
                 p.join(timeout=1.0)
