@@ -161,3 +161,23 @@ def test_daemon_with_perception_processes_decides_bit_for_bit_as_the_serial_daem
             runs.append(out)
     assert runs[0] == runs[1]
     assert any(r[6] for r in runs[0])
+
+
+class _Interrupted(_Stub):
+    def process(self, frame, links):
+        if frame.seq == 2:
+            raise KeyboardInterrupt
+        return super().process(frame, links)
+
+
+def test_an_interrupted_cycle_leaves_no_answer_to_be_read_as_the_next_ones():
+    pipes = {"a": _Interrupted("a"), "b": _Stub("b")}        # a in this process, b in the worker
+    pool = ProcessPerception(2)
+    try:
+        pool.process(pipes, [_frame("a", 1), _frame("b", 1)], ())
+        with pytest.raises(KeyboardInterrupt):
+            pool.process(pipes, [_frame("a", 2), _frame("b", 2)], ())
+        with pytest.raises(RuntimeError, match="failed earlier .*interrupted"):
+            pool.process(pipes, [_frame("a", 3), _frame("b", 3)], ())
+    finally:
+        pool.close()

@@ -92,12 +92,22 @@ class ProcessPerception:
                 take, pending[cam] = idx[:SLOTS - 1], idx[SLOTS - 1:]
                 if take:
                     batch.setdefault(self._owner[cam], []).append((cam, take))
-            for w, items in batch.items():
-                self._send(w, ("frames", [(cam, [self._put(frames[i]) for i in take]) for cam, take in items],
-                               remote_links))
-            answers = {cam: _run(pipelines[cam], [frames[i] for i in take], links) for cam, take in local}
-            for w, items in batch.items():
-                answers.update(self._receive(w))
+            owed: set[int] = set()                       # workers sent frames and not yet heard from
+            try:
+                for w, items in batch.items():
+                    owed.add(w)
+                    self._send(w, ("frames", [(cam, [self._put(frames[i]) for i in take]) for cam, take in items],
+                                   remote_links))
+                answers = {cam: _run(pipelines[cam], [frames[i] for i in take], links) for cam, take in local}
+                for w in batch:
+                    answers.update(self._receive(w))
+                    owed.discard(w)
+            except BaseException:
+                if owed and self._procs:                 # an answer still on its way would be read as the next one's
+                    key = self._key
+                    self.close(graceful=False)
+                    self._failed = (key, "a cycle was interrupted while workers were busy")
+                raise
             for cam, take in local + [it for items in batch.values() for it in items]:
                 outs, err = answers[cam]
                 results.update(zip(take, outs))
