@@ -101,7 +101,7 @@ class UnseenSpace:
             az = np.arctan2(wxy[:, 1] - pos[1], wxy[:, 0] - pos[0])
             order = np.argsort(az, kind="stable")
             rho = np.hypot(wxy[:, 0] - pos[0], wxy[:, 1] - pos[1])
-            self._cams[cam.name] = (pos, tgt, (inc <= float(cam.max_incidence)), (order, az[order]), rho)
+            self._cams[cam.name] = (pos, tgt, (inc <= float(cam.max_incidence)), (order, az[order], az), rho)
         self.occupied = np.ones((self.n, self.n), bool)           # before the first update: unknown
         self._t: float | None = None
         self._carry = 0.0
@@ -238,7 +238,7 @@ class UnseenSpace:
         axis's end heights (exact; above the head it is not blocked)."""
         d = np.asarray(xy, float) - pos[:2]
         dp = math.hypot(d[0], d[1])
-        order, az_sorted = az
+        order, az_sorted, _ = az
         if dp <= rp:                                                      # the camera is inside the capsule
             clear[:] = False
             return
@@ -278,25 +278,21 @@ class UnseenSpace:
         span = (fb - fa + math.pi) % (2 * math.pi) - math.pi             # the shorter arc (the axis misses pos)
         mid = fa + 0.5 * span
         half = 0.5 * np.abs(span) + np.arcsin(np.minimum(1.0, r / np.maximum(np.minimum(ra, rb), 1e-9))) + 1e-6
-        # the cells are sorted by azimuth: a sector is one or two runs of that order
-        order, az_sorted = az
-        js, cis = [], []
-        for m in range(len(r)):
-            if dmin[m] <= r[m] or half[m] >= math.pi:                    # the capsule is over the camera
-                idx = order[sel[order]]
-            else:
-                lo, hi = mid[m] - half[m], mid[m] + half[m]
-                lo = (lo + math.pi) % (2 * math.pi) - math.pi
-                hi = (hi + math.pi) % (2 * math.pi) - math.pi
-                i0, i1 = np.searchsorted(az_sorted, (lo, hi))
-                idx = order[i0:i1] if lo <= hi else np.concatenate([order[i0:], order[:i1]])
-                idx = idx[(rho[idx] >= dmin[m] - r[m]) & sel[idx]]
-            if len(idx):
-                js.append(np.full(len(idx), m))
-                cis.append(idx)
-        if not js:
+        # a cell is in capsule m's sector when lo <= azimuth < hi (or, across +-pi, either), the rule of
+        # np.searchsorted on the sorted azimuths; all capsules at once, as an (M, W) membership table (the
+        # pairs come out in another order than one capsule at a time, and nothing downstream depends on it)
+        lo = (mid - half + math.pi) % (2 * math.pi) - math.pi
+        hi = (mid + half + math.pi) % (2 * math.pi) - math.pi
+        cell_az = az[2]
+        after_lo, before_hi = cell_az[None, :] >= lo[:, None], cell_az[None, :] < hi[:, None]
+        member = np.where((lo <= hi)[:, None], after_lo & before_hi, after_lo | before_hi)
+        member &= rho[None, :] >= (dmin - r)[:, None]
+        over = (dmin <= r) | (half >= math.pi)                             # the capsule is over the camera
+        member[over] = True
+        member &= sel[None, :]
+        j, ci = np.nonzero(member)
+        if len(j) == 0:
             return np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros(0, np.intp)
-        j, ci = np.concatenate(js), np.concatenate(cis)
         s_lo = np.maximum(dmin - r, 0.0)[j, None]
         s_hi = (np.maximum(ra, rb) + r)[j, None]
         rr = np.maximum(rho[ci], 1e-9)[:, None]
