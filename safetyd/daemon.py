@@ -126,6 +126,8 @@ class Daemon:
                 min_clear_points=cov.min_clear_points) if cov.enabled else None
         for k, v in new.items():
             setattr(self, k, v)
+        if cameras_changed:
+            self._perception_pool.prepare(self.perception)      # worker processes start here, not in a cycle
         return cameras_changed
 
     def _seeing_cameras(self, now: float) -> list[str]:

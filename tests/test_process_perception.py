@@ -181,3 +181,38 @@ def test_an_interrupted_cycle_leaves_no_answer_to_be_read_as_the_next_ones():
             pool.process(pipes, [_frame("a", 3), _frame("b", 3)], ())
     finally:
         pool.close()
+
+
+def test_new_pipelines_go_to_the_running_workers_without_a_restart():
+    pool = ProcessPerception(2)
+    try:
+        first = {"a": _Stub("a"), "b": _Stub("b")}
+        pool.prepare(first)                                   # started before the first cycle
+        pid = pool._procs[0].pid
+        pool.process(first, [_frame("a", 1), _frame("b", 1)], ())
+        second = {"a": _Stub("a"), "c": _Stub("c")}          # a reload: other cameras, new pipelines
+        out = pool.process(second, [_frame("a", 2), _frame("c", 2), _frame("b", 2)], ())
+        assert [(o.health.camera, o.health.seq) for o in out] == [("a", 2), ("c", 2)]
+        assert pool._procs[0].pid == pid and set(pool._shm) == {"c"}
+        held = pool.fetch()
+        assert set(held) == {"a", "c"} and held["c"].seen == [2] and held["a"].seen == [2]
+    finally:
+        pool.close()
+
+
+def test_workers_survive_a_sighup_or_sigint_sent_to_the_whole_process_group():
+    import os
+    import signal
+    import time
+    pipes = {"a": _Stub("a"), "b": _Stub("b")}
+    pool = ProcessPerception(2)
+    try:
+        pool.process(pipes, [_frame("a", 1), _frame("b", 1)], ())
+        for sig in (signal.SIGHUP, signal.SIGINT):             # the daemon's signals (reload, stop)
+            os.kill(pool._procs[0].pid, sig)
+        time.sleep(0.5)
+        assert pool._procs[0].is_alive()
+        out = pool.process(pipes, [_frame("a", 2), _frame("b", 2)], ())
+        assert [o.health.seq for o in out] == [2, 2]
+    finally:
+        pool.close()

@@ -93,6 +93,9 @@ class ParallelPerception:
             raise first_error[1]
         return [results[i] for i in sorted(results)]
 
+    def prepare(self, pipelines: Mapping[str, object]) -> None:
+        """Nothing to start ahead: threads start with the first cycle in microseconds."""
+
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=True)

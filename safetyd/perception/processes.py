@@ -16,6 +16,12 @@ then collects the workers' outputs.
   Only the small messages (slot, seq, stamp, the arm's link capsules as
   lists of floats, the outputs) are pickled: sending the image itself costs
   ~1.6 ms a round trip, the links as numpy arrays ~0.2 ms.
+- The workers are started by ``prepare`` when the daemon builds its
+  pipelines (a worker takes 1-2 s to start, which no cycle may spend), and
+  kept across a reload: new pipelines are sent to the running workers.
+  They start with SIGHUP and SIGINT blocked, as does the resource tracker:
+  those signals are the daemon's, and one sent to the whole process group
+  must not kill a worker.
 - The worker lanes' pipelines are moved to the workers once, when the set of
   pipelines changes (the daemon built new ones for a new configuration).
   From then on the caller's objects for those cameras are stale: their state
@@ -38,6 +44,7 @@ then collects the workers' outputs.
 from __future__ import annotations
 
 import multiprocessing as mp
+import signal
 from collections.abc import Mapping, Sequence
 from multiprocessing import shared_memory
 
@@ -120,6 +127,13 @@ class ProcessPerception:
             raise first_error[1]
         return [results[i] for i in sorted(results)]
 
+    def prepare(self, pipelines: Mapping[str, object]) -> None:
+        """Start the workers for these pipelines now (a worker takes ~1-2 s to
+        start: an interpreter, the imports, the pipelines), not in the first
+        cycle that needs them."""
+        if self.workers > 1 and len(pipelines) > 1:
+            self._start(pipelines)
+
     def fetch(self) -> dict[str, object]:
         """Copies of the pipelines as the workers hold them now (their models,
         patterns, last foreground), by camera name."""
@@ -137,16 +151,20 @@ class ProcessPerception:
                                "new pipelines (a new configuration) start new ones")
         if key == self._key:
             return
-        self.close()
-        self._failed = None
-        self._key = key                          # (so that a failure while starting is remembered for it)
-        ctx = mp.get_context("spawn")            # no fork of a process that may run threads
         names = list(pipelines)
         lanes = min(self.workers, len(names))
+        n = lanes - 1                            # worker processes
+        if self._failed is None and len(self._procs) == n:
+            self._free_frames()                  # new pipelines for the running workers (a reload): no restart
+        else:
+            self.close()
+        self._failed = None
+        self._key = key                          # (so that a failure while starting is remembered for it)
         self._local = names[0::lanes]
         self._local_pipelines = {name: pipelines[name] for name in self._local}
         remote = [name for name in names if name not in self._local_pipelines]
-        n = lanes - 1                            # worker processes
+        if len(self._procs) < n:
+            self._spawn(n)                       # first: it also starts the resource tracker, signals blocked
         for name in remote:
             cam = pipelines[name].camera
             shape = (SLOTS, cam.height, cam.width, 3)
@@ -156,18 +174,34 @@ class ProcessPerception:
             self._next_slot[name] = 0
         for w in range(n):
             mine = names[w + 1::lanes]
-            parent, child = ctx.Pipe()
-            proc = ctx.Process(target=_worker, args=(child,), name=f"safetyd-perception-{w}", daemon=True)
-            proc.start()
-            child.close()
-            self._procs.append(proc)
-            self._conns.append(parent)
             for name in mine:
                 self._owner[name] = w
             self._send(w, ("init", {name: (pipelines[name], self._shm[name].name, self._slots[name].shape)
                                     for name in mine}))
         for w in range(n):
             self._receive(w, self.start_timeout_s)      # the worker holds its pipelines
+
+    def _spawn(self, n: int) -> None:
+        """Start worker processes up to ``n``.  They, and multiprocessing's
+        resource tracker, start with SIGHUP and SIGINT blocked (a mask
+        survives exec): those are the daemon's (reload, stop), and a signal
+        sent to the whole process group, as a terminal's Ctrl-C or
+        ``timeout`` forwarding one does, must not kill a worker under it."""
+        from multiprocessing import resource_tracker
+        ctx = mp.get_context("spawn")            # no fork of a process that may run threads
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGHUP, signal.SIGINT})
+        try:
+            resource_tracker.ensure_running()
+            while len(self._procs) < n:
+                w = len(self._procs)
+                parent, child = ctx.Pipe()
+                proc = ctx.Process(target=_worker, args=(child,), name=f"safetyd-perception-{w}", daemon=True)
+                proc.start()
+                child.close()
+                self._procs.append(proc)
+                self._conns.append(parent)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
     def _put(self, f: Frame):
         """A frame as the worker reads it: (slot, seq, stamp), the image in the camera's next slot."""
@@ -219,14 +253,22 @@ class ProcessPerception:
                 p.join(timeout=1.0)
         for c in self._conns:
             c.close()
+        self._procs, self._conns = [], []
+        self._free_frames()
+
+    def _free_frames(self) -> None:
+        """Forget the pipelines' lanes and free their frame slots."""
         self._slots.clear()
         for shm in self._shm.values():
-            shm.close()
+            try:
+                shm.close()
+            except BufferError:                  # a view still alive: the collector closes it
+                pass
             try:
                 shm.unlink()
             except FileNotFoundError:
                 pass
-        self._procs, self._conns, self._owner, self._shm, self._next_slot = [], [], {}, {}, {}
+        self._owner, self._shm, self._next_slot = {}, {}, {}
         self._local, self._local_pipelines = [], {}
         self._key = None
 
@@ -264,7 +306,10 @@ def _worker(conn) -> None:
             msg = conn.recv()
             if msg is None:
                 break
-            if msg[0] == "init":
+            if msg[0] == "init":                  # (again on a reload: the new pipelines replace the old)
+                slots.clear()
+                pipelines.clear()
+                _close_all(shms)
                 for name, (pipeline, shm_name, shape) in msg[1].items():
                     shm = shared_memory.SharedMemory(name=shm_name)
                     shms.append(shm)
@@ -288,5 +333,15 @@ def _worker(conn) -> None:
         pass
     finally:
         slots.clear()
-        for shm in shms:
+        pipelines.clear()
+        _close_all(shms)
+
+
+def _close_all(shms: list) -> None:
+    """Detach from shared memory blocks (one still viewed by a live array is left to the collector)."""
+    for shm in shms:
+        try:
             shm.close()
+        except BufferError:
+            pass
+    shms.clear()
