@@ -216,3 +216,22 @@ def test_workers_survive_a_sighup_or_sigint_sent_to_the_whole_process_group():
         assert [o.health.seq for o in out] == [2, 2]
     finally:
         pool.close()
+
+
+def test_a_pool_that_cannot_start_fails_and_stays_failed(monkeypatch):
+    from multiprocessing import shared_memory
+
+    def no_memory(*a, **k):
+        raise OSError(28, "No space left on device")
+    pipes = {"a": _Stub("a"), "b": _Stub("b")}
+    pool = ProcessPerception(2)
+    try:
+        monkeypatch.setattr(shared_memory, "SharedMemory", no_memory)
+        with pytest.raises(RuntimeError, match="starting the perception workers: OSError"):
+            pool.process(pipes, [_frame("a", 1), _frame("b", 1)], ())
+        monkeypatch.undo()
+        assert pool._procs == []
+        with pytest.raises(RuntimeError, match="failed earlier"):
+            pool.process(pipes, [_frame("a", 2), _frame("b", 2)], ())
+    finally:
+        pool.close()

@@ -160,6 +160,16 @@ class ProcessPerception:
             self.close()
         self._failed = None
         self._key = key                          # (so that a failure while starting is remembered for it)
+        try:
+            self._assign(pipelines, names, lanes)
+        except Exception as e:  # noqa: BLE001 - e.g. no shared memory left: the pool fails, the daemon FAULTs
+            if self._failed is None:             # (_send and _receive have failed it already)
+                self._fail(f"starting the perception workers: {type(e).__name__}: {e}")
+            raise
+
+    def _assign(self, pipelines: Mapping[str, object], names: list[str], lanes: int) -> None:
+        """Lanes, frame slots and the workers' pipelines for a new set of pipelines."""
+        n = lanes - 1
         self._local = names[0::lanes]
         self._local_pipelines = {name: pipelines[name] for name in self._local}
         remote = [name for name in names if name not in self._local_pipelines]
