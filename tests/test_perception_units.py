@@ -17,7 +17,7 @@ from safetyd.geometry import pose_rpy
 from safetyd.perception import CameraPerception
 from safetyd.perception.background import GaussianBackground
 from safetyd.perception.egomotion import ArmMask
-from safetyd.perception.foreground import extract_blobs
+from safetyd.perception.foreground import extract_blobs, union_box
 from safetyd.perception.illumination import relight
 from safetyd.perception.initial import MedianInitialiser, median_network
 from safetyd.perception.roi import Roi
@@ -368,8 +368,8 @@ def test_arm_mask_keeps_the_previous_silhouette_and_reuses_a_still_one():
     for deg in range(0, 360, 15):                        # each buffer's box holds its silhouette
         m = A.draw(arm.link_states(np.radians([deg, 40.0, 0.0, 70.0, 0.0, 45.0, 0.0]), np.zeros(7)))
         x, y, w, h = cv2.boundingRect(m)
-        y0, y1, x0, x1 = A._box
-        assert w > 0 and x0 <= x and x + w <= x1 and y0 <= y and y + h <= y1
+        bx, by, bw, bh = A._box
+        assert w > 0 and bx <= x and x + w <= bx + bw and by <= y and y + h <= by + bh
         assert cv2.countNonZero(cv2.absdiff(m, _reference_arm_mask(cam, roi, A, arm, deg))) == 0
 
 
@@ -379,6 +379,7 @@ def _reference_arm_mask(cam, roi, A, arm, deg):
 
 
 def test_blobs_found_in_a_box_are_those_of_the_whole_mask():
+    assert union_box([]) == union_box([(5, 5, 0, 3)]) == (0, 0, 0, 0)
     rng = np.random.default_rng(3)
     for trial in range(20):
         mask = np.zeros((120, 160), np.uint8)
@@ -388,6 +389,8 @@ def test_blobs_found_in_a_box_are_those_of_the_whole_mask():
                         0, 360, 255, -1)
         mask[rng.random(mask.shape) < 0.02] = 0              # holes
         box = cv2.boundingRect(mask)
+        halves = ((box[0], box[1], box[2] // 2, box[3]), (box[0] + box[2] // 2, box[1], box[2] - box[2] // 2, box[3]))
+        assert union_box([(0, 0, 0, 0), *halves]) == box          # empty boxes count for nothing
         whole, boxed = extract_blobs(mask, 30), extract_blobs(mask, 30, box)
         assert len(whole) == len(boxed) > 0
         for a, b in zip(whole, boxed):

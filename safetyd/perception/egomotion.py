@@ -59,8 +59,8 @@ class ArmMask:
         self._c_list = np.asarray(camera.X_BC[:3, 3], float).tolist()       # the lens centre, base frame
         self._ox, self._oy = float(camera.cx - roi.x0), float(camera.cy - roi.y0)
         self._last: tuple[list, list] | None = None     # (segments, radii) of the silhouette in ``previous``
-        self._box: tuple[int, int, int, int] | None = None        # (y0, y1, x0, x1) holding ``mask``'s silhouette
-        self._prev_box: tuple[int, int, int, int] | None = None   # ... and ``previous``'s (None: empty)
+        self._box = (0, 0, 0, 0)                   # (x, y, w, h) holding ``mask``'s silhouette
+        self._prev_box = (0, 0, 0, 0)              # ... and ``previous``'s
 
     def draw(self, links: Sequence[LinkState]) -> np.ndarray:
         """The arm's mask (h, w) uint8 (255 on the arm) for these link
@@ -71,20 +71,17 @@ class ArmMask:
         self._prev_box, self._box = self._box, self._prev_box
         self._not_arm_fresh = False
         m = self.mask
-        if self._box is not None:                             # this buffer's old silhouette
-            y0, y1, x0, x1 = self._box
-            m[y0:y1, x0:x1] = 0
+        x, y, w, h = self._box                                # this buffer's old silhouette
+        m[y:y + h, x:x + w] = 0
         if not links:
-            self._box = None
+            self._box = (0, 0, 0, 0)
             self._last = None
             return m
         segs = [(_xyz(l.a), _xyz(l.b)) for l in links]
         radii = [float(l.radius) for l in links]
         if self._last is not None and self._last == (segs, radii):
-            self._box = box = self._prev_box                  # the arm has not moved: the same silhouette
-            if box is not None:
-                y0, y1, x0, x1 = box
-                m[y0:y1, x0:x1] = self.previous[y0:y1, x0:x1]
+            self._box = x, y, w, h = self._prev_box            # the arm has not moved: the same silhouette
+            m[y:y + h, x:x + w] = self.previous[y:y + h, x:x + w]
         else:
             self._box = self._draw(segs, radii)
             self._last = (segs, radii)
@@ -102,8 +99,8 @@ class ArmMask:
         """Fill the silhouette of capsules ``segs`` [(a, b)] (segment ends,
         base frame, [x, y, z] lists) with ``radii`` into ``mask`` (cleared):
         one fillPoly of every link's outline, one polylines (the margin) and
-        a disc per distinct end point.  Returns the box (y0, y1, x0, x1)
-        that holds what was drawn.  The ~100 outline points are computed
+        a disc per distinct end point.  Returns the box (x, y, w, h) that
+        holds what was drawn.  The ~100 outline points are computed
         with Python floats: at this size numpy's cost is its per-call
         overhead, several times the arithmetic (docs/performance.md)."""
         H, W = self.mask.shape
@@ -133,7 +130,7 @@ class ArmMask:
                 px, py, pz = ax + t * sx, ay + t * sy, az + t * sz
                 if px * px + py * py + pz * pz <= r * r:
                     self.mask.fill(255)                   # the lens is inside the arm
-                    return 0, H, 0, W
+                    return 0, 0, W, H
                 # e = d x p: the outline's direction, perpendicular to the axis and the line of sight
                 ex, ey, ez = dy * pz - dz * py, dz * px - dx * pz, dx * py - dy * px
                 en = sqrt(ex * ex + ey * ey + ez * ez)
@@ -177,7 +174,7 @@ class ArmMask:
         for (u, v), rr in discs.items():
             x0, x1, y0, y1 = min(x0, u - rr - 1), max(x1, u + rr + 2), min(y0, v - rr - 1), max(y1, v + rr + 2)
         x0, x1, y0, y1 = max(x0, 0), min(x1, W), max(y0, 0), min(y1, H)
-        return (y0, y1, x0, x1) if x0 < x1 and y0 < y1 else None
+        return (x0, y0, x1 - x0, y1 - y0) if x0 < x1 and y0 < y1 else (0, 0, 0, 0)
 
 
 def _xyz(v) -> list[float]:

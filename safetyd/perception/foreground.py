@@ -145,8 +145,12 @@ def identical(crop: np.ndarray, prev: np.ndarray) -> bool:
     return cv2.norm(crop, prev, cv2.NORM_INF) == 0
 
 
-def union_box(boxes: list[tuple[int, int, int, int]]) -> tuple[int, int, int, int]:
-    """The smallest (x, y, w, h) holding every box (x, y, w, h) of a non-empty list."""
+def union_box(boxes) -> tuple[int, int, int, int]:
+    """The smallest (x, y, w, h) holding every box (x, y, w, h); empty boxes
+    (w or h 0) count for nothing, and no box at all gives (0, 0, 0, 0)."""
+    boxes = [b for b in boxes if b[2] > 0 and b[3] > 0]
+    if not boxes:
+        return 0, 0, 0, 0
     x0 = min(b[0] for b in boxes)
     y0 = min(b[1] for b in boxes)
     x1 = max(b[0] + b[2] for b in boxes)

@@ -19,6 +19,8 @@ import enum
 import cv2
 import numpy as np
 
+from safetyd.perception.roi import FrameSamples
+
 
 class Phase(str, enum.Enum):
     INITIALISING = "initialising"
@@ -37,21 +39,15 @@ class SignalCheck:
         self.dark_level = float(dark_level)
         self.dark_spread = float(dark_spread)
         ys, xs = np.nonzero(self._mask)                       # the samples inside the ROI, row-major
-        self._ys, self._xs = ys * self.step, xs * self.step
-        self._origin = (int(origin[0]), int(origin[1]))
-        self._frame_flat: tuple[int, np.ndarray] | None = None
+        self._samples = FrameSamples(ys * self.step, xs * self.step, origin)
 
     def mean_std(self, crop: np.ndarray, image: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Per-channel mean and standard deviation (3, 1) of the sampled ROI.
         ``image``: the full frame ``crop`` is a view of, sampled directly
         (the same samples: sums of integers are exact in any order, so the
         figures are identical)."""
-        if image is not None and image.flags.c_contiguous and image.ndim == 3 and len(self._ys):
-            w = image.shape[1]
-            if self._frame_flat is None or self._frame_flat[0] != w:
-                x0, y0 = self._origin
-                self._frame_flat = (w, (self._ys + y0) * w + self._xs + x0)
-            samples = np.take(image.reshape(-1, 3), self._frame_flat[1], axis=0)
+        samples = self._samples.take(image) if len(self._samples.ys) else None
+        if samples is not None:
             return cv2.meanStdDev(samples.reshape(-1, 1, 3))
         sub = np.ascontiguousarray(crop[::self.step, ::self.step])
         return cv2.meanStdDev(sub, mask=self._mask)

@@ -35,6 +35,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from safetyd.perception.roi import FrameSamples
+
 
 class IlluminationMonitor:
     """Decides, from a raw foreground mask, whether the light changed."""
@@ -64,8 +66,7 @@ class IlluminationMonitor:
         # into the crop-sized arrays (valid, mu), and into full frames of a given width (cached)
         self._gflat = self._gys * roi_mask.shape[1] + self._gxs
         self._gsector = self._sector[::4]
-        self._origin = (int(origin[0]), int(origin[1]))
-        self._frame_flat: tuple[int, np.ndarray] | None = None
+        self._frame = FrameSamples(self._gys, self._gxs, origin)
         self._r = np.full(len(self._gys) + 1, np.inf, np.float32)      # ratios, then the +inf padding
 
     def sector_fractions(self, raw: np.ndarray, valid: np.ndarray) -> np.ndarray:
@@ -90,10 +91,8 @@ class IlluminationMonitor:
             valid[self._gys, self._gxs] > 0
         # channel means in float32, summed in the order np.mean sums them (its per-call cost is most of
         # this function's at ~1,300 samples)
-        if image is not None and image.flags.c_contiguous and image.ndim == 3:
-            c = np.take(image.reshape(-1, 3), self._frame_index(image.shape[1]), axis=0).astype(np.float32)
-        else:
-            c = crop[self._gys, self._gxs].astype(np.float32)
+        c = self._frame.take(image)
+        c = (crop[self._gys, self._gxs] if c is None else c).astype(np.float32)
         n = (c[:, 0] + c[:, 1] + c[:, 2]) / np.float32(3.0)
         if mu.flags.c_contiguous:
             c = np.take(mu.reshape(-1, 3), self._gflat, axis=0)
@@ -115,13 +114,6 @@ class IlluminationMonitor:
         lo, hi = R[rows, np.maximum((k - 1) // 2, 0)], R[rows, np.minimum(k // 2, R.shape[1] - 1)]
         med = np.where(k % 2 == 1, hi, (lo + hi) / np.float32(2.0))
         return np.where(k >= 8, med.astype(np.float64), 1.0)
-
-    def _frame_index(self, width: int) -> np.ndarray:
-        """Flat pixel indices of the gain samples in a full frame ``width`` wide."""
-        if self._frame_flat is None or self._frame_flat[0] != width:
-            x0, y0 = self._origin
-            self._frame_flat = (width, (self._gys + y0) * width + self._gxs + x0)
-        return self._frame_flat[1]
 
     def is_gain_change(self, gains: np.ndarray, tol: float) -> bool:
         """Most sectors (min_sector_share) brighter, or most darker, than the

@@ -84,7 +84,7 @@ class CameraPerception:
         self._valid = np.zeros(shape, np.uint8)
         self._raw = np.zeros(shape, np.uint8)
         self._fg = np.zeros(shape, np.uint8)
-        self._fg_box: tuple[int, int, int, int] | None = (0, 0, 0, 0)   # (x, y, w, h) outside which _fg is zero
+        self._fg_box = (0, 0, 0, 0)                   # (x, y, w, h) outside which _fg is zero
         self._bg = np.zeros(shape, np.uint8)
         self._prev: np.ndarray | None = None
         self._settle = 0
@@ -93,7 +93,7 @@ class CameraPerception:
         self._provisional_count = 0
         self._provisional_box = (0, 0, 0, 0)          # (x, y, w, h) holding every provisional pixel
         self._objects = np.zeros(shape, np.uint8)     # the last frame's reported objects, while pixels are provisional
-        self._objects_box: tuple[int, int, int, int] | None = None   # (x0, y0, x1, y1) outside which it is zero
+        self._objects_box = (0, 0, 0, 0)              # (x, y, w, h) outside which it is zero
         gy, gx = np.nonzero(self.roi.mask[::12, ::12])
         self._grid = (gy * 12, gx * 12)
         self._dilate = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (KNOWN_DILATE_PX, KNOWN_DILATE_PX))
@@ -173,14 +173,14 @@ class CameraPerception:
         # frame level
         fg = self._fg
         boxes = self.frame_level.refine(raw, fg, self._fg_box)
-        self._fg_box = union_box(boxes) if boxes else (0, 0, 0, 0)    # fg is zero outside it
+        self._fg_box = union_box(boxes)                                # fg is zero outside it
         for x, y, w, h in boxes:
             # a box the opening emptied (and no other box reaches into) has nothing to trim
             if cv2.countNonZero(fg[max(y - 1, 0):y + h + 1, max(x - 1, 0):x + w + 1]):
                 self.model.trim_edges(crop, fg, x, y, w, h)
         settling = self.phase == Phase.REBUILDING
         self.model.update(crop, self._background(valid, fg), rate=SETTLE_RATE if settling else None)
-        blobs = extract_blobs(fg, self.cfg.min_blob_area_px, union_box(boxes)) if boxes else []
+        blobs = extract_blobs(fg, self.cfg.min_blob_area_px, self._fg_box) if boxes else []
         if not light_changed:                                 # across a light switch nothing is "motion"
             for b in blobs:
                 b.motion = self.frame_level.motion_in(crop, prev, self.arm.mask, self.arm.previous, b)
@@ -335,10 +335,10 @@ class CameraPerception:
         ids = self.patterns.match([g[1] for g in geo], [g[2] for g in geo], observe,
                                   relaxed=self.phase == Phase.REBUILDING)
         out = []
-        if self._provisional_count and self._objects_box is not None:
-            x0, y0, x1, y1 = self._objects_box
-            self._objects[y0:y1, x0:x1] = 0
-            self._objects_box = None
+        if self._provisional_count:
+            x, y, w, h = self._objects_box
+            self._objects[y:y + h, x:x + w] = 0
+            self._objects_box = (0, 0, 0, 0)
         for (b, az, a_top, a_bot, _), pid, top_occ in zip(geo, ids, top_hidden):
             o = self.patterns.get(pid)
             if b.motion >= max(3, MOTION_SUPPORT * b.area):
@@ -368,9 +368,7 @@ class CameraPerception:
                 sub = self._objects[b.y:b.y + b.h, b.x:b.x + b.w]
                 prov = self._provisional[b.y:b.y + b.h, b.x:b.x + b.w]
                 cv2.bitwise_or(sub, cv2.subtract(b.mask, prov), sub)
-                ob = self._objects_box
-                self._objects_box = (b.x, b.y, b.x + b.w, b.y + b.h) if ob is None else \
-                    (min(ob[0], b.x), min(ob[1], b.y), max(ob[2], b.x + b.w), max(ob[3], b.y + b.h))
+                self._objects_box = union_box((self._objects_box, (b.x, b.y, b.w, b.h)))
             out.append(Blob(
                 camera=cam.name, stamp=frame.stamp, azimuth=az,
                 incidence_top=float(a_top), incidence_bottom=float(a_bot), area_px=int(b.area),

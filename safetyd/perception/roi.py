@@ -69,3 +69,26 @@ class Roi:
         out = np.zeros(full_shape, dtype=bool)
         out[self.y0:self.y1, self.x0:self.x1] = crop_mask > 0
         return out
+
+
+class FrameSamples:
+    """Fixed sample points of the crop (``ys``, ``xs``, crop coordinates),
+    gathered by ``np.take`` on flat indices into the full frame the crop is
+    a view of: on ~1,000 points a gather with two index arrays on the crop
+    view costs ~5x more.  ``origin``: the crop's (x0, y0) in the frame."""
+
+    def __init__(self, ys: np.ndarray, xs: np.ndarray, origin: tuple[int, int]):
+        self.ys, self.xs = ys, xs
+        self._origin = (int(origin[0]), int(origin[1]))
+        self._flat: tuple[int, np.ndarray] | None = None          # (frame width, flat indices)
+
+    def take(self, image: np.ndarray | None) -> np.ndarray | None:
+        """(N, 3) the samples' pixels of a full (H, W, 3) frame; None when
+        there is no frame or it is not C-contiguous (then index the crop)."""
+        if image is None or image.ndim != 3 or not image.flags.c_contiguous:
+            return None
+        w = image.shape[1]
+        if self._flat is None or self._flat[0] != w:
+            x0, y0 = self._origin
+            self._flat = (w, (self.ys + y0) * w + self.xs + x0)
+        return np.take(image.reshape(-1, 3), self._flat[1], axis=0)
