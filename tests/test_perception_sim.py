@@ -10,6 +10,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 import pytest
 
@@ -147,3 +148,26 @@ def test_person_passing_behind_the_arm_keeps_its_pattern_id_every_pass():
             assert people, k
             ids.add(max(people, key=lambda b: b.area_px).pattern_id)
     assert len(ids) == 1
+
+
+def test_valid_pixels_written_in_boxes_equal_the_whole_image_subtraction():
+    """``_valid`` is rewritten only inside the boxes of the last arm mask and
+    unknown strip and of this frame's arm; a pipeline that subtracts the arm
+    from the whole ROI every frame gives the same masks, model and outputs,
+    on a scene with light switches (rebuilds widen the provisional strip)
+    and the arm sweeping."""
+    class WholeImage(CameraPerception):
+        def _valid_pixels(self):
+            return cv2.subtract(self.roi.mask, self.arm.mask, self._valid)
+
+    scene = ps.render_scene("light")
+    cam = FisheyeCamera.from_config(scene.camera_config)
+    a, b = CameraPerception(cam, scene.perception_config), WholeImage(cam, scene.perception_config)
+    with_strip = 0
+    for frame, links in zip(scene.frames, scene.links):
+        oa, ob = a.process(frame, links), b.process(frame, links)
+        assert repr(oa) == repr(ob)
+        assert np.array_equal(a._valid, b._valid) and np.array_equal(a._fg, b._fg)
+        assert np.array_equal(a.model.mu, b.model.mu) and np.array_equal(a.model.lo, b.model.lo)
+        with_strip += a._provisional_count > 0 and a.ready
+    assert with_strip >= 20 and a.light_changes == 2

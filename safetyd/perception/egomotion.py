@@ -12,7 +12,9 @@ the line of sight:
 
     e_i = (d x (p_i - c)) / |d x (p_i - c)|
 
-and the caps end at a - rho d and b + rho d.  These outline points are
+which is the same vector at every sample (p_i - c = a - c + t_i (b - a) and
+d is parallel to b - a), so it is computed once per link;
+the caps end at a - rho d and b + rho d.  These outline points are
 projected through the camera model (equidistant, so the curved silhouette is
 followed exactly at the samples) and filled as one polygon per link; each end
 also gets a disc of the sphere's projected radius, and the polygon's outline
@@ -88,6 +90,11 @@ class ArmMask:
         return m
 
     @property
+    def box(self) -> tuple[int, int, int, int]:
+        """(x, y, w, h) outside which ``mask`` is zero ((0, 0, 0, 0): empty)."""
+        return self._box
+
+    @property
     def not_arm(self) -> np.ndarray:
         """(h, w) uint8, the complement of ``mask`` (computed when first asked for after a draw)."""
         if not self._not_arm_fresh:
@@ -124,22 +131,24 @@ class ArmMask:
                 dx, dy, dz = r20, r21, r22             # a ball: any axis (the base frame's z)
             else:
                 dx, dy, dz = sx / length, sy / length, sz / length
+            # e = d x (a + t s) / |.| rho is the same vector at every sample (d is parallel to s): the
+            # outline's offset, perpendicular to the axis and the line of sight
+            ex, ey, ez = dy * az - dz * ay, dz * ax - dx * az, dx * ay - dy * ax
+            en = sqrt(ex * ex + ey * ey + ez * ez)
+            if en <= 1e-9:                              # the line of sight runs along the axis: any perpendicular
+                hx, hy, hz = (0.0, 0.0, 1.0) if abs(dz) < 0.9 else (1.0, 0.0, 0.0)
+                ex, ey, ez = dy * hz - dz * hy, dz * hx - dx * hz, dx * hy - dy * hx
+                en = sqrt(ex * ex + ey * ey + ez * ez)
+            f = r / en
+            ex, ey, ez = ex * f, ey * f, ez * f
+            rr2 = r * r
             left: list[tuple[float, float, float]] = []
             right: list[tuple[float, float, float]] = []
             for t in s:
                 px, py, pz = ax + t * sx, ay + t * sy, az + t * sz
-                if px * px + py * py + pz * pz <= r * r:
+                if px * px + py * py + pz * pz <= rr2:
                     self.mask.fill(255)                   # the lens is inside the arm
                     return 0, 0, W, H
-                # e = d x p: the outline's direction, perpendicular to the axis and the line of sight
-                ex, ey, ez = dy * pz - dz * py, dz * px - dx * pz, dx * py - dy * px
-                en = sqrt(ex * ex + ey * ey + ez * ez)
-                if en <= 1e-9:                          # the line of sight runs along the axis: any perpendicular
-                    hx, hy, hz = (0.0, 0.0, 1.0) if abs(dz) < 0.9 else (1.0, 0.0, 0.0)
-                    ex, ey, ez = dy * hz - dz * hy, dz * hx - dx * hz, dx * hy - dy * hx
-                    en = sqrt(ex * ex + ey * ey + ez * ez)
-                f = r / en
-                ex, ey, ez = ex * f, ey * f, ez * f
                 left.append((px + ex, py + ey, pz + ez))
                 right.append((px - ex, py - ey, pz - ez))
             # polygon: cap a, left side a -> b, cap b, right side b -> a

@@ -81,7 +81,8 @@ class CameraPerception:
         self.phase = Phase.INITIALISING
         self.light_changes = 0
         self.last_raw_fraction = 0.0
-        self._valid = np.zeros(shape, np.uint8)
+        self._valid = self.roi.mask.copy()           # the ROI less the arm and the unknown pixels (_valid_pixels)
+        self._valid_box = (0, 0, 0, 0)                # (x, y, w, h) outside which _valid equals the ROI
         self._raw = np.zeros(shape, np.uint8)
         self._fg = np.zeros(shape, np.uint8)
         self._fg_box = (0, 0, 0, 0)                   # (x, y, w, h) outside which _fg is zero
@@ -128,7 +129,7 @@ class CameraPerception:
                              f"BGR uint8 image, got shape {img.shape} dtype {img.dtype}")
         crop = self.roi.crop(img)
         self.arm.draw(links)                           # the previous frame's silhouette is kept in arm.previous
-        valid = cv2.subtract(self.roi.mask, self.arm.mask, self._valid)
+        valid = self._valid_pixels()
 
         prev = self._prev
         self._prev = crop
@@ -192,6 +193,17 @@ class CameraPerception:
         return self._output(frame, out)
 
     # ------------------------------------------------------------------
+    def _valid_pixels(self) -> np.ndarray:
+        """(h, w) uint8 the ROI less the arm's mask, in ``_valid``: only the
+        boxes where it can differ from the ROI are written (the last frame's
+        arm and unknown pixels are restored, this frame's arm is taken out)."""
+        v, roi = self._valid, self.roi.mask
+        x, y, w, h = self._valid_box
+        v[y:y + h, x:x + w] = roi[y:y + h, x:x + w]
+        self._valid_box = x, y, w, h = self.arm.box
+        cv2.subtract(roi[y:y + h, x:x + w], self.arm.mask[y:y + h, x:x + w], v[y:y + h, x:x + w])
+        return v
+
     def _background(self, valid: np.ndarray, fg: np.ndarray) -> np.ndarray:
         """The pixels the model learns from, in the band the next update
         reads: valid and at least UPDATE_MARGIN_PX from any foreground.  An
@@ -254,6 +266,7 @@ class CameraPerception:
             reveal = cv2.subtract(sub, near_arm)
         v = valid[rows, cols]
         cv2.subtract(v, unknown, v)
+        self._valid_box = union_box((self._valid_box, (x, y, w, h)))
         if cv2.countNonZero(reveal):
             rx, ry, rw, rh = cv2.boundingRect(reveal)
             reveal = reveal[ry:ry + rh, rx:rx + rw]
