@@ -16,8 +16,16 @@ one standing still for 2.5 s).  On the same frames, in one process, with
   its defaults, and with detectShadows=False (``apply`` only),
 - ``KNN`` and ``KNN-noshadow``: the same for cv2.createBackgroundSubtractorKNN().
 
-The methods are interleaved frame by frame, so machine load hits all of them
-alike.  The peers' masks (255 = foreground; shadows, 127, count as
+Timing: each method runs over the whole sequence in a pass of its own, and
+the passes are repeated ``--rounds`` times (default 3) in a rotating order, so
+that drifting machine load hits every method alike; the medians are over all
+rounds.  Each method so runs as it would alone, with its own state in the
+caches.  ``--interleave`` runs the methods frame by frame instead (the
+layout of this script before 2026-12-19): then the four peers' per-pixel
+models (MOG2 keeps ~30 MB for 640x480, KNN more; this machine's L3 is 32 MB)
+evict this pipeline's model from the caches before every frame, and its
+time includes misses it does not have in the daemon (docs/perception.md).
+Scoring uses the first round's masks, outside the timed calls.  The peers' masks (255 = foreground; shadows, 127, count as
 background) are given our ROI and our arm mask for free before scoring, so
 the F-measure compares background subtraction, not egomotion.  F is pooled
 over the frames from ``SCORE_FROM`` on (our initial window), against the
@@ -58,26 +66,25 @@ PEERS = {
 METHODS = ("safetyd",) + tuple(PEERS)
 
 
-def run_sequence(scene: ps.Scene):
+def run_sequence(scene: ps.Scene, rounds: int = 3, interleave: bool = False):
     cam = FisheyeCamera.from_config(scene.camera_config)
-    ours = CameraPerception(cam, scene.perception_config)
-    peers = {k: make() for k, make in PEERS.items()}
+    times = {m: [] for m in METHODS}
+    masks = {m: [] for m in METHODS}                     # per frame, from the first round
+    ours = None
+    for r in range(rounds):
+        if interleave:
+            ours, order = _one_round(scene, cam, list(METHODS), times, masks if r == 0 else None)
+        else:
+            k = r % len(METHODS)
+            order = list(METHODS[k:] + METHODS[:k])            # rotate: each method goes first in turn
+            for m in order:
+                got, _ = _one_round(scene, cam, [m], times, masks if r == 0 else None)
+                ours = got if got is not None else ours
     counts = {m: np.zeros(3) for m in METHODS}            # tp, fp, fn pooled
     per_frame_f = {m: [] for m in METHODS}
-    times = {m: [] for m in METHODS}
-    roi_full = ours.roi.to_full(ours.roi.mask, (cam.height, cam.width))
-    for k, (frame, truth, links) in enumerate(zip(scene.frames, scene.masks, scene.links)):
-        t0 = time.perf_counter()
-        ours.process(frame, links)
-        times["safetyd"].append(time.perf_counter() - t0)
-        masks = {"safetyd": ours.last_foreground}
-        usable = roi_full & ~ours.last_arm_mask
-        for name, sub in peers.items():
-            t0 = time.perf_counter()
-            m = sub.apply(frame.image)
-            times[name].append(time.perf_counter() - t0)
-            masks[name] = (m == 255) & usable
-        for name, pred in masks.items():
+    for k, truth in enumerate(scene.masks):
+        for name in METHODS:
+            pred = masks[name][k]
             tp = np.count_nonzero(pred & truth)
             fp = np.count_nonzero(pred & ~truth)
             fn = np.count_nonzero(~pred & truth)
@@ -96,15 +103,61 @@ def run_sequence(scene: ps.Scene):
     return f, recover, times, ours
 
 
+def _one_round(scene: ps.Scene, cam: FisheyeCamera, methods: list[str], times: dict, masks: dict | None):
+    """One pass over the sequence with ``methods`` (fresh instances),
+    frame by frame in that order; appends each call's time to ``times`` and,
+    if ``masks`` is given, each frame's mask (H, W) bool.  The peers' masks
+    are taken on our ROI and arm mask, which need our pipeline's run: they
+    are kept from it (one ``CameraPerception`` gives the same masks in every
+    round, it is deterministic)."""
+    ours = CameraPerception(cam, scene.perception_config) if "safetyd" in methods else None
+    peers = {m: PEERS[m]() for m in methods if m != "safetyd"}
+    usable = _usable_masks(scene, cam) if peers and masks is not None else None
+    for k, (frame, links) in enumerate(zip(scene.frames, scene.links)):
+        for m in methods:
+            if m == "safetyd":
+                t0 = time.perf_counter()
+                ours.process(frame, links)
+                times[m].append(time.perf_counter() - t0)
+                if masks is not None:
+                    masks[m].append(ours.last_foreground)
+            else:
+                t0 = time.perf_counter()
+                out = peers[m].apply(frame.image)
+                times[m].append(time.perf_counter() - t0)
+                if masks is not None:
+                    masks[m].append((out == 255) & usable[k])
+    return ours, methods
+
+
+_USABLE: dict[int, list[np.ndarray]] = {}
+
+
+def _usable_masks(scene: ps.Scene, cam: FisheyeCamera) -> list[np.ndarray]:
+    """Per frame, our ROI less our arm mask (H, W) bool: what the peers are scored on."""
+    if id(scene) not in _USABLE:
+        p = CameraPerception(cam, scene.perception_config)
+        roi_full = p.roi.to_full(p.roi.mask, (cam.height, cam.width))
+        out = []
+        for frame, links in zip(scene.frames, scene.links):
+            p.process(frame, links)
+            out.append(roi_full & ~p.last_arm_mask)
+        _USABLE[id(scene)] = out
+    return _USABLE[id(scene)]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.parse_args(argv)
+    ap.add_argument("--rounds", type=int, default=3, help="timed passes over each sequence per method (default 3)")
+    ap.add_argument("--interleave", action="store_true",
+                    help="run the methods frame by frame, as before 2026-12-19 (each evicts the others' caches)")
+    args = ap.parse_args(argv)
     cv2.setNumThreads(1)
     all_times = {m: [] for m in METHODS}
     table = []
     for name in SEQUENCES:
         scene = ps.render_scene(name)
-        f, recover, times, ours = run_sequence(scene)
+        f, recover, times, ours = run_sequence(scene, args.rounds, args.interleave)
         for m in METHODS:
             all_times[m].extend(times[m])
         table.append((name, f, recover, ours.light_changes))
