@@ -176,6 +176,99 @@ def test_a_trail_next_to_someone_standing_still_is_left_to_the_ghost_test():
     assert n == 24 * 20
 
 
+def _arrivals(sample, arm=lambda k: None, shape=(72, 96), seed=7):
+    """As ``_initial_model``, then ``heal_arrivals`` after ``heal_trails``
+    (CameraPerception's order); ``arm(k)``: the arm's (rows, cols) in sample k,
+    or None.  Returns (bg, median, healed, pixels heal_arrivals changed, k sigma)."""
+    rng = np.random.default_rng(seed)
+    bg = cv2.GaussianBlur(rng.integers(60, 200, size=shape + (3,)).astype(np.uint8), (0, 0), 6.0).astype(np.int16)
+    init = MedianInitialiser(shape, 16, 1)
+    everywhere = np.full(shape, 255, np.uint8)
+    for k in range(16):
+        img = np.clip(sample(k, bg.copy()) + rng.normal(0.0, 2.0, bg.shape), 0, 255).astype(np.uint8)
+        not_arm = everywhere.copy()
+        if arm(k) is not None:
+            not_arm[arm(k)] = 0
+        init.add(img, not_arm, everywhere)
+    median, sigma_n = init.result()
+    thr = CFG.k_sigma * max(sigma_n, CFG.sigma_floor)
+    healed = median.copy()
+    init.heal_trails(healed, thr, np.zeros(shape, np.uint8))
+    n = init.heal_arrivals(healed, thr, np.zeros(shape, np.uint8))
+    return bg, median, healed, n, thr
+
+
+_SPOT = (slice(20, 44), slice(30, 50))
+
+
+def test_someone_who_arrived_and_stood_through_most_of_the_window_is_not_in_the_model():
+    """F12 (docs/campaign.md): someone walks in at sample 5 and stands until
+    the end, 11 of 16 samples, so the median is them.  The first samples saw
+    the background there, in colours the median has around the spot: the
+    model takes those, and the person is foreground when the model is ready."""
+    person = np.array([20, 20, 230])
+
+    def sample(k, img):
+        if k >= 5:
+            img[_SPOT] = person
+        return img
+    bg, median, healed, n, thr = _arrivals(sample)
+    off = lambda m, ref: np.abs(m.astype(int) - ref).max(axis=2)
+    assert (off(median, person)[_SPOT] <= thr).all()          # the median alone: the person is the background
+    assert n == 24 * 20 and (off(healed, bg)[_SPOT] <= thr).all()
+    assert np.array_equal(healed[:20], median[:20]) and np.array_equal(healed[44:], median[44:])
+
+
+def test_someone_at_the_window_start_who_left_is_not_put_back_into_the_model():
+    """The mirror case: they stood on the spot in samples 0-4 and left; the
+    median is the background and their colours are not the scene's: unchanged."""
+    def sample(k, img):
+        if k <= 4:
+            img[_SPOT] = (20, 20, 230)
+        return img
+    bg, median, healed, n, thr = _arrivals(sample)
+    assert n == 0 and np.array_equal(healed, median)
+    assert (np.abs(median.astype(int) - bg).max(axis=2)[_SPOT] <= thr).all()
+
+
+def test_the_arm_in_the_first_sample_is_not_taken_for_the_background():
+    """The arm over the spot in samples 0-3 (the later ones keep the first
+    one's value under it), a shade off the ceiling around it: the first value
+    there is the arm's, not an earlier view of the background.  Unchanged."""
+    def sample(k, img):
+        if k <= 3:
+            img[_SPOT] = img[_SPOT] + 14
+        return img
+    bg, median, healed, n, thr = _arrivals(sample, arm=lambda k: _SPOT if k <= 3 else None)
+    assert 14 > thr and n == 0 and np.array_equal(healed, median)
+
+
+def test_relit_model_needs_the_fine_texture_where_the_model_has_some():
+    """A light change scales the ceiling's grid lines with the rest; a person
+    over them (bright torso over the bright part, dark legs over the dark)
+    correlates with the model only coarsely (tests/data/startup-ghost.yaml's
+    left camera, absorbed as a ghost while standing next to the arm)."""
+    from safetyd.perception.foreground import relit_model
+    rng = np.random.default_rng(3)
+    h, w = 80, 60
+    model = np.zeros((h, w, 3), np.uint8)
+    model[:40] = 200                                     # bright ceiling over a darker floor
+    model[40:] = 110
+    model[::8] //= 2                                     # grid lines
+    model[:, ::8] //= 2
+    blob = extract_blobs(np.full((h, w), 255, np.uint8), 10)[0]
+    relit = np.clip(0.5 * model + rng.normal(0, 2.0, model.shape), 0, 255).astype(np.uint8)
+    person = np.zeros_like(model)
+    person[:40] = (60, 200, 210)                         # torso
+    person[40:] = (40, 50, 50)                           # legs
+    person = np.clip(person + rng.normal(0, 2.0, person.shape), 0, 255).astype(np.uint8)
+    coarse = lambda f: np.corrcoef(cv2.cvtColor(f, cv2.COLOR_BGR2GRAY).ravel().astype(float),
+                                   cv2.cvtColor(model, cv2.COLOR_BGR2GRAY).ravel().astype(float))[0, 1]
+    assert coarse(person) > 0.6 and coarse(relit) > 0.6    # both pass the coarse test
+    assert relit_model(relit, model, blob)
+    assert not relit_model(person, model, blob)
+
+
 def test_roi_is_the_lens_circle_and_optional_incidence_band():
     cam = camera()
     full = Roi.from_camera(cam)

@@ -241,15 +241,38 @@ def looks_like_object(crop: np.ndarray, mu_u8: np.ndarray, blob: RawBlob, arm: n
 
 
 def relit_model(crop: np.ndarray, mu_u8: np.ndarray, blob: RawBlob, min_texture: float = 8.0,
-                max_correlation: float = 0.6) -> bool:
+                max_correlation: float = 0.6, fine_texture: float = 4.0, fine_gain_share: float = 0.5) -> bool:
     """The frame inside the blob is the model's own texture under another
     light (grey std of the model > min_texture, Pearson correlation of frame
-    and model > max_correlation): a region a rebuild relit wrongly."""
+    and model > max_correlation): a region a rebuild relit wrongly.
+
+    Where the model also has fine texture (std of its high-pass, grey minus
+    its 7x7 mean, >= ``fine_texture`` inside the blob's 7x7-eroded mask),
+    the frame must keep it, scaled like the whole: the regression slope of
+    the frame's high-pass on the model's at least ``fine_gain_share`` of the
+    frame/model mean ratio.  A light change scales the ceiling's grid lines
+    with everything else; a person standing over them correlates with the
+    model only at a coarse scale (a bright torso over the bright ceiling,
+    dark legs over the darker floor: tests/data/startup-ghost.yaml's left
+    camera, Pearson 0.69, a fine-texture slope of 0.01 against a gain of
+    0.8)."""
     f = cv2.cvtColor(np.ascontiguousarray(crop[blob.y:blob.y + blob.h, blob.x:blob.x + blob.w]), cv2.COLOR_BGR2GRAY)
     m = cv2.cvtColor(np.ascontiguousarray(mu_u8[blob.y:blob.y + blob.h, blob.x:blob.x + blob.w]), cv2.COLOR_BGR2GRAY)
     sel = blob.mask > 0
     fv, mv = f[sel].astype(np.float32), m[sel].astype(np.float32)
-    return bool(mv.std() > min_texture and fv.std() > 1e-3 and float(np.corrcoef(fv, mv)[0, 1]) > max_correlation)
+    if not (mv.std() > min_texture and fv.std() > 1e-3 and float(np.corrcoef(fv, mv)[0, 1]) > max_correlation):
+        return False
+    inner = cv2.erode(blob.mask, _FINE) > 0
+    if np.count_nonzero(inner) < 64:
+        return True
+    ff, mf = f.astype(np.float32), m.astype(np.float32)
+    fh = (ff - cv2.blur(ff, (7, 7)))[inner]
+    mh = (mf - cv2.blur(mf, (7, 7)))[inner]
+    if mh.std() < fine_texture:
+        return True
+    slope = float(np.mean((fh - fh.mean()) * (mh - mh.mean())) / mh.var())
+    gain = float(fv.mean()) / max(float(mv.mean()), 1.0)
+    return slope >= fine_gain_share * gain
 
 
 def revealed_background(crop: np.ndarray, mu_u8: np.ndarray, blob: RawBlob, arm: np.ndarray | None = None,
@@ -271,6 +294,20 @@ def revealed_background(crop: np.ndarray, mu_u8: np.ndarray, blob: RawBlob, arm:
        and skin are not colours of the ceiling and walls around them.
 
     Pixels next to the arm's mask are left out of both."""
+    if not explained_by_ring(crop, mu_u8, blob, arm, min_explained, gap_px, ring_px):
+        return False
+    # 1. the outline: an edge of the model, not of the frame
+    g_frame, g_model = border_contrast(crop, mu_u8, blob, arm, reduce=np.median)
+    return g_frame < edge_ratio * g_model
+
+
+def explained_by_ring(crop: np.ndarray, mu_u8: np.ndarray, blob: RawBlob, arm: np.ndarray | None = None,
+                      min_explained: float = 0.9, gap_px: int = 2, ring_px: int = 6) -> bool:
+    """Does what ``crop`` shows inside the blob have the model's colours
+    around it: at least ``min_explained`` of its pixels a colour (16 levels a
+    channel, +-1 level of tolerance) that ``mu_u8`` has in the ring
+    ``gap_px`` to ``gap_px + ring_px`` outside it?  (``revealed_background``'s
+    second test.)  Pixels next to the arm's mask are left out."""
     pad = gap_px + ring_px + 1
     H, W = crop.shape[:2]
     x0, y0 = max(blob.x - pad, 0), max(blob.y - pad, 0)
@@ -298,11 +335,7 @@ def revealed_background(crop: np.ndarray, mu_u8: np.ndarray, blob: RawBlob, arm:
     occ[:, :, 1:] |= occ[:, :, :-1]
     occ[:, :, :-1] |= occ[:, :, 1:].copy()
     explained = np.count_nonzero(occ.reshape(-1)[_colour_codes(crop[y0:y1, x0:x1])[inside > 0]]) / n_in
-    if explained < min_explained:
-        return False
-    # 1. the outline: an edge of the model, not of the frame
-    g_frame, g_model = border_contrast(crop, mu_u8, blob, arm, reduce=np.median)
-    return g_frame < edge_ratio * g_model
+    return explained >= min_explained
 
 
 def _colour_codes(bgr: np.ndarray) -> np.ndarray:
@@ -319,6 +352,7 @@ def _gradient_on(grey: np.ndarray, pts: np.ndarray, reduce=np.mean) -> float:
 
 
 _NEAR_ARM = cv2.getStructuringElement(cv2.MORPH_RECT, (5, 5))
+_FINE = np.ones((7, 7), np.uint8)
 
 
 def _densify(poly: np.ndarray) -> np.ndarray:

@@ -40,6 +40,26 @@ the standing person alone failed the ``relit_model`` test and was absorbed).
 person's blob, so no blob-level ghost test could see it, for the first 11
 frames after ready.)
 
+Someone who arrived and stood.  A person who walks in during the window and
+stands (or walks radially, over the same pixels) through more than half of
+it is the median: a ghost of them when they leave, which, attached to their
+moving blob, no blob-level test removes, and which hides them until then
+(campaign c4-0017, F12: a false stop; tests/data/startup-ghost.yaml).  The
+first samples saw the background there.  So where the first sample is off
+the median, at least ``ARRIVAL_MIN_SAMPLES`` samples share its value, and the
+arm was not there in the first sample (the first sample shows the arm, the
+later ones keep that value under it), the first value (the mean of the
+samples near it) is an earlier view of the pixel; over each connected region
+of such pixels it replaces the median if its colours are the scene's around
+the region (``explained_by_ring``, ``revealed_background``'s colour test:
+the outline test cannot be used, the region is often only a part of the
+ghost).  The mirror case, someone who stood there at the window's start and
+left, is not changed: the first value is their clothes, not a colour of the
+scene around (``heal_arrivals``, after ``heal_trails``).  A person still
+there when the model is ready is then foreground from the first ready frame.
+Pixels the person covered in every sample (a radial approach) have no
+earlier view and keep them.
+
 The arm's own pixels are not samples of the background: a sample keeps, under
 the arm's mask, the value the pixel had in the previous sample.  Pixels the
 arm covered in every sample (``never_seen``) have no background yet; they
@@ -60,10 +80,11 @@ import math
 import cv2
 import numpy as np
 
-from safetyd.perception.foreground import extract_blobs, revealed_background
+from safetyd.perception.foreground import explained_by_ring, extract_blobs, revealed_background
 
 TRAIL_MIN_PX = 8           # smallest trail region tested (revealed_background's own minimum)
 TRAIL_NEAR_PX = 2          # what lies this near a trail touches it
+ARRIVAL_MIN_SAMPLES = 3    # an arrival: the first value held by at least this many samples
 
 
 def batcher_pairs(n: int) -> list[tuple[int, int]]:
@@ -109,6 +130,7 @@ class MedianInitialiser:
         self.every = int(every)
         self._samples = [np.zeros(shape + (3,), np.uint8) for _ in range(self.n_samples)]
         self.never_seen = np.zeros(shape, np.uint8)       # 255 where the arm covered every sample
+        self._arm_first = np.zeros(shape, np.uint8)       # 255 where the arm was in the first sample
         self._near = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * TRAIL_NEAR_PX + 1,) * 2)
         self._open = cv2.getStructuringElement(cv2.MORPH_RECT, (3, 3))
         self.reset()
@@ -141,6 +163,7 @@ class MedianInitialiser:
             cv2.subtract(self.never_seen, not_arm, self.never_seen)
             if self._k == 0:
                 s[...] = crop
+                cv2.bitwise_not(not_arm, self._arm_first)      # the first sample shows the arm there
             else:
                 s[...] = self._samples[self._k - 1]
                 cv2.copyTo(crop, not_arm, s)          # the arm's pixels keep the previous sample
@@ -210,6 +233,44 @@ class MedianInitialiser:
             mean = total[rows, cols][sel] / count[rows, cols][sel][:, None]
             mu[rows, cols][sel] = np.rint(mean).astype(np.uint8)
             changed += int(np.count_nonzero(sel))
+        return changed
+
+    def heal_arrivals(self, mu: np.ndarray, thr: float, arm: np.ndarray) -> int:
+        """Someone who arrived during the window and stands at its end, over
+        more than half of it (module doc): where the last sample is the median
+        but the first is not, and at least ``ARRIVAL_MIN_SAMPLES`` samples
+        share the first value, the first value (their mean) replaces the
+        median over a region if the region passes ``revealed_background``
+        with the early values as the frame.  Returns the pixels changed."""
+        t = int(math.ceil(thr))
+        samples, first = self._samples, self._samples[0]
+        lo, hi = cv2.subtract(mu, t), cv2.add(mu, t)
+        cand = cv2.bitwise_not(cv2.inRange(first, lo, hi))
+        cand[self.never_seen > 0] = 0
+        cand[arm > 0] = 0
+        cand[cv2.dilate(self._arm_first, self._near) > 0] = 0       # the first value there is the arm's
+        if cv2.countNonZero(cand) < TRAIL_MIN_PX:
+            return 0
+        flo, fhi = cv2.subtract(first, t), cv2.add(first, t)
+        count = np.zeros(self.shape, np.uint8)
+        total = np.zeros(self.shape + (3,), np.float32)
+        for s in samples:
+            m = cv2.inRange(s, flo, fhi)
+            cv2.add(count, m // 255, count)
+            cv2.accumulate(s, total, mask=m)
+        cand[count < ARRIVAL_MIN_SAMPLES] = 0
+        cand = cv2.morphologyEx(cand, cv2.MORPH_OPEN, self._open)
+        early = mu.copy()
+        sel = cand > 0
+        early[sel] = np.rint(total[sel] / count[sel][:, None]).astype(np.uint8)
+        changed = 0
+        for b in extract_blobs(cand, TRAIL_MIN_PX):
+            if not explained_by_ring(early, mu, b, arm):
+                continue
+            rows, cols = slice(b.y, b.y + b.h), slice(b.x, b.x + b.w)
+            bsel = b.mask > 0
+            mu[rows, cols][bsel] = early[rows, cols][bsel]
+            changed += int(np.count_nonzero(bsel))
         return changed
 
     @staticmethod

@@ -148,6 +148,7 @@ class CameraPerception:
                 mu, sigma_n = self.initialiser.result()
                 sigma = max(sigma_n, self.cfg.sigma_floor)
                 self.initialiser.heal_trails(mu, self.cfg.k_sigma * sigma, self.arm.mask)
+                self.initialiser.heal_arrivals(mu, self.cfg.k_sigma * sigma, self.arm.mask)
                 self.model.reset(mu, sigma)
                 self._set_provisional(self.initialiser.never_seen)
                 self.phase = Phase.READY
