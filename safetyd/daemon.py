@@ -126,6 +126,7 @@ class Daemon:
                 min_clear_points=cov.min_clear_points) if cov.enabled else None
         for k, v in new.items():
             setattr(self, k, v)
+        self.tracker.hand_over_to_unseen = self.unseen_space is not None
         if cameras_changed:
             self._perception_pool.prepare(self.perception)      # worker processes start here, not in a cycle
         return cameras_changed
@@ -211,6 +212,8 @@ class Daemon:
             self.tracker.set_line_of_sight(self.line_of_sight.sees_disc)
             if outputs:
                 self.tracker.update(self.localiser.locate(blobs), now=newest)
+                for xy, reach in self.tracker.pop_handed_over():      # orphans near the arm: now unseen space's
+                    self.unseen_space.seed(xy, reach)
             tracks = self.tracker.tracks_at(now)
             # the people seen this cycle hide what stands behind them (next cycle's line of sight)
             self._seen_people = tuple((t.xy, t.radius_m, t.height_m) for t in tracks

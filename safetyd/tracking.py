@@ -52,6 +52,18 @@ coasting --a detection--> confirmed.  Deletion:
 - a coasting track only when its covariance is meaningless (Z_d > coast_max_zd_m)
   AND its 3-sigma region cannot reach the arm: |p| - Z_d > arm_reach + person_radius.
   A coasting track that could still be close is kept, its covariance growing.
+- a coasting track last seen away from the arm after coast_max_s; one last seen
+  near the arm when the cameras have kept everything it could have reached in
+  clear view for coast_visible_s (negative evidence, below);
+- with ``hand_over_to_unseen`` (the daemon sets it when the zone file's
+  ``coverage`` is enabled): a coasting track last seen near the arm whose reach
+  went unseen is *handed over* after coast_max_s: it is deleted and its reach
+  (a disc, ``handed_over``) is put into the unseen space (safetyd.unseen_space,
+  ``seed``), which from then on answers for where that person could be: the
+  disc's cells no ready camera sees, grown at coast_reach_speed_mps and emptied
+  where a camera sees clear.  Without it such a track is kept until seen again,
+  its Z_d growing over the whole cell (campaign F4: an orphan holding STOP for
+  up to 10 s with nobody there).
 
 Z_d (the SSM position uncertainty) is the 3-sigma radius of the largest
 eigenvalue of the position covariance: Z_d = 3 sqrt(lambda_max(P_xy)).
@@ -115,7 +127,10 @@ class Tracker:
         self._next_id = 1
         self._t_latest = -math.inf
         self._clear = None                                 # this cycle's line of sight: (xy, radius) -> bool
-        self.stats = {"updates": 0, "births": 0, "deleted": 0, "out_of_sequence": 0, "gated_out": 0}
+        self.stats = {"updates": 0, "births": 0, "deleted": 0, "out_of_sequence": 0, "gated_out": 0,
+                      "handed_over": 0}
+        self.hand_over_to_unseen = False                   # see the module doc's Lifecycle
+        self._handed_over: list[tuple[tuple[float, float], float]] = []
 
     def set_line_of_sight(self, clear) -> None:
         """``clear(xy, radius) -> bool`` for this cycle
@@ -285,9 +300,26 @@ class Tracker:
                 self._watch(tr, t)
             if self._should_delete(tr, t):
                 self.stats["deleted"] += 1
+            elif self._should_hand_over(tr, t):
+                self._handed_over.append((tr.last_xy, self._reach(tr, t)))
+                self.stats["handed_over"] += 1
             else:
                 keep.append(tr)
         self._tracks = keep
+
+    def pop_handed_over(self) -> list[tuple[tuple[float, float], float]]:
+        """The reaches ((x, y), radius) of the tracks handed over since the
+        last call (module doc, Lifecycle), for ``UnseenSpace.seed``."""
+        out, self._handed_over = self._handed_over, []
+        return out
+
+    def _should_hand_over(self, tr: _Track, t: float) -> bool:
+        return (self.hand_over_to_unseen and tr.confirmed and tr.evidence_lost and self._near_arm(tr)
+                and t - tr.t_last_hit > self.cfg.coast_max_s)
+
+    def _reach(self, tr: _Track, t: float) -> float:
+        """Where a coasting person could be by t: within this of where they were last seen."""
+        return tr.z_last + self.cfg.coast_reach_speed_mps * (t - tr.t_last_hit)
 
     def _should_delete(self, tr: _Track, t: float) -> bool:
         x, P = self._predicted(tr, t)
@@ -328,7 +360,7 @@ class Tracker:
         unseen = t - tr.t_last_hit
         if not tr.confirmed or tr.evidence_lost or unseen <= 0.0 or not self._near_arm(tr):
             return
-        reach = tr.z_last + self.cfg.coast_reach_speed_mps * unseen
+        reach = self._reach(tr, t)
         if self._clear is not None and self._clear(tr.last_xy, reach):
             tr.t_clear = t
         else:

@@ -153,6 +153,23 @@ class UnseenSpace:
         self.occupied = (grown & ~keep_out) | outside
         self._t = float(now)
 
+    def seed(self, xy: Sequence[float], radius: float) -> None:
+        """A person could be anywhere within ``radius`` of ``xy`` (a coasting
+        track handed over by the tracker, safetyd.tracking): those watched
+        cells (every cell whose square meets the disc) become possibly
+        occupied.  The next ``update`` grows them and empties the ones a
+        ready camera sees clear, the arm fills or a track stands on, so only
+        the unseen places the person could have walked to stay.  Non-finite
+        input: every watched cell."""
+        if self._t is None:
+            return                                  # before the first update every cell is possibly occupied
+        x, y, r = float(xy[0]), float(xy[1]), float(radius)
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(r)):
+            self.occupied[...] = True
+            return
+        d = np.hypot(self._xy[:, 0] - x, self._xy[:, 1] - y).reshape(self.n, self.n)
+        self.occupied |= d <= r + self.cell * (0.5 * math.sqrt(2.0))
+
     def _grown(self, now: float) -> np.ndarray:
         """The possibly occupied set grown by the walk since the last update
         (every cell when that walk is longer than MAX_GROW_CELLS)."""

@@ -402,3 +402,29 @@ def test_a_coasting_track_near_the_arm_is_kept_once_any_place_it_could_reach_wen
     trk = Tracker(CFG)
     _, alive = _walk_then_vanish(trk, clear)
     assert all(alive)                                 # fail-safe: kept until seen again
+
+
+def test_with_unseen_space_a_coasting_track_whose_reach_went_unseen_is_handed_over_after_coast_max_s():
+    """Campaign F4: an orphan last seen near the arm whose reach went unseen once held STOP while its Z_d
+    grew over the whole cell. With the unseen space on, the tracker deletes it after coast_max_s and hands
+    its reach (where it was last seen, Z_d then + coast_reach_speed_mps x the time unseen) to the unseen
+    space, which keeps only the unseen places of it (tests/test_unseen_space.py)."""
+    trk = Tracker(CFG)
+    trk.hand_over_to_unseen = True
+    t, alive = _walk_then_vanish(trk, lambda xy, radius: False)
+    gone = (alive.index(False) + 1) / 15.0
+    assert CFG.coast_max_s < gone <= CFG.coast_max_s + 0.1
+    (xy, reach), = trk.pop_handed_over()
+    assert np.hypot(xy[0] - 0.9, xy[1] - 0.3) < 0.15
+    assert reach == pytest.approx(0.2 + CFG.coast_reach_speed_mps * gone, abs=0.25)   # Z_d at the last hit ~0.2 m
+    assert trk.pop_handed_over() == [] and trk.stats["handed_over"] == 1 and all(not a for a in alive[int(gone * 15):])
+
+
+def test_a_track_seen_clear_is_dropped_not_handed_over_and_none_is_without_unseen_space():
+    trk = Tracker(CFG)
+    trk.hand_over_to_unseen = True
+    _walk_then_vanish(trk, lambda xy, radius: True)                 # dropped on the cameras' evidence
+    assert trk.pop_handed_over() == [] and trk.stats["handed_over"] == 0
+    trk = Tracker(CFG)                                             # the default: kept until seen again
+    _, alive = _walk_then_vanish(trk, lambda xy, radius: False)
+    assert all(alive) and trk.pop_handed_over() == []

@@ -165,3 +165,26 @@ def test_blind_the_unseen_floor_closes_in_at_walking_speed_and_after_a_long_gap_
     v.update(1.0 + 10.0, UP, [])                      # 20 m of walk without a look: anywhere but the arm
     a, b, r = v._occluders(UP, [])
     assert len(v.occupied_xy()) == int(v.watched.sum()) - int(v._inside_arm(a, b, r - v.margin).sum())
+
+
+def test_a_handed_over_reach_keeps_only_its_unseen_places():
+    """A coasting track handed over by the tracker (its reach: 1.2 m around (1.0, 0.0)) seeds the
+    possibly occupied set; the next update keeps the cells of that disc no ready camera sees (here the
+    left camera's view behind the column, the right camera being down), and empties the ones it sees."""
+    u = space()
+    u.update(0.0, UP, ["left", "right"])
+    assert len(u.occupied_xy()) == 0
+    u.seed((1.0, 0.0), 1.2)
+    seeded = u.occupied_xy()
+    assert len(seeded) > 150 and np.hypot(seeded[:, 0] - 1.0, seeded[:, 1]).max() <= 1.2 + 0.11
+    u.update(1 / 15, UP, ["left"])
+    xy = u.occupied_xy()
+    assert 0 < len(xy) < 0.6 * len(seeded)
+    assert np.all(xy[:, 0] > 0.1)                                  # behind the column as the left camera sees it
+    assert len(seeded) - len(xy) > 100                             # the rest of the disc it sees: emptied
+    vp = u.virtual_people()
+    assert vp and min(math.hypot(*t.xy) for t in vp) < 0.5         # a stand-in next to the arm: the SSM answers
+    u.update(2 / 15, UP, ["left", "right"])                       # both cameras: nobody can hide there
+    assert len(u.occupied_xy()) == 0
+    u.seed((1.0, 0.0), float("nan"))                              # garbage: everything
+    assert u.occupied[u.watched].all()
