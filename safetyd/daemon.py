@@ -213,6 +213,8 @@ class Daemon:
             if outputs:
                 self.tracker.update(self.localiser.locate(blobs), now=newest)
                 for xy, reach in self.tracker.pop_handed_over():      # orphans near the arm: now unseen space's
+                    if self.unseen_space is None:                        # never dropped unaccounted: FAULT
+                        raise RuntimeError("a track was handed over with no unseen space to take it")
                     self.unseen_space.seed(xy, reach)
             tracks = self.tracker.tracks_at(now)
             # the people seen this cycle hide what stands behind them (next cycle's line of sight)

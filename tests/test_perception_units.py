@@ -104,21 +104,28 @@ def test_median_network_is_the_elementwise_lower_median():
         assert np.array_equal(median_network([x.copy() for x in xs]), ref)
 
 
-def _initial_model(sample, shape=(72, 96), seed=7):
+def _initial_model(sample, shape=(72, 96), seed=7, arm=lambda k: None, arrivals=False):
     """The median model of 16 samples ``sample(k, bg)`` (int16 images) of a
-    smooth background with noise 2, before and after ``heal_trails``:
-    (bg, median, healed, pixels changed, k sigma)."""
+    smooth background with noise 2, before and after ``heal_trails`` (and,
+    with ``arrivals``, ``heal_arrivals`` after it: CameraPerception's order);
+    ``arm(k)``: the arm's (rows, cols) in sample k, or None.  Returns
+    (bg, median, healed, pixels changed by the last heal, k sigma)."""
     rng = np.random.default_rng(seed)
     bg = cv2.GaussianBlur(rng.integers(60, 200, size=shape + (3,)).astype(np.uint8), (0, 0), 6.0).astype(np.int16)
     init = MedianInitialiser(shape, 16, 1)
     everywhere = np.full(shape, 255, np.uint8)
     for k in range(16):
         img = np.clip(sample(k, bg.copy()) + rng.normal(0.0, 2.0, bg.shape), 0, 255).astype(np.uint8)
-        init.add(img, everywhere, everywhere)
+        not_arm = everywhere.copy()
+        if arm(k) is not None:
+            not_arm[arm(k)] = 0
+        init.add(img, not_arm, everywhere)
     median, sigma_n = init.result()
     thr = CFG.k_sigma * max(sigma_n, CFG.sigma_floor)
     healed = median.copy()
     n = init.heal_trails(healed, thr, np.zeros(shape, np.uint8))
+    if arrivals:
+        n = init.heal_arrivals(healed, thr, np.zeros(shape, np.uint8))
     return bg, median, healed, n, thr
 
 
@@ -176,26 +183,9 @@ def test_a_trail_next_to_someone_standing_still_is_left_to_the_ghost_test():
     assert n == 24 * 20
 
 
-def _arrivals(sample, arm=lambda k: None, shape=(72, 96), seed=7):
-    """As ``_initial_model``, then ``heal_arrivals`` after ``heal_trails``
-    (CameraPerception's order); ``arm(k)``: the arm's (rows, cols) in sample k,
-    or None.  Returns (bg, median, healed, pixels heal_arrivals changed, k sigma)."""
-    rng = np.random.default_rng(seed)
-    bg = cv2.GaussianBlur(rng.integers(60, 200, size=shape + (3,)).astype(np.uint8), (0, 0), 6.0).astype(np.int16)
-    init = MedianInitialiser(shape, 16, 1)
-    everywhere = np.full(shape, 255, np.uint8)
-    for k in range(16):
-        img = np.clip(sample(k, bg.copy()) + rng.normal(0.0, 2.0, bg.shape), 0, 255).astype(np.uint8)
-        not_arm = everywhere.copy()
-        if arm(k) is not None:
-            not_arm[arm(k)] = 0
-        init.add(img, not_arm, everywhere)
-    median, sigma_n = init.result()
-    thr = CFG.k_sigma * max(sigma_n, CFG.sigma_floor)
-    healed = median.copy()
-    init.heal_trails(healed, thr, np.zeros(shape, np.uint8))
-    n = init.heal_arrivals(healed, thr, np.zeros(shape, np.uint8))
-    return bg, median, healed, n, thr
+def _arrivals(sample, arm=lambda k: None):
+    """``_initial_model`` with ``heal_arrivals``."""
+    return _initial_model(sample, arm=arm, arrivals=True)
 
 
 _SPOT = (slice(20, 44), slice(30, 50))

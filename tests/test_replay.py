@@ -206,3 +206,39 @@ def test_a_camera_reload_does_not_release_a_latched_fault_or_a_stop_that_awaits_
     res = d.step()
     world.close()
     assert res.state == st                       # not STARTUP, from which it would run again by itself
+
+
+def test_a_handed_over_track_with_no_unseen_space_to_take_it_faults_the_daemon():
+    """The tracker hands orphans over only when the daemon has an unseen space (coverage enabled); if one
+    ever came without it, the person must not be dropped unaccounted: the cycle fails, and the supervisor
+    latches FAULT (internal_error)."""
+    from safetyd.daemon import Daemon
+    from safetyd.types import State
+    from sim.hardware import SimHardware
+    from sim.replay import SimClock, world_spec
+    from sim.world import World
+
+    ls = load_scenario(DATA / "short.yaml")
+    world = World(world_spec(ls))
+    clock = SimClock()
+
+    class Log:
+        events = []
+
+        def write_all(self, events):
+            Log.events.extend(events)
+
+    zones = ls.zones.model_copy(update={"coverage": ls.zones.coverage.model_copy(update={"enabled": False})})
+    d = Daemon(zones, SimHardware(world, detections=True), clock, Log(), use_detections=True)
+    assert d.unseen_space is None and not d.tracker.hand_over_to_unseen
+    states = []
+    for k in range(4 * 30):
+        clock.t = k / 30
+        world.step_to(clock.t)
+        if k == 3 * 30:
+            d.tracker._handed_over.append(((1.0, 0.0), 2.0))
+        states.append(d.step().state)
+    world.close()
+    assert State.FAULT not in states[:3 * 30] and states[-1] == State.FAULT
+    fault = [e for e in Log.events if e.to_state == "FAULT"]
+    assert fault and fault[0].reason == "internal_error" and "handed over" in fault[0].detail
