@@ -137,40 +137,57 @@ def test_an_event_log_that_cannot_be_written_holds_the_arm_before_failing():
     world.close()
 
 
-def test_a_reload_that_changes_the_cameras_restarts_them_in_startup_not_in_fault():
+class _ListLog:
+    """An event log that keeps the events in memory."""
+
+    def __init__(self):
+        self.events = []
+
+    def write_all(self, events):
+        self.events.extend(events)
+
+
+def _short_daemon(zones=None):
+    """(daemon, world, clock, log): tests/data/short.yaml's world at detections fidelity and a daemon on it,
+    with the scenario's zone file or ``zones``; step both with ``_advance``."""
     from safetyd.daemon import Daemon
-    from safetyd.types import State
     from sim.hardware import SimHardware
     from sim.replay import SimClock, world_spec
     from sim.world import World
 
     ls = load_scenario(DATA / "short.yaml")
     world = World(world_spec(ls))
-    clock = SimClock()
+    clock, log = SimClock(), _ListLog()
+    d = Daemon(zones or ls.zones, SimHardware(world, detections=True), clock, log, use_detections=True)
+    return d, world, clock, log
 
-    class Log:
-        events = []
 
-        def write_all(self, events):
-            Log.events.extend(events)
+def _advance(d, world, clock, k):
+    """Cycle k (30 Hz): the world to its time, then one daemon step."""
+    clock.t = k / 30
+    world.step_to(clock.t)
+    return d.step()
 
-    d = Daemon(ls.zones, SimHardware(world, detections=True), clock, Log(), use_detections=True)
-    perception = ls.zones.perception.model_copy(update={"k_sigma": ls.zones.perception.k_sigma + 0.5})
-    new = ls.zones.model_copy(update={"perception": perception})  # a camera-side change: models rebuilt
+
+def test_a_reload_that_changes_the_cameras_restarts_them_in_startup_not_in_fault():
+    from safetyd.types import State
+
+    d, world, clock, log = _short_daemon()
+    zones = d.cfg
+    perception = zones.perception.model_copy(update={"k_sigma": zones.perception.k_sigma + 0.5})
+    new = zones.model_copy(update={"perception": perception})  # a camera-side change: models rebuilt
     states = []
     for k in range(10 * 30):
-        clock.t = k / 30
-        world.step_to(clock.t)
         if k == 4 * 30:
             assert d.sup_state.state != State.STARTUP
             d.request_reload(new)
-        states.append((clock.t, d.step().state))
+        states.append((k / 30, _advance(d, world, clock, k).state))
     world.close()
     after = [s for t, s in states if t >= 4.0]
     assert State.FAULT not in after
     assert after[0] == State.STARTUP                              # held while the new cameras start
     assert after[-1] != State.STARTUP                             # and out again once they are ready
-    restart = [e for e in Log.events if e.kind == "transition" and e.to_state == "STARTUP"]
+    restart = [e for e in log.events if e.kind == "transition" and e.to_state == "STARTUP"]
     assert len(restart) == 1 and restart[0].reason == "config_reloaded"
 
 
@@ -178,32 +195,16 @@ def test_a_reload_that_changes_the_cameras_restarts_them_in_startup_not_in_fault
 def test_a_camera_reload_does_not_release_a_latched_fault_or_a_stop_that_awaits_reset(held):
     from dataclasses import replace
 
-    from safetyd.daemon import Daemon
     from safetyd.types import State
-    from sim.hardware import SimHardware
-    from sim.replay import SimClock, world_spec
-    from sim.world import World
 
-    ls = load_scenario(DATA / "short.yaml")
-    world = World(world_spec(ls))
-    clock = SimClock()
-
-    class Log:
-        def write_all(self, events):
-            pass
-
-    d = Daemon(ls.zones, SimHardware(world, detections=True), clock, Log(), use_detections=True)
+    d, world, clock, _ = _short_daemon()
     for k in range(2 * 30):
-        clock.t = k / 30
-        world.step_to(clock.t)
-        d.step()
+        _advance(d, world, clock, k)
     st = State.FAULT if held == "FAULT" else State.STOP
     d.sup_state = replace(d.sup_state, state=st, needs_reset=held != "FAULT")
-    perception = ls.zones.perception.model_copy(update={"k_sigma": ls.zones.perception.k_sigma + 0.5})
-    d.request_reload(ls.zones.model_copy(update={"perception": perception}))
-    clock.t += 1 / 30
-    world.step_to(clock.t)
-    res = d.step()
+    perception = d.cfg.perception.model_copy(update={"k_sigma": d.cfg.perception.k_sigma + 0.5})
+    d.request_reload(d.cfg.model_copy(update={"perception": perception}))
+    res = _advance(d, world, clock, 2 * 30)
     world.close()
     assert res.state == st                       # not STARTUP, from which it would run again by itself
 
@@ -212,33 +213,18 @@ def test_a_handed_over_track_with_no_unseen_space_to_take_it_faults_the_daemon()
     """The tracker hands orphans over only when the daemon has an unseen space (coverage enabled); if one
     ever came without it, the person must not be dropped unaccounted: the cycle fails, and the supervisor
     latches FAULT (internal_error)."""
-    from safetyd.daemon import Daemon
     from safetyd.types import State
-    from sim.hardware import SimHardware
-    from sim.replay import SimClock, world_spec
-    from sim.world import World
 
-    ls = load_scenario(DATA / "short.yaml")
-    world = World(world_spec(ls))
-    clock = SimClock()
-
-    class Log:
-        events = []
-
-        def write_all(self, events):
-            Log.events.extend(events)
-
-    zones = ls.zones.model_copy(update={"coverage": ls.zones.coverage.model_copy(update={"enabled": False})})
-    d = Daemon(zones, SimHardware(world, detections=True), clock, Log(), use_detections=True)
+    zones = load_scenario(DATA / "short.yaml").zones
+    zones = zones.model_copy(update={"coverage": zones.coverage.model_copy(update={"enabled": False})})
+    d, world, clock, log = _short_daemon(zones)
     assert d.unseen_space is None and not d.tracker.hand_over_to_unseen
     states = []
     for k in range(4 * 30):
-        clock.t = k / 30
-        world.step_to(clock.t)
         if k == 3 * 30:
             d.tracker._handed_over.append(((1.0, 0.0), 2.0))
-        states.append(d.step().state)
+        states.append(_advance(d, world, clock, k).state)
     world.close()
     assert State.FAULT not in states[:3 * 30] and states[-1] == State.FAULT
-    fault = [e for e in Log.events if e.to_state == "FAULT"]
+    fault = [e for e in log.events if e.to_state == "FAULT"]
     assert fault and fault[0].reason == "internal_error" and "handed over" in fault[0].detail
