@@ -70,16 +70,16 @@ def run_sequence(scene: ps.Scene, rounds: int = 3, interleave: bool = False):
     cam = FisheyeCamera.from_config(scene.camera_config)
     times = {m: [] for m in METHODS}
     masks = {m: [] for m in METHODS}                     # per frame, from the first round
+    usable: list[np.ndarray] = []                        # per frame, our ROI less our arm mask: the peers' scoring area
     ours = None
     for r in range(rounds):
+        keep = (masks, usable) if r == 0 else None
         if interleave:
-            ours, order = _one_round(scene, cam, list(METHODS), times, masks if r == 0 else None)
+            ours = _one_round(scene, cam, list(METHODS), times, keep)
         else:
-            k = r % len(METHODS)
-            order = list(METHODS[k:] + METHODS[:k])            # rotate: each method goes first in turn
-            for m in order:
-                got, _ = _one_round(scene, cam, [m], times, masks if r == 0 else None)
-                ours = got if got is not None else ours
+            k = r % len(METHODS)                                 # rotate: each method goes first in turn; round 0
+            for m in METHODS[k:] + METHODS[:k]:                  # starts with ours, whose masks the peers need
+                ours = _one_round(scene, cam, [m], times, keep) or ours
     counts = {m: np.zeros(3) for m in METHODS}            # tp, fp, fn pooled
     per_frame_f = {m: [] for m in METHODS}
     for k, truth in enumerate(scene.masks):
@@ -103,47 +103,32 @@ def run_sequence(scene: ps.Scene, rounds: int = 3, interleave: bool = False):
     return f, recover, times, ours
 
 
-def _one_round(scene: ps.Scene, cam: FisheyeCamera, methods: list[str], times: dict, masks: dict | None):
-    """One pass over the sequence with ``methods`` (fresh instances),
-    frame by frame in that order; appends each call's time to ``times`` and,
-    if ``masks`` is given, each frame's mask (H, W) bool.  The peers' masks
-    are taken on our ROI and arm mask, which need our pipeline's run: they
-    are kept from it (one ``CameraPerception`` gives the same masks in every
-    round, it is deterministic)."""
+def _one_round(scene: ps.Scene, cam: FisheyeCamera, methods: list[str], times: dict, keep: tuple | None):
+    """One pass over the sequence with ``methods`` (fresh instances), frame
+    by frame in that order; appends each call's time to ``times``.  With
+    ``keep`` = (masks, usable), also each frame's mask (H, W) bool: ours, and
+    our ROI less our arm mask into ``usable``; the peers' masks are taken on
+    ``usable`` (so ours must have run first, in this round or this frame).
+    Returns our CameraPerception if it ran, else None."""
     ours = CameraPerception(cam, scene.perception_config) if "safetyd" in methods else None
     peers = {m: PEERS[m]() for m in methods if m != "safetyd"}
-    usable = _usable_masks(scene, cam) if peers and masks is not None else None
+    roi_full = ours.roi.to_full(ours.roi.mask, (cam.height, cam.width)) if ours is not None else None
     for k, (frame, links) in enumerate(zip(scene.frames, scene.links)):
         for m in methods:
             if m == "safetyd":
                 t0 = time.perf_counter()
                 ours.process(frame, links)
                 times[m].append(time.perf_counter() - t0)
-                if masks is not None:
-                    masks[m].append(ours.last_foreground)
+                if keep is not None:
+                    keep[0][m].append(ours.last_foreground)
+                    keep[1].append(roi_full & ~ours.last_arm_mask)
             else:
                 t0 = time.perf_counter()
                 out = peers[m].apply(frame.image)
                 times[m].append(time.perf_counter() - t0)
-                if masks is not None:
-                    masks[m].append((out == 255) & usable[k])
-    return ours, methods
-
-
-_USABLE: dict[int, list[np.ndarray]] = {}
-
-
-def _usable_masks(scene: ps.Scene, cam: FisheyeCamera) -> list[np.ndarray]:
-    """Per frame, our ROI less our arm mask (H, W) bool: what the peers are scored on."""
-    if id(scene) not in _USABLE:
-        p = CameraPerception(cam, scene.perception_config)
-        roi_full = p.roi.to_full(p.roi.mask, (cam.height, cam.width))
-        out = []
-        for frame, links in zip(scene.frames, scene.links):
-            p.process(frame, links)
-            out.append(roi_full & ~p.last_arm_mask)
-        _USABLE[id(scene)] = out
-    return _USABLE[id(scene)]
+                if keep is not None:
+                    keep[0][m].append((out == 255) & keep[1][k])
+    return ours
 
 
 def main(argv=None) -> int:

@@ -236,12 +236,13 @@ class MedianInitialiser:
         return changed
 
     def heal_arrivals(self, mu: np.ndarray, thr: float, arm: np.ndarray) -> int:
-        """Someone who arrived during the window and stands at its end, over
-        more than half of it (module doc): where the last sample is the median
-        but the first is not, and at least ``ARRIVAL_MIN_SAMPLES`` samples
-        share the first value, the first value (their mean) replaces the
-        median over a region if the region passes ``revealed_background``
-        with the early values as the frame.  Returns the pixels changed."""
+        """Someone who arrived during the window and stood through more than
+        half of it (module doc): where the first sample is off the median, at
+        least ``ARRIVAL_MIN_SAMPLES`` samples share its value and the arm was
+        not there in the first sample, the first value (the mean of the
+        samples near it) replaces the median, over each connected region whose
+        first values ``explained_by_ring`` finds among the median's colours
+        around it.  ``mu`` is changed in place; returns the pixels changed."""
         t = int(math.ceil(thr))
         samples, first = self._samples, self._samples[0]
         lo, hi = cv2.subtract(mu, t), cv2.add(mu, t)
