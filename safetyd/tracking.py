@@ -106,6 +106,8 @@ class _Track:
     z_last: float = 0.0                         # Z_d at the last detection
     evidence_lost: bool = False                 # coasting: some place the person could have reached went unseen
     t_clear: float = -math.inf                  # coasting: when that whole reach was last seen, empty
+    version: int = 0                            # bumped whenever kf.x, kf.P change (prediction memo)
+    memo: tuple | None = None                   # (version, t, x, P) of the last _predicted
 
 
 EVIDENCE_FRESH_S = 0.25       # the last clear view of a coasting person's reach must be this recent
@@ -164,11 +166,18 @@ class Tracker:
         return Q.copy()
 
     def _predicted(self, tr: _Track, t: float) -> tuple[FloatArray, FloatArray]:
-        """x (5,), P (5, 5) of a track at time t, without changing it."""
+        """x (5,), P (5, 5) of a track at time t, without changing it.  The
+        same (track state, t) recurs within a cycle (gating, lifecycle,
+        ``tracks_at``): the last result is kept; callers must not modify it."""
+        m = tr.memo
+        if m is not None and m[0] == tr.version and m[1] == t:
+            return m[2], m[3]
         dt = t - tr.t
         F = self.F(dt)
         # x = F x ;  P = F P F^T + Q
-        return F @ tr.kf.x[:, 0], F @ tr.kf.P @ F.T + self.Q(dt)
+        x, P = F @ tr.kf.x[:, 0], F @ tr.kf.P @ F.T + self.Q(dt)
+        tr.memo = (tr.version, t, x, P)
+        return x, P
 
     @staticmethod
     def _measurement(det: Detection) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -222,17 +231,17 @@ class Tracker:
         n_t, n_d = len(self._tracks), len(group)
         d2 = np.full((n_t, n_d), np.inf)
         cost = np.full((n_t, n_d), np.inf)
-        for i, tr in enumerate(self._tracks):
-            x, P = self._predicted(tr, t)
-            for j, (z, H, R) in enumerate(meas):
-                # y = z - H x ;  S = H P H^T + R   (position rows only for the gate)
-                y = (z - H @ x)[:2]
-                S = (H @ P @ H.T + R)[:2, :2]
-                Si = np.linalg.inv(S)
-                d2[i, j] = float(y @ Si @ y)
+        if n_t and n_d:
+            # the gate uses the position rows only: every detection against one track at once
+            z2 = np.array([m[0][:2] for m in meas])              # (n_d, 2)
+            H2 = np.array([m[1][:2] for m in meas])              # (n_d, 2, 5)
+            R2 = np.array([m[2][:2, :2] for m in meas])          # (n_d, 2, 2)
+            for i, tr in enumerate(self._tracks):
+                x, P = self._predicted(tr, t)
+                d2[i], log_det = _gate(x, P, z2, H2, R2)
                 if t < tr.t - SAME_STAMP_S:
                     continue          # out of sequence for this track: gate only (births)
-                cost[i, j] = d2[i, j] + math.log(max(np.linalg.det(S), 1e-300))
+                cost[i] = d2[i] + log_det
         gate2 = self.cfg.gate_mahalanobis**2
         assigned: set[int] = set()
         if n_t and n_d:
@@ -260,6 +269,7 @@ class Tracker:
         dt = t - tr.t
         tr.kf.predict(F=self.F(dt), Q=self.Q(dt))
         _schmidt_update(tr.kf, z, H, R)
+        tr.version += 1
         tr.t = t
         tr.t_last_hit = t
         tr.last_xy = (float(tr.kf.x[0, 0]), float(tr.kf.x[1, 0]))
@@ -423,9 +433,29 @@ def _schmidt_update(kf: KalmanFilter, z: FloatArray, H: FloatArray, R: FloatArra
     kf.y, kf.S, kf.SI, kf.K = y, S, SI, K
 
 
+def _gate(x: FloatArray, P: FloatArray, z2: FloatArray, H2: FloatArray, R2: FloatArray
+          ) -> tuple[FloatArray, FloatArray]:
+    """Mahalanobis d^2 and ln det S of n detections against one prediction.
+
+    x (5,), P (5, 5): the track at the detections' stamp; z2 (n, 2), H2 (n, 2, 5),
+    R2 (n, 2, 2): the detections' position rows.  y = z - H x, S = H P H^T + R
+    (2, 2) per detection, inverted in closed form (S is symmetric positive definite).
+    """
+    y = z2 - H2 @ x                                              # (n, 2)
+    S = H2 @ P @ H2.transpose(0, 2, 1) + R2                      # (n, 2, 2)
+    a, b, c, d = S[:, 0, 0], S[:, 0, 1], S[:, 1, 0], S[:, 1, 1]
+    det = a * d - b * c
+    # y^T S^-1 y with S^-1 = [[d, -b], [-c, a]] / det
+    d2 = (y[:, 0] * (d * y[:, 0] - b * y[:, 1]) + y[:, 1] * (a * y[:, 1] - c * y[:, 0])) / det
+    return d2, np.log(np.maximum(det, 1e-300))
+
+
 def _z_d(P_xy: FloatArray) -> float:
-    """3-sigma radius of the largest eigenvalue of a (2, 2) covariance."""
-    return 3.0 * math.sqrt(max(float(np.linalg.eigvalsh(P_xy)[-1]), 0.0))
+    """3-sigma radius of the largest eigenvalue of a (2, 2) covariance:
+    lambda_max = (a + c) / 2 + sqrt(((a - c) / 2)^2 + b^2), from the lower triangle."""
+    a, b, c = float(P_xy[0, 0]), float(P_xy[1, 0]), float(P_xy[1, 1])
+    lam = 0.5 * (a + c) + math.hypot(0.5 * (a - c), b)
+    return 3.0 * math.sqrt(max(lam, 0.0))
 
 
 def _finite_detection(d: Detection) -> bool:

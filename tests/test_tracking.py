@@ -428,3 +428,43 @@ def test_a_track_seen_clear_is_dropped_not_handed_over_and_none_is_without_unsee
     trk = Tracker(CFG)                                             # the default: kept until seen again
     _, alive = _walk_then_vanish(trk, lambda xy, radius: False)
     assert all(alive) and trk.pop_handed_over() == []
+
+
+def test_closed_form_gate_and_z_d_match_the_matrix_formulas():
+    """The gate (d^2, ln det S) and Z_d are computed in closed form for speed;
+    they must agree with the textbook y^T S^-1 y, ln det S and eigvalsh."""
+    from safetyd.tracking import _gate, _z_d
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        A = rng.normal(size=(5, 5))
+        P = A @ A.T + 1e-6 * np.eye(5)
+        x = rng.normal(size=5)
+        n = int(rng.integers(1, 6))
+        H2 = np.zeros((n, 2, 5))
+        H2[:, 0, 0] = H2[:, 1, 1] = 1.0
+        H2[:, :, 4] = rng.normal(size=(n, 2))
+        L = rng.normal(size=(n, 2, 2))
+        R2 = L @ L.transpose(0, 2, 1) + 1e-8 * np.eye(2)
+        z2 = rng.normal(size=(n, 2)) * 3.0
+        d2, log_det = _gate(x, P, z2, H2, R2)
+        for j in range(n):
+            S = H2[j] @ P @ H2[j].T + R2[j]
+            y = z2[j] - H2[j] @ x
+            assert d2[j] == pytest.approx(float(y @ np.linalg.inv(S) @ y), rel=1e-9)
+            assert log_det[j] == pytest.approx(math.log(np.linalg.det(S)), rel=1e-9, abs=1e-12)
+        Pxy = P[:2, :2] * 10.0 ** rng.uniform(-6, 2)
+        assert _z_d(Pxy) == pytest.approx(3.0 * math.sqrt(np.linalg.eigvalsh(Pxy)[-1]), rel=1e-12)
+    assert _z_d(np.zeros((2, 2))) == 0.0
+    assert _z_d(np.diag([4.0, 1.0])) == 6.0
+
+
+def test_a_repeated_prediction_is_reused_until_the_filter_changes():
+    tr = Tracker(TrackingConfig())
+    tr.update([Detection(stamp=0.0, xy=np.array([2.0, 0.0]), cov=0.01 * np.eye(2), cameras=("left",))])
+    t = tr._tracks[0]
+    x1, P1 = tr._predicted(t, 0.5)
+    x2, P2 = tr._predicted(t, 0.5)
+    assert x2 is x1 and P2 is P1                              # the same cycle: reused
+    tr.update([Detection(stamp=0.4, xy=np.array([2.1, 0.0]), cov=0.01 * np.eye(2), cameras=("left",))])
+    x3, _ = tr._predicted(t, 0.5)
+    assert x3 is not x1 and abs(x3[0] - x1[0]) > 0.05        # a new update: predicted afresh
