@@ -86,22 +86,44 @@ class UnseenSpace:
         X, Y = np.meshgrid(c, c)                                  # row = y index, column = x index
         self._xy = np.stack([X.ravel(), Y.ravel()], axis=1)       # (n*n, 2) cell centres
         self.watched = (np.hypot(X, Y) <= self.radius)            # (n, n)
+        self._outside = ~self.watched
         self._w = np.flatnonzero(self.watched.ravel())            # flat indices of the watched cells
         wxy = self._xy[self._w]
+        self._wxy = wxy                                           # (W, 2)
+        self._cell_rho = np.hypot(wxy[:, 0], wxy[:, 1])           # floor distance from the base axis
         heights = np.array([f * self.person_height for f in AXIS_FRACTIONS])
-        self._cams = {}
+        tgt = np.empty((len(wxy), len(heights), 3))               # (W, H, 3) the axis points, the same for all
+        tgt[:, :, :2] = wxy[:, None, :]
+        tgt[:, :, 2] = heights[None, :]
+        self._tgt = tgt
+        # fixed per-camera, per-cell geometry, stacked over the cameras (index k): what the sight-line tests
+        # of every update need that depends only on the camera and the cell
+        pos_k, fov_k, az_k, rho_k, dz_k, c2_k, l2_k = [], [], [], [], [], [], []
+        self._cam_index: dict[str, int] = {}
         for cam in cameras:
             pos = np.asarray(cam.position_B, float).reshape(3)
             axis = np.asarray(cam.X_BC[:3, 2], float)
-            tgt = np.empty((len(wxy), len(heights), 3))
-            tgt[:, :, :2] = wxy[:, None, :]
-            tgt[:, :, 2] = heights[None, :]
             d = tgt - pos
             inc = np.arccos(np.clip(d @ axis / np.maximum(np.linalg.norm(d, axis=2), 1e-12), -1.0, 1.0))
-            az = np.arctan2(wxy[:, 1] - pos[1], wxy[:, 0] - pos[0])
-            order = np.argsort(az, kind="stable")
-            rho = np.hypot(wxy[:, 0] - pos[0], wxy[:, 1] - pos[1])
-            self._cams[cam.name] = (pos, tgt, (inc <= float(cam.max_incidence)), (order, az[order], az), rho)
+            c2 = tgt[:, 0, :2] - pos[:2]                          # (W, 2) floor vectors to the cells
+            self._cam_index[cam.name] = len(pos_k)           # a repeated name: the last one, as before
+            pos_k.append(pos)
+            fov_k.append(inc <= float(cam.max_incidence))         # (W, H) in the field of view
+            az_k.append(np.arctan2(wxy[:, 1] - pos[1], wxy[:, 0] - pos[0]))
+            rho_k.append(np.hypot(wxy[:, 0] - pos[0], wxy[:, 1] - pos[1]))
+            dz_k.append(tgt[:, :, 2] - pos[2])                    # (W, H)
+            c2_k.append(c2)
+            l2_k.append(np.einsum("ij,ij->i", c2, c2))
+        W, H = len(wxy), len(heights)
+        self._pos = np.array(pos_k, float).reshape(-1, 3)
+        self._cam_finite = np.isfinite(self._pos).all(axis=1)
+        self._fov = np.array(fov_k, bool).reshape(-1, W, H)
+        self._az = np.array(az_k, float).reshape(-1, W)
+        self._rho = np.array(rho_k, float).reshape(-1, W)
+        self._rr = np.maximum(self._rho, 1e-9)
+        self._dz = np.array(dz_k, float).reshape(-1, W, H)
+        self._c2 = np.array(c2_k, float).reshape(-1, W, 2)
+        self._l2 = np.maximum(np.array(l2_k, float).reshape(-1, W), 1e-18)
         self.occupied = np.ones((self.n, self.n), bool)           # before the first update: unknown
         self._t: float | None = None
         self._carry = 0.0
@@ -118,39 +140,40 @@ class UnseenSpace:
         self._links = links
         people = list(occluding_people)
         occ = self._occluders(links, people)
-        cams = [self._cams[n] for n in ready_cameras if n in self._cams]
+        ks = sorted({self._cam_index[n] for n in ready_cameras if n in self._cam_index})
         track_xy = np.array([np.asarray(t.xy, float)[:2] for t in tracks], float).reshape(-1, 2)
-        finite = occ is not None and np.isfinite(track_xy).all() and all(np.isfinite(c[0]).all() for c in cams)
+        finite = occ is not None and np.isfinite(track_xy).all() and bool(self._cam_finite[ks].all())
         if not finite:
             self.occupied = np.ones((self.n, self.n), bool)
             self._t, self._carry = float(now), 0.0
             return
         a, b, r = occ
-        outside = ~self.watched
         grown = None if self._t is None else self._grown(now)
-        if grown is None:                       # first look: all cells
-            sel = np.ones(len(self._w), bool)
-        else:                                   # only cells someone could have reached can become occupied
-            sel = grown.ravel()[self._w]
-        W = np.zeros(self.n * self.n, bool)
-        seen = W.copy()
-        seen[self._w] = self._seen(cams, a, b, r, len(links), sel)
-        free = seen
-        if len(track_xy):
-            near = np.zeros(len(self._w), bool)
-            wxy = self._xy[self._w]
-            for t in track_xy:
-                near |= np.hypot(wxy[:, 0] - t[0], wxy[:, 1] - t[1]) <= 2.0 * self.person_radius
-            free[self._w[near]] = True
-        arm = W.copy()
-        n_links = len(links)
-        if n_links:
-            arm[self._w] = self._inside_arm(a[:n_links], b[:n_links], r[:n_links] - self.margin, sel)
-        keep_out = (free | arm).reshape(self.n, self.n)
+        # only cells someone could have reached can become occupied (first look: all cells); of those,
+        # the ones kept out (seen, a track's, the arm's) are computed, cheapest test first, each on the
+        # cells the earlier ones left
+        sel = np.arange(len(self._w)) if grown is None else np.flatnonzero(grown.ravel()[self._w])
+        keep = np.zeros(len(sel), bool)                           # kept out, over sel
+        if len(sel):
+            if len(track_xy):
+                wxy = self._wxy[sel]
+                d = np.hypot(wxy[None, :, 0] - track_xy[:, 0, None], wxy[None, :, 1] - track_xy[:, 1, None])
+                keep |= (d <= 2.0 * self.person_radius).any(axis=0)
+            n_links = len(links)
+            if n_links:
+                rest = np.flatnonzero(~keep)
+                keep[rest] = self._inside_arm_cells(a[:n_links], b[:n_links], r[:n_links] - self.margin,
+                                                    sel[rest])
+            rest = np.flatnonzero(~keep)
+            if len(rest) and ks:
+                keep[rest] = self._seen(np.array(ks), a, b, r, n_links, sel, rest)
+        keep_out = np.zeros(self.n * self.n, bool)
+        keep_out[self._w[sel[keep]]] = True
+        keep_out = keep_out.reshape(self.n, self.n)
         if grown is None:
             # every unseen cell connected to the outside through unseen cells
-            grown = self._flood(outside, ~keep_out)
-        self.occupied = (grown & ~keep_out) | outside
+            grown = self._flood(self._outside, ~keep_out)
+        self.occupied = (grown & ~keep_out) | self._outside
         self._t = float(now)
 
     def seed(self, xy: Sequence[float], radius: float) -> None:
@@ -179,10 +202,12 @@ class UnseenSpace:
         self._carry -= steps * self.cell
         if steps > MAX_GROW_CELLS:
             return np.ones((self.n, self.n), bool)
-        grown = self.occupied.astype(np.uint8)
+        if steps == 0:
+            return self.occupied.copy()
+        grown = self.occupied.view(np.uint8)
         for k in range(steps):
             grown = cv2.dilate(grown, _KERNELS[k % 2])
-        return grown.astype(bool)
+        return grown.view(bool)
 
     def occupied_xy(self) -> FloatArray:
         """(K, 2) centres of the watched cells possibly occupied now."""
@@ -198,13 +223,7 @@ class UnseenSpace:
         pts = self.occupied_xy()
         if len(pts) == 0 or not self._links:
             return ()
-        chosen: list[int] = []
-        for l in self._links:
-            a, b = np.asarray(l.a, float)[:2], np.asarray(l.b, float)[:2]
-            d = _point_segment_2d(pts, a, b)
-            k = int(np.argmin(d))
-            if k not in chosen:
-                chosen.append(k)
+        chosen = _nearest_points(pts, self._links)
         z_d = self.cell * (1.0 + 0.5 * math.sqrt(2.0))
         cov = np.diag([z_d**2 / 4.0, z_d**2 / 4.0, 0.0, 0.0])
         return tuple(Track(-(i + 1), TrackStatus.TENTATIVE, self._t if self._t is not None else 0.0,
@@ -223,121 +242,148 @@ class UnseenSpace:
             return None
         return a, b, r
 
-    def _seen(self, cams, a, b, r, n_links: int, sel: np.ndarray) -> np.ndarray:
-        """(W,) watched cells seen by some ready camera, among the cells
-        ``sel`` (W,) (False elsewhere); occluders 0..n_links-1 are the arm's
-        links (exact 3-D test), the rest upright people."""
-        out = np.zeros(len(self._w), bool)
-        la, lb, lr = a[:n_links], b[:n_links], r[:n_links]
-        people = [(a[j, :2], r[j], b[j, 2]) for j in range(n_links, len(r))]
-        for pos, tgt, in_fov, az, rho in cams:
-            clear = in_fov & sel[:, None]                                 # (W, H)
-            if len(lr):
-                j, ci, hi = self._near_lines(pos, az, rho, tgt, la, lb, lr, sel)
-                keep = clear[ci, hi]
-                j, ci, hi = j[keep], ci[keep], hi[keep]
-                if len(j):
-                    t = tgt[ci, hi]
-                    d = paired_segment_distances(np.broadcast_to(pos, t.shape), t, la[j], lb[j])
-                    hit = d < lr[j]
-                    clear[ci[hit], hi[hit]] = False
-            for xy, rp, height in people:
-                self._behind_person(clear, pos, az, rho, tgt, xy, rp, height, sel)
-            out |= clear.sum(axis=1) >= self.need
-        return out
+    def _seen(self, ks, a, b, r, n_links: int, sel: np.ndarray, rest: np.ndarray) -> np.ndarray:
+        """(len(rest),) are the watched cells sel[rest] seen by one of the
+        ready cameras ks (indices into the stacked camera arrays)?  sel (S,):
+        the cells tested this update, as local watched-cell indices (a
+        person's shadow is computed over all of them, see ``_behind_people``);
+        occluders 0..n_links-1 are the arm's links (exact 3-D test), the rest
+        upright people."""
+        cells = sel[rest]
+        clear = self._fov[ks[:, None], cells[None, :]]                    # (K, C, H)
+        if n_links:
+            self._behind_links(clear, ks, cells, a[:n_links], b[:n_links], r[:n_links])
+        if len(r) > n_links:
+            self._behind_people(clear, ks, sel, rest, a[n_links:], b[n_links:, 2], r[n_links:])
+        return (clear.sum(axis=2) >= self.need).any(axis=0)
 
-    @staticmethod
-    def _behind_person(clear, pos, az, rho, tgt, xy, rp, height, sel) -> None:
-        """Clear sight lines that pass within rp of an upright person at xy
-        (from the floor to ``height``) are no longer clear.  For an upright
-        axis the distance to a sight line is the floor distance of the axis
-        from the line's floor projection, wherever the line is between the
-        axis's end heights (exact; above the head it is not blocked)."""
-        d = np.asarray(xy, float) - pos[:2]
-        dp = math.hypot(d[0], d[1])
-        order, az_sorted, _ = az
-        if dp <= rp:                                                      # the camera is inside the capsule
-            clear[:] = False
-            return
-        mid, half = math.atan2(d[1], d[0]), math.asin(min(1.0, rp / dp)) + 1e-6
-        lo = (mid - half + math.pi) % (2 * math.pi) - math.pi
-        hi = (mid + half + math.pi) % (2 * math.pi) - math.pi
-        i0, i1 = np.searchsorted(az_sorted, (lo, hi))
-        idx = order[i0:i1] if lo <= hi else np.concatenate([order[i0:], order[:i1]])
-        idx = idx[(rho[idx] >= dp - rp) & sel[idx]]
-        if len(idx) == 0:
-            return
-        c = tgt[idx, 0, :2] - pos[:2]                                     # (K, 2) floor vectors to the cells
-        L2 = np.einsum("ij,ij->i", c, c)
-        s = np.clip(c @ d / np.maximum(L2, 1e-18), 0.0, 1.0)              # along the line, at the closest approach
-        foot = c * s[:, None]
-        near = np.hypot(foot[:, 0] - d[0], foot[:, 1] - d[1]) < rp
-        z = pos[2] + (tgt[idx, :, 2] - pos[2]) * s[:, None]               # (K, H) the line's height there
-        clear[idx] &= ~(near[:, None] & (z <= height + rp))
-
-    @staticmethod
-    def _near_lines(pos, az, rho, tgt, a, b, r, sel):
-        """(occluder, cell, height) index arrays of the sight lines from
-        ``pos`` to the targets that may pass within r[j] of capsule j: a
-        conservative prefilter of the exact test.  A line qualifies when its
-        cell is in the capsule's azimuth sector as seen from the camera
-        (widened by the radius; every direction when the capsule is over the
-        camera) and beyond its nearest floor distance, and the line's height,
-        over the capsule's range of floor distances, meets the capsule's."""
-        pa, pb = a[:, :2] - pos[:2], b[:, :2] - pos[:2]                 # (M, 2)
-        ra, rb = np.hypot(pa[:, 0], pa[:, 1]), np.hypot(pb[:, 0], pb[:, 1])
+    def _behind_links(self, clear, ks, cells, a, b, r) -> None:
+        """Clear the sight lines (K, C, H) from the cameras ks to the cells
+        that pass within r[j] of link capsule j (exact segment distances).
+        The exact test runs on the lines a conservative prefilter lets
+        through: a line qualifies when its cell is in the capsule's azimuth
+        sector as seen from the camera (widened by the radius; every
+        direction when the capsule is over the camera) and beyond its nearest
+        floor distance, and the line's height, over the capsule's range of
+        floor distances, meets the capsule's."""
+        pos = self._pos[ks]                                               # (K, 3)
+        pa = a[None, :, :2] - pos[:, None, :2]                            # (K, M, 2)
+        pb = b[None, :, :2] - pos[:, None, :2]
+        ra, rb = np.hypot(pa[..., 0], pa[..., 1]), np.hypot(pb[..., 0], pb[..., 1])     # (K, M)
         ab = pb - pa
-        L2 = np.einsum("ij,ij->i", ab, ab)
-        tt = np.where(L2 > 1e-18, np.clip(-np.einsum("ij,ij->i", pa, ab) / np.maximum(L2, 1e-18), 0.0, 1.0), 0.0)
-        foot = pa + tt[:, None] * ab
-        dmin = np.hypot(foot[:, 0], foot[:, 1])                          # nearest floor distance of the axis
-        fa, fb = np.arctan2(pa[:, 1], pa[:, 0]), np.arctan2(pb[:, 1], pb[:, 0])
-        span = (fb - fa + math.pi) % (2 * math.pi) - math.pi             # the shorter arc (the axis misses pos)
+        L2 = ab[..., 0] * ab[..., 0] + ab[..., 1] * ab[..., 1]
+        tt = np.where(L2 > 1e-18, np.clip(-(pa[..., 0] * ab[..., 0] + pa[..., 1] * ab[..., 1])
+                                          / np.maximum(L2, 1e-18), 0.0, 1.0), 0.0)
+        foot = pa + tt[..., None] * ab
+        dmin = np.hypot(foot[..., 0], foot[..., 1])                       # nearest floor distance of the axis
+        fa, fb = np.arctan2(pa[..., 1], pa[..., 0]), np.arctan2(pb[..., 1], pb[..., 0])
+        span = (fb - fa + math.pi) % (2 * math.pi) - math.pi              # the shorter arc (the axis misses pos)
         mid = fa + 0.5 * span
         half = 0.5 * np.abs(span) + np.arcsin(np.minimum(1.0, r / np.maximum(np.minimum(ra, rb), 1e-9))) + 1e-6
-        # a cell is in capsule m's sector when lo <= azimuth < hi (or, across +-pi, either), the rule of
-        # np.searchsorted on the sorted azimuths; all capsules at once, as an (M, W) membership table (the
-        # pairs come out in another order than one capsule at a time, and nothing downstream depends on it)
+        # a cell is in the sector when lo <= azimuth < hi (or, across +-pi, either)
         lo = (mid - half + math.pi) % (2 * math.pi) - math.pi
         hi = (mid + half + math.pi) % (2 * math.pi) - math.pi
-        cell_az = az[2]
-        after_lo, before_hi = cell_az[None, :] >= lo[:, None], cell_az[None, :] < hi[:, None]
-        member = np.where((lo <= hi)[:, None], after_lo & before_hi, after_lo | before_hi)
-        member &= rho[None, :] >= (dmin - r)[:, None]
+        cell_az = self._az[ks[:, None], cells[None, :]][:, None, :]      # (K, 1, C)
+        after_lo, before_hi = cell_az >= lo[..., None], cell_az < hi[..., None]
+        member = np.where((lo <= hi)[..., None], after_lo & before_hi, after_lo | before_hi)     # (K, M, C)
+        rho = self._rho[ks[:, None], cells[None, :]]                      # (K, C)
+        member &= rho[:, None, :] >= (dmin - r)[..., None]
         over = (dmin <= r) | (half >= math.pi)                             # the capsule is over the camera
         member[over] = True
-        member &= sel[None, :]
-        j, ci = np.nonzero(member)
+        kk, j, ci = np.nonzero(member)
         if len(j) == 0:
-            return np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros(0, np.intp)
-        s_lo = np.maximum(dmin - r, 0.0)[j, None]
-        s_hi = (np.maximum(ra, rb) + r)[j, None]
-        rr = np.maximum(rho[ci], 1e-9)[:, None]
-        dz = tgt[ci, :, 2] - pos[2]                                      # (P, H)
-        z1 = pos[2] + dz * np.minimum(s_lo / rr, 1.0)
-        z2 = pos[2] + dz * np.minimum(s_hi / rr, 1.0)
+            return
+        s_lo = np.maximum(dmin - r, 0.0)[kk, j][:, None]
+        s_hi = (np.maximum(ra, rb) + r)[kk, j][:, None]
+        k_cam, cell = ks[kk], cells[ci]
+        rr = self._rr[k_cam, cell][:, None]
+        dz = self._dz[k_cam, cell]                                        # (P, H)
+        pz = pos[kk, 2][:, None]
+        z1 = pz + dz * np.minimum(s_lo / rr, 1.0)
+        z2 = pz + dz * np.minimum(s_hi / rr, 1.0)
         zlo = (np.minimum(a[:, 2], b[:, 2]) - r)[j, None]
         zhi = (np.maximum(a[:, 2], b[:, 2]) + r)[j, None]
-        k, hi = np.nonzero((np.maximum(z1, z2) >= zlo) & (np.minimum(z1, z2) <= zhi))
-        return j[k], ci[k], hi
+        cand = (np.maximum(z1, z2) >= zlo) & (np.minimum(z1, z2) <= zhi) & clear[kk, ci]
+        p, hh = np.nonzero(cand)
+        if len(p) == 0:
+            return
+        kk, j, ci = kk[p], j[p], ci[p]
+        d = paired_segment_distances(pos[kk], self._tgt[cells[ci], hh], a[j], b[j])
+        hit = d < r[j]
+        clear[kk[hit], ci[hit], hh[hit]] = False
+
+    def _behind_people(self, clear, ks, sel, rest, xy, height, rp) -> None:
+        """Clear the sight lines (K, C, H) from the cameras ks to the cells
+        sel[rest] that pass within rp of an upright person at xy (from the
+        floor to ``height``).  For an upright axis the distance to a sight
+        line is the floor distance of the axis from the line's floor
+        projection, wherever the line is between the axis's end heights
+        (exact; above the head it is not blocked).  Candidates: the cells in
+        the person's azimuth sector as seen from the camera and beyond the
+        person's near side.  (The floor dot products come from one matrix
+        product per camera and person over that sector's cells of sel: that
+        is how they are rounded, so the same cells are in it.)"""
+        cells = sel[rest]
+        az_sel, rho_sel = self._az[ks][:, sel], self._rho[ks][:, sel]      # (K, S)
+        in_rest = np.zeros(len(sel), bool)
+        in_rest[rest] = True
+        for i, k in enumerate(ks):
+            pos = self._pos[k]
+            for q in range(len(rp)):
+                d = xy[q, :2] - pos[:2]
+                dp = math.hypot(d[0], d[1])
+                if dp <= rp[q]:                                           # the camera is inside the capsule
+                    clear[i] = False
+                    break
+                mid, half = math.atan2(d[1], d[0]), math.asin(min(1.0, rp[q] / dp)) + 1e-6
+                lo = (mid - half + math.pi) % (2 * math.pi) - math.pi
+                hi = (mid + half + math.pi) % (2 * math.pi) - math.pi
+                az = az_sel[i]
+                win = ((az >= lo) & (az < hi)) if lo <= hi else ((az >= lo) | (az < hi))
+                win &= rho_sel[i] >= dp - rp[q]
+                idx = np.flatnonzero(win)                                 # (over sel) as the sector's cells
+                if len(idx) == 0:
+                    continue
+                mine = idx[in_rest[idx]]
+                if len(mine) == 0:
+                    continue
+                c_idx = sel[mine]
+                if len(idx) > 1 and len(mine) == 1:
+                    c_idx = np.r_[c_idx, c_idx]                           # a matrix product, as over idx
+                c = self._c2[k, c_idx]
+                s = np.clip(c @ d / self._l2[k, c_idx], 0.0, 1.0)[:len(mine)]
+                c = c[:len(mine)]
+                foot = c * s[:, None]
+                near = np.hypot(foot[:, 0] - d[0], foot[:, 1] - d[1]) < rp[q]
+                z = pos[2] + self._dz[k, c_idx[:len(mine)]] * s[:, None]  # (K', H) the line's height there
+                loc = np.searchsorted(rest, mine)                         # positions in clear's cell axis
+                clear[i, loc] &= ~(near[:, None] & (z <= height[q] + rp[q]))
 
     def _inside_arm(self, a, b, r, sel=None) -> np.ndarray:
         """(W,) watched cells (among ``sel``, default all) where a person's
         axis would be closer to a link than the two radii (no person stands
         there)."""
-        wxy = self._xy[self._w]
-        out = np.zeros(len(wxy), bool)
+        cells = np.arange(len(self._w)) if sel is None else np.flatnonzero(sel)
+        out = np.zeros(len(self._w), bool)
+        out[cells] = self._inside_arm_cells(a, b, r, cells)
+        return out
+
+    def _inside_arm_cells(self, a, b, r, cells) -> np.ndarray:
+        """(len(cells),) _inside_arm for the watched cells ``cells`` (local indices)."""
+        out = np.zeros(len(cells), bool)
+        if len(cells) == 0:
+            return out
         lo, hi = AXIS_FRACTIONS[0] * self.person_height, AXIS_FRACTIONS[-1] * self.person_height
         reach = float(np.max(np.hypot(np.r_[a[:, 0], b[:, 0]], np.r_[a[:, 1], b[:, 1]]))) + float(r.max()) \
             + self.person_radius
-        inside = np.hypot(wxy[:, 0], wxy[:, 1]) <= reach
-        ci = np.flatnonzero(inside if sel is None else inside & sel)
-        if len(ci) == 0:
+        inside = np.flatnonzero(self._cell_rho[cells] <= reach)
+        if len(inside) == 0:
             return out
-        p0 = np.c_[wxy[ci], np.full(len(ci), lo)]
-        p1 = np.c_[wxy[ci], np.full(len(ci), hi)]
+        ci = cells[inside]
+        p0 = np.c_[self._wxy[ci], np.full(len(ci), lo)]
+        p1 = np.c_[self._wxy[ci], np.full(len(ci), hi)]
         d = segment_distances(p0, p1, a, b)
-        out[ci] = np.any(d < r[None, :] + self.person_radius, axis=1)
+        out[inside] = np.any(d < r[None, :] + self.person_radius, axis=1)
         return out
 
     @staticmethod
@@ -347,6 +393,40 @@ class UnseenSpace:
         n, labels = cv2.connectedComponents(grid, connectivity=8)
         hit = np.unique(labels[seed])
         return np.isin(labels, hit[hit > 0]) if n > 1 else seed.copy()
+
+
+def _nearest_points(pts: FloatArray, links: Sequence[LinkState]) -> list[int]:
+    """Per link, in order, the index of the point of pts (K, 2) nearest to
+    the link's axis on the floor (the first of equals), duplicates left out:
+    what ``_point_segment_2d`` and argmin over all of pts give.  All links
+    at once with a plain dot product first, then, where more than one point
+    is within 1e-7 m of the nearest (the two roundings differ by far less),
+    ``_point_segment_2d`` over those points (its matrix product rounds each
+    row alike when there are two rows or more)."""
+    if len(pts) == 1:
+        return [0]
+    A = np.array([np.asarray(l.a, float)[:2] for l in links])           # (L, 2)
+    B = np.array([np.asarray(l.b, float)[:2] for l in links])
+    if not (np.isfinite(A).all() and np.isfinite(B).all()):
+        ks = [int(np.argmin(_point_segment_2d(pts, a, b))) for a, b in zip(A, B)]
+    else:
+        AB = B - A
+        L2 = (AB * AB).sum(axis=1)
+        pa = pts[None, :, :] - A[:, None, :]                               # (L, K, 2)
+        g = pa[..., 0] * AB[:, 0, None] + pa[..., 1] * AB[:, 1, None]
+        t = np.clip(g / np.where(L2 < 1e-18, 1.0, L2)[:, None], 0.0, 1.0)
+        t[L2 < 1e-18] = 0.0
+        d = np.hypot(pa[..., 0] - t * AB[:, 0, None], pa[..., 1] - t * AB[:, 1, None])
+        close = d <= d.min(axis=1, keepdims=True) + 1e-7
+        ks = []
+        for l, row in enumerate(close):
+            idx = np.flatnonzero(row)
+            ks.append(int(idx[0]) if len(idx) == 1 else int(idx[np.argmin(_point_segment_2d(pts[idx], A[l], B[l]))]))
+    chosen: list[int] = []
+    for k in ks:
+        if k not in chosen:
+            chosen.append(k)
+    return chosen
 
 
 def _point_segment_2d(p: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
