@@ -64,6 +64,11 @@ AXIS_FRACTIONS = (0.3, 0.6, 0.9)        # sample points on a standing person's a
 MAX_GROW_CELLS = 64                     # a gap of more than this many cells' walk: anywhere unseen
 _KERNELS = (cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3)), np.ones((3, 3), np.uint8))
 _ZERO2 = np.zeros(2)
+_EPS = 1e-12                            # geometry._segment_distance's: below it a segment is a point
+try:                                    # np.clip's ufunc, without np.clip's Python wrapper (same values)
+    from numpy._core.umath import clip as _clip
+except ImportError:                     # pragma: no cover
+    _clip = np.clip
 
 
 class UnseenSpace:
@@ -124,6 +129,16 @@ class UnseenSpace:
         self._dz = np.array(dz_k, float).reshape(-1, W, H)
         self._c2 = np.array(c2_k, float).reshape(-1, W, 2)
         self._l2 = np.maximum(np.array(l2_k, float).reshape(-1, W), 1e-18)
+        # the same, flat over (camera, cell) rows: row k * W + cell
+        self._W, self._H = W, H
+        self._az1, self._rho1, self._rr1 = self._az.ravel(), self._rho.ravel(), self._rr.ravel()
+        self._fov2, self._dz2 = self._fov.reshape(-1, H), self._dz.reshape(-1, H)
+        self._c22, self._l21 = self._c2.reshape(-1, 2), self._l2.ravel()
+        # and over sight lines, line (k * W + cell) * H + h: direction (3, K W H) and its squared length
+        d1 = tgt[None, :, :, :] - self._pos[:, None, None, :]            # (K, W, H, 3)
+        self._a1 = (d1 * d1).sum(-1).ravel()
+        self._d1 = np.ascontiguousarray(d1.reshape(-1, 3).T)
+        self._tgt1 = tgt.reshape(-1, 3)                                   # row cell * H + h
         self.occupied = np.ones((self.n, self.n), bool)           # before the first update: unknown
         self._t: float | None = None
         self._carry = 0.0
@@ -250,15 +265,16 @@ class UnseenSpace:
         occluders 0..n_links-1 are the arm's links (exact 3-D test), the rest
         upright people."""
         cells = sel[rest]
-        clear = self._fov[ks[:, None], cells[None, :]]                    # (K, C, H)
+        kc = (ks[:, None] * self._W + cells[None, :]).ravel()              # (K C,) camera-cell rows
+        clear = self._fov2.take(kc, axis=0)                                              # (K C, H) sight lines still clear
         if n_links:
-            self._behind_links(clear, ks, cells, a[:n_links], b[:n_links], r[:n_links])
+            self._behind_links(clear, ks, cells, kc, a[:n_links], b[:n_links], r[:n_links])
         if len(r) > n_links:
-            self._behind_people(clear, ks, sel, rest, a[n_links:], b[n_links:, 2], r[n_links:])
-        return (clear.sum(axis=2) >= self.need).any(axis=0)
+            self._behind_people(clear, ks, sel, rest, kc, a[n_links:], b[n_links:, 2] + r[n_links:], r[n_links:])
+        return (clear.sum(axis=1) >= self.need).reshape(len(ks), len(cells)).any(axis=0)
 
-    def _behind_links(self, clear, ks, cells, a, b, r) -> None:
-        """Clear the sight lines (K, C, H) from the cameras ks to the cells
+    def _behind_links(self, clear, ks, cells, kc, a, b, r) -> None:
+        """Clear the sight lines (K C, H) from the cameras ks to the cells
         that pass within r[j] of link capsule j (exact segment distances).
         The exact test runs on the lines a conservative prefilter lets
         through: a line qualifies when its cell is in the capsule's azimuth
@@ -266,14 +282,15 @@ class UnseenSpace:
         direction when the capsule is over the camera) and beyond its nearest
         floor distance, and the line's height, over the capsule's range of
         floor distances, meets the capsule's."""
+        K, C, M, H = len(ks), len(cells), len(r), self._H
         pos = self._pos[ks]                                               # (K, 3)
         pa = a[None, :, :2] - pos[:, None, :2]                            # (K, M, 2)
         pb = b[None, :, :2] - pos[:, None, :2]
         ra, rb = np.hypot(pa[..., 0], pa[..., 1]), np.hypot(pb[..., 0], pb[..., 1])     # (K, M)
         ab = pb - pa
         L2 = ab[..., 0] * ab[..., 0] + ab[..., 1] * ab[..., 1]
-        tt = np.where(L2 > 1e-18, np.clip(-(pa[..., 0] * ab[..., 0] + pa[..., 1] * ab[..., 1])
-                                          / np.maximum(L2, 1e-18), 0.0, 1.0), 0.0)
+        tt = np.where(L2 > 1e-18, _clip(-(pa[..., 0] * ab[..., 0] + pa[..., 1] * ab[..., 1])
+                                        / np.maximum(L2, 1e-18), 0.0, 1.0), 0.0)
         foot = pa + tt[..., None] * ab
         dmin = np.hypot(foot[..., 0], foot[..., 1])                       # nearest floor distance of the axis
         fa, fb = np.arctan2(pa[..., 1], pa[..., 0]), np.arctan2(pb[..., 1], pb[..., 0])
@@ -283,81 +300,116 @@ class UnseenSpace:
         # a cell is in the sector when lo <= azimuth < hi (or, across +-pi, either)
         lo = (mid - half + math.pi) % (2 * math.pi) - math.pi
         hi = (mid + half + math.pi) % (2 * math.pi) - math.pi
-        cell_az = self._az[ks[:, None], cells[None, :]][:, None, :]      # (K, 1, C)
+        near_side = dmin - r
+        cell_az = self._az1[kc].reshape(K, 1, C)
         after_lo, before_hi = cell_az >= lo[..., None], cell_az < hi[..., None]
         member = np.where((lo <= hi)[..., None], after_lo & before_hi, after_lo | before_hi)     # (K, M, C)
-        rho = self._rho[ks[:, None], cells[None, :]]                      # (K, C)
-        member &= rho[:, None, :] >= (dmin - r)[..., None]
-        over = (dmin <= r) | (half >= math.pi)                             # the capsule is over the camera
-        member[over] = True
-        kk, j, ci = np.nonzero(member)
-        if len(j) == 0:
-            return
-        s_lo = np.maximum(dmin - r, 0.0)[kk, j][:, None]
-        s_hi = (np.maximum(ra, rb) + r)[kk, j][:, None]
-        k_cam, cell = ks[kk], cells[ci]
-        rr = self._rr[k_cam, cell][:, None]
-        dz = self._dz[k_cam, cell]                                        # (P, H)
-        pz = pos[kk, 2][:, None]
-        z1 = pz + dz * np.minimum(s_lo / rr, 1.0)
-        z2 = pz + dz * np.minimum(s_hi / rr, 1.0)
-        zlo = (np.minimum(a[:, 2], b[:, 2]) - r)[j, None]
-        zhi = (np.maximum(a[:, 2], b[:, 2]) + r)[j, None]
-        cand = (np.maximum(z1, z2) >= zlo) & (np.minimum(z1, z2) <= zhi) & clear[kk, ci]
-        p, hh = np.nonzero(cand)
+        member &= self._rho1[kc].reshape(K, 1, C) >= near_side[..., None]
+        member[(dmin <= r) | (half >= math.pi)] = True                    # the capsule is over the camera
+        p = np.flatnonzero(member)                                        # (k M + j) C + c
         if len(p) == 0:
             return
-        kk, j, ci = kk[p], j[p], ci[p]
-        d = paired_segment_distances(pos[kk], self._tgt[cells[ci], hh], a[j], b[j])
+        kj = p // C
+        kk = kj // M
+        row = kk * C + (p - kj * C)                                       # in clear
+        j = kj - kk * M
+        g = kc[row]
+        rr = self._rr1.take(g)[:, None]
+        dz = self._dz2.take(g, axis=0)                                         # (P, H)
+        pz = pos[kk, 2][:, None]
+        z1 = pz + dz * np.minimum(np.maximum(near_side, 0.0).ravel()[kj][:, None] / rr, 1.0)
+        z2 = pz + dz * np.minimum((np.maximum(ra, rb) + r).ravel()[kj][:, None] / rr, 1.0)
+        zlo = (np.minimum(a[:, 2], b[:, 2]) - r)[j, None]
+        zhi = (np.maximum(a[:, 2], b[:, 2]) + r)[j, None]
+        q = np.flatnonzero((np.maximum(z1, z2) >= zlo) & (np.minimum(z1, z2) <= zhi) & clear.take(row, axis=0))
+        if len(q) == 0:
+            return
+        pi = q // H
+        h = q - pi * H
+        kj, j, row = kj[pi], j[pi], row[pi]
+        line = g[pi] * H + h
+        # the exact distances of the lines (camera -> axis point) to the capsules' axes, as
+        # geometry.paired_segment_distances computes them, with the lines' part fixed at construction
+        d1, aa = self._d1.take(line, axis=1), self._a1.take(line)
+        d2 = (b - a).T                                                    # (3, M)
+        e = (d2.T * d2.T).sum(-1)
+        rv = (pos[:, None, :] - a[None, :, :]).reshape(-1, 3)             # (K M, 3): camera - capsule start
+        f = (np.repeat(d2.T[None], K, axis=0).reshape(-1, 3) * rv).sum(-1)
+        if (aa <= _EPS).any() or (e[j] <= _EPS).any():                     # a point: the general code
+            cell = g[pi] - (g[pi] // self._W) * self._W
+            d = paired_segment_distances(pos[row // C], self._tgt1[cell * H + h], a[j], b[j])
+        else:
+            d = _line_segment_distances(d1, aa, rv.T.take(kj, axis=1), d2.take(j, axis=1), e.take(j), f.take(kj))
         hit = d < r[j]
-        clear[kk[hit], ci[hit], hh[hit]] = False
+        clear.reshape(-1)[row[hit] * H + h[hit]] = False
 
-    def _behind_people(self, clear, ks, sel, rest, xy, height, rp) -> None:
-        """Clear the sight lines (K, C, H) from the cameras ks to the cells
+    def _behind_people(self, clear, ks, sel, rest, kc, xy, top, rp) -> None:
+        """Clear the sight lines (K C, H) from the cameras ks to the cells
         sel[rest] that pass within rp of an upright person at xy (from the
-        floor to ``height``).  For an upright axis the distance to a sight
+        floor to ``top`` - rp).  For an upright axis the distance to a sight
         line is the floor distance of the axis from the line's floor
         projection, wherever the line is between the axis's end heights
         (exact; above the head it is not blocked).  Candidates: the cells in
         the person's azimuth sector as seen from the camera and beyond the
         person's near side.  (The floor dot products come from one matrix
         product per camera and person over that sector's cells of sel: that
-        is how they are rounded, so the same cells are in it.)"""
-        cells = sel[rest]
-        az_sel, rho_sel = self._az[ks][:, sel], self._rho[ks][:, sel]      # (K, S)
-        in_rest = np.zeros(len(sel), bool)
-        in_rest[rest] = True
-        for i, k in enumerate(ks):
-            pos = self._pos[k]
-            for q in range(len(rp)):
-                d = xy[q, :2] - pos[:2]
-                dp = math.hypot(d[0], d[1])
-                if dp <= rp[q]:                                           # the camera is inside the capsule
-                    clear[i] = False
+        is how they were rounded, so the same cells are in it.)"""
+        K, S, C, H, W = len(ks), len(sel), len(rest), self._H, self._W
+        pos = self._pos[ks]
+        xs, ys, rps = xy[:, 0].tolist(), xy[:, 1].tolist(), rp.tolist()
+        gk, gq, los, his, wrap, reach = [], [], [], [], [], []
+        for i in range(K):
+            px, py = float(pos[i, 0]), float(pos[i, 1])
+            for q in range(len(rps)):
+                d0, d1 = xs[q] - px, ys[q] - py
+                dp = math.hypot(d0, d1)
+                if dp <= rps[q]:                                          # the camera is inside the capsule
+                    clear[i * C:(i + 1) * C] = False
+                    while gk and gk[-1] == i:
+                        for v in (gk, gq, los, his, wrap, reach):
+                            v.pop()
                     break
-                mid, half = math.atan2(d[1], d[0]), math.asin(min(1.0, rp[q] / dp)) + 1e-6
+                mid, half = math.atan2(d1, d0), math.asin(min(1.0, rps[q] / dp)) + 1e-6
                 lo = (mid - half + math.pi) % (2 * math.pi) - math.pi
                 hi = (mid + half + math.pi) % (2 * math.pi) - math.pi
-                az = az_sel[i]
-                win = ((az >= lo) & (az < hi)) if lo <= hi else ((az >= lo) | (az < hi))
-                win &= rho_sel[i] >= dp - rp[q]
-                idx = np.flatnonzero(win)                                 # (over sel) as the sector's cells
-                if len(idx) == 0:
-                    continue
-                mine = idx[in_rest[idx]]
-                if len(mine) == 0:
-                    continue
-                c_idx = sel[mine]
-                if len(idx) > 1 and len(mine) == 1:
-                    c_idx = np.r_[c_idx, c_idx]                           # a matrix product, as over idx
-                c = self._c2[k, c_idx]
-                s = np.clip(c @ d / self._l2[k, c_idx], 0.0, 1.0)[:len(mine)]
-                c = c[:len(mine)]
-                foot = c * s[:, None]
-                near = np.hypot(foot[:, 0] - d[0], foot[:, 1] - d[1]) < rp[q]
-                z = pos[2] + self._dz[k, c_idx[:len(mine)]] * s[:, None]  # (K', H) the line's height there
-                loc = np.searchsorted(rest, mine)                         # positions in clear's cell axis
-                clear[i, loc] &= ~(near[:, None] & (z <= height[q] + rp[q]))
+                gk.append(i), gq.append(q), los.append(lo), his.append(hi), wrap.append(lo > hi)
+                reach.append(dp - rps[q])
+        if not gk:
+            return
+        gk, gq = np.array(gk), np.array(gq)
+        ks_sel = (ks[gk, None] * W + sel[None, :])                        # (G, S)
+        az = self._az1[ks_sel]
+        after, before = az >= np.array(los)[:, None], az < np.array(his)[:, None]
+        win = np.where(np.array(wrap)[:, None], after | before, after & before)
+        win &= self._rho1[ks_sel] >= np.array(reach)[:, None]
+        n_sector = win.sum(axis=1)                                        # the old matrix product's rows
+        mine = win[:, rest]                                               # (G, C)
+        e = np.flatnonzero(mine)
+        if len(e) == 0:
+            return
+        ge = e // C
+        loc = e - ge * C
+        row = gk[ge] * C + loc                                            # in clear
+        g = kc[row]
+        c = self._c22.take(g, axis=0)                                               # (E, 2) floor vectors to the cells
+        D = xy[gq, :2] - pos[gk, :2]                                      # (G, 2) to the people
+        cd = np.empty(len(e))
+        ends = np.cumsum(mine.sum(axis=1))
+        s0 = 0
+        for gi, s1 in enumerate(ends.tolist()):
+            if s1 > s0:
+                if s1 - s0 == 1 and n_sector[gi] > 1:                      # one row of several: as among them
+                    cd[s0] = (c[[s0, s0]] @ D[gi])[0]
+                else:
+                    cd[s0:s1] = c[s0:s1] @ D[gi]
+            s0 = s1
+        s = _clip(cd / self._l21[g], 0.0, 1.0)                            # along the line, at the closest approach
+        foot = c * s[:, None]
+        De = D.take(ge, axis=0)
+        near = np.hypot(foot[:, 0] - De[:, 0], foot[:, 1] - De[:, 1]) < rp[gq[ge]]
+        z = pos[gk[ge], 2][:, None] + self._dz2.take(g, axis=0) * s[:, None]          # (E, H) the line's height there
+        blocked = near[:, None] & (z <= top[gq[ge]][:, None])
+        clear.reshape(-1)[(row[:, None] * H + np.arange(H)).ravel()[blocked.ravel()]] = False
 
     def _inside_arm(self, a, b, r, sel=None) -> np.ndarray:
         """(W,) watched cells (among ``sel``, default all) where a person's
@@ -374,8 +426,8 @@ class UnseenSpace:
         if len(cells) == 0:
             return out
         lo, hi = AXIS_FRACTIONS[0] * self.person_height, AXIS_FRACTIONS[-1] * self.person_height
-        reach = float(np.max(np.hypot(np.r_[a[:, 0], b[:, 0]], np.r_[a[:, 1], b[:, 1]]))) + float(r.max()) \
-            + self.person_radius
+        ab = np.concatenate((a, b))
+        reach = float(np.max(np.hypot(ab[:, 0], ab[:, 1]))) + float(r.max()) + self.person_radius
         inside = np.flatnonzero(self._cell_rho[cells] <= reach)
         if len(inside) == 0:
             return out
@@ -393,6 +445,25 @@ class UnseenSpace:
         n, labels = cv2.connectedComponents(grid, connectivity=8)
         hit = np.unique(labels[seed])
         return np.isin(labels, hit[hit > 0]) if n > 1 else seed.copy()
+
+
+def _line_segment_distances(d1, a, r, d2, e, f) -> FloatArray:
+    """(P,) geometry._segment_distance of the segments p0-p1 and q0-q1 for
+    the same arithmetic on the same numbers, where neither is a point
+    (a = |d1|^2 > eps, e = |d2|^2 > eps), from d1 = p1 - p0, d2 = q1 - q0,
+    r = p0 - q0 (each (3, P)), a, e and f = d2 . r (P,): the branches for
+    points are no-ops then and left out, the rest is written out term by
+    term in the order numpy sums a length-3 last axis."""
+    b = d1[0] * d2[0] + d1[1] * d2[1] + d1[2] * d2[2]
+    c = d1[0] * r[0] + d1[1] * r[1] + d1[2] * r[2]
+    den = a * e - b * b
+    ok = den > _EPS
+    s = np.where(ok, _clip((b * f - c * e) / np.where(ok, den, 1.0), 0.0, 1.0), 0.0)
+    t = (b * s + f) / e
+    s = np.where(t < 0.0, _clip(-c / a, 0.0, 1.0), np.where(t > 1.0, _clip((b - c) / a, 0.0, 1.0), s))
+    t = _clip(t, 0.0, 1.0)
+    diff = r + d1 * s - d2 * t
+    return np.sqrt(diff[0] * diff[0] + diff[1] * diff[1] + diff[2] * diff[2])
 
 
 def _nearest_points(pts: FloatArray, links: Sequence[LinkState]) -> list[int]:
@@ -418,10 +489,11 @@ def _nearest_points(pts: FloatArray, links: Sequence[LinkState]) -> list[int]:
         t[L2 < 1e-18] = 0.0
         d = np.hypot(pa[..., 0] - t * AB[:, 0, None], pa[..., 1] - t * AB[:, 1, None])
         close = d <= d.min(axis=1, keepdims=True) + 1e-7
-        ks = []
-        for l, row in enumerate(close):
-            idx = np.flatnonzero(row)
-            ks.append(int(idx[0]) if len(idx) == 1 else int(idx[np.argmin(_point_segment_2d(pts[idx], A[l], B[l]))]))
+        n_close = close.sum(axis=1)
+        ks = close.argmax(axis=1).tolist()
+        for l in np.flatnonzero(n_close != 1).tolist():
+            idx = np.flatnonzero(close[l]) if n_close[l] else np.arange(len(pts))     # (none: overflow)
+            ks[l] = int(idx[np.argmin(_point_segment_2d(pts[idx], A[l], B[l]))])
     chosen: list[int] = []
     for k in ks:
         if k not in chosen:

@@ -564,3 +564,31 @@ def test_a_matrix_product_rounds_each_row_alike_over_any_two_rows_or_more():
         idx = np.sort(rng.choice(len(c), k, replace=False))
         assert np.array_equal(c[idx] @ d, full[idx])
         assert np.array_equal(c[5:5 + k] @ d, full[5:5 + k])
+
+
+def test_the_written_out_segment_distances_are_geometrys_to_the_bit():
+    """_line_segment_distances (sight lines against link axes, the lines' part fixed at construction)
+    against geometry.paired_segment_distances: every clamping case, near-parallel pairs, crossing and
+    touching segments, magnitudes from centimetres to tens of metres."""
+    from safetyd.unseen_space import _line_segment_distances
+
+    rng = np.random.default_rng(11)
+    n = 20000
+    p0 = rng.normal(0, 1, (n, 3)) * rng.choice([0.05, 1.0, 10.0], (n, 1))
+    p1 = p0 + rng.normal(0, 1, (n, 3)) * rng.choice([0.01, 1.0, 5.0], (n, 1))
+    q0 = rng.normal(0, 1, (n, 3)) * rng.choice([0.05, 1.0, 10.0], (n, 1))
+    q1 = q0 + rng.normal(0, 1, (n, 3)) * rng.choice([0.01, 0.3, 2.0], (n, 1))
+    par = rng.random(n) < 0.2                                 # (nearly) parallel
+    q1[par] = q0[par] + (p1[par] - p0[par]) * rng.uniform(-2, 2, (int(par.sum()), 1)) \
+        + rng.normal(0, 1e-9, (int(par.sum()), 3)) * (rng.random((int(par.sum()), 1)) < 0.5)
+    cross = rng.random(n) < 0.1                               # through a point of the line
+    m = p0[cross] + (p1[cross] - p0[cross]) * rng.uniform(0, 1, (int(cross.sum()), 1))
+    q0[cross] = m - (q1[cross] - q0[cross]) * 0.5
+    q1[cross] = 2 * m - q0[cross]
+    d1, d2, r = p1 - p0, q1 - q0, p0 - q0
+    a, e, f = (d1 * d1).sum(-1), (d2 * d2).sum(-1), (d2 * r).sum(-1)
+    ok = (a > 1e-12) & (e > 1e-12)
+    expect = paired_segment_distances(p0, p1, q0, q1)
+    got = _line_segment_distances(d1.T, a, r.T, d2.T, e, f)
+    assert ok.mean() > 0.99
+    assert np.array_equal(got[ok], expect[ok])
