@@ -143,6 +143,8 @@ class UnseenSpace:
         self._t: float | None = None
         self._carry = 0.0
         self._links: tuple[LinkState, ...] = ()
+        self._vp_key: tuple[bytes, bytes, bytes] | None = None   # virtual_people's last question and answer
+        self._vp_chosen: list[int] = []
 
     # ------------------------------------------------------------------
     def update(self, now: float, links: Iterable[LinkState], ready_cameras: Iterable[str],
@@ -238,7 +240,12 @@ class UnseenSpace:
         pts = self.occupied_xy()
         if len(pts) == 0 or not self._links:
             return ()
-        chosen = _nearest_points(pts, self._links)
+        A = np.array([np.asarray(l.a, float)[:2] for l in self._links])        # (L, 2)
+        B = np.array([np.asarray(l.b, float)[:2] for l in self._links])
+        key = (pts.tobytes(), A.tobytes(), B.tobytes())          # the same cells and links: the same answer
+        if key != self._vp_key:
+            self._vp_key, self._vp_chosen = key, _nearest_points(pts, A, B)
+        chosen = self._vp_chosen
         z_d = self.cell * (1.0 + 0.5 * math.sqrt(2.0))
         cov = np.diag([z_d**2 / 4.0, z_d**2 / 4.0, 0.0, 0.0])
         return tuple(Track(-(i + 1), TrackStatus.TENTATIVE, self._t if self._t is not None else 0.0,
@@ -466,9 +473,9 @@ def _line_segment_distances(d1, a, r, d2, e, f) -> FloatArray:
     return np.sqrt(diff[0] * diff[0] + diff[1] * diff[1] + diff[2] * diff[2])
 
 
-def _nearest_points(pts: FloatArray, links: Sequence[LinkState]) -> list[int]:
-    """Per link, in order, the index of the point of pts (K, 2) nearest to
-    the link's axis on the floor (the first of equals), duplicates left out:
+def _nearest_points(pts: FloatArray, A: FloatArray, B: FloatArray) -> list[int]:
+    """Per link A[l]-B[l] (floor coordinates, (L, 2) each), in order, the
+    index of the point of pts (K, 2) nearest to the link's axis on the floor (the first of equals), duplicates left out:
     what ``_point_segment_2d`` and argmin over all of pts give.  All links
     at once with a plain dot product first, then, where more than one point
     is within 1e-7 m of the nearest (the two roundings differ by far less),
@@ -476,8 +483,6 @@ def _nearest_points(pts: FloatArray, links: Sequence[LinkState]) -> list[int]:
     row alike when there are two rows or more)."""
     if len(pts) == 1:
         return [0]
-    A = np.array([np.asarray(l.a, float)[:2] for l in links])           # (L, 2)
-    B = np.array([np.asarray(l.b, float)[:2] for l in links])
     if not (np.isfinite(A).all() and np.isfinite(B).all()):
         ks = [int(np.argmin(_point_segment_2d(pts, a, b))) for a, b in zip(A, B)]
     else:

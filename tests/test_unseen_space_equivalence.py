@@ -549,7 +549,7 @@ def test_the_nearest_points_of_near_ties_are_the_old_argmin():
             i = int(np.argmin(_point_segment_2d(pts, l.a[:2], l.b[:2])))
             if i not in expect:
                 expect.append(i)
-        assert _nearest_points(pts, links) == expect
+        assert _nearest_points(pts, np.array([l.a[:2] for l in links]), np.array([l.b[:2] for l in links])) == expect
 
 
 def test_a_matrix_product_rounds_each_row_alike_over_any_two_rows_or_more():
