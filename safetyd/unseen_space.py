@@ -64,6 +64,11 @@ AXIS_FRACTIONS = (0.3, 0.6, 0.9)        # sample points on a standing person's a
 MAX_GROW_CELLS = 64                     # a gap of more than this many cells' walk: anywhere unseen
 _KERNELS = (cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3)), np.ones((3, 3), np.uint8))
 _ZERO2 = np.zeros(2)
+_EPS = 1e-12                            # geometry._segment_distance's: below it a segment is a point
+try:                                    # np.clip's ufunc, without np.clip's Python wrapper (same values)
+    from numpy._core.umath import clip as _clip
+except ImportError:                     # pragma: no cover
+    _clip = np.clip
 
 
 class UnseenSpace:
@@ -86,26 +91,60 @@ class UnseenSpace:
         X, Y = np.meshgrid(c, c)                                  # row = y index, column = x index
         self._xy = np.stack([X.ravel(), Y.ravel()], axis=1)       # (n*n, 2) cell centres
         self.watched = (np.hypot(X, Y) <= self.radius)            # (n, n)
+        self._outside = ~self.watched
         self._w = np.flatnonzero(self.watched.ravel())            # flat indices of the watched cells
         wxy = self._xy[self._w]
+        self._wxy = wxy                                           # (W, 2)
+        self._cell_rho = np.hypot(wxy[:, 0], wxy[:, 1])           # floor distance from the base axis
         heights = np.array([f * self.person_height for f in AXIS_FRACTIONS])
-        self._cams = {}
+        tgt = np.empty((len(wxy), len(heights), 3))               # (W, H, 3) the axis points, the same for all
+        tgt[:, :, :2] = wxy[:, None, :]
+        tgt[:, :, 2] = heights[None, :]
+        self._tgt = tgt
+        # fixed per-camera, per-cell geometry, stacked over the cameras (index k): what the sight-line tests
+        # of every update need that depends only on the camera and the cell
+        pos_k, fov_k, az_k, rho_k, dz_k, c2_k, l2_k = [], [], [], [], [], [], []
+        self._cam_index: dict[str, int] = {}
         for cam in cameras:
             pos = np.asarray(cam.position_B, float).reshape(3)
             axis = np.asarray(cam.X_BC[:3, 2], float)
-            tgt = np.empty((len(wxy), len(heights), 3))
-            tgt[:, :, :2] = wxy[:, None, :]
-            tgt[:, :, 2] = heights[None, :]
             d = tgt - pos
             inc = np.arccos(np.clip(d @ axis / np.maximum(np.linalg.norm(d, axis=2), 1e-12), -1.0, 1.0))
-            az = np.arctan2(wxy[:, 1] - pos[1], wxy[:, 0] - pos[0])
-            order = np.argsort(az, kind="stable")
-            rho = np.hypot(wxy[:, 0] - pos[0], wxy[:, 1] - pos[1])
-            self._cams[cam.name] = (pos, tgt, (inc <= float(cam.max_incidence)), (order, az[order], az), rho)
+            c2 = tgt[:, 0, :2] - pos[:2]                          # (W, 2) floor vectors to the cells
+            self._cam_index[cam.name] = len(pos_k)           # a repeated name: the last one, as before
+            pos_k.append(pos)
+            fov_k.append(inc <= float(cam.max_incidence))         # (W, H) in the field of view
+            az_k.append(np.arctan2(wxy[:, 1] - pos[1], wxy[:, 0] - pos[0]))
+            rho_k.append(np.hypot(wxy[:, 0] - pos[0], wxy[:, 1] - pos[1]))
+            dz_k.append(tgt[:, :, 2] - pos[2])                    # (W, H)
+            c2_k.append(c2)
+            l2_k.append(np.einsum("ij,ij->i", c2, c2))
+        W, H = len(wxy), len(heights)
+        self._pos = np.array(pos_k, float).reshape(-1, 3)
+        self._cam_finite = np.isfinite(self._pos).all(axis=1)
+        self._fov = np.array(fov_k, bool).reshape(-1, W, H)
+        self._az = np.array(az_k, float).reshape(-1, W)
+        self._rho = np.array(rho_k, float).reshape(-1, W)
+        self._rr = np.maximum(self._rho, 1e-9)
+        self._dz = np.array(dz_k, float).reshape(-1, W, H)
+        self._c2 = np.array(c2_k, float).reshape(-1, W, 2)
+        self._l2 = np.maximum(np.array(l2_k, float).reshape(-1, W), 1e-18)
+        # the same, flat over (camera, cell) rows: row k * W + cell
+        self._W, self._H = W, H
+        self._az1, self._rho1, self._rr1 = self._az.ravel(), self._rho.ravel(), self._rr.ravel()
+        self._fov2, self._dz2 = self._fov.reshape(-1, H), self._dz.reshape(-1, H)
+        self._c22, self._l21 = self._c2.reshape(-1, 2), self._l2.ravel()
+        # and over sight lines, line (k * W + cell) * H + h: direction (3, K W H) and its squared length
+        d1 = tgt[None, :, :, :] - self._pos[:, None, None, :]            # (K, W, H, 3)
+        self._a1 = (d1 * d1).sum(-1).ravel()
+        self._d1 = np.ascontiguousarray(d1.reshape(-1, 3).T)
+        self._tgt1 = tgt.reshape(-1, 3)                                   # row cell * H + h
         self.occupied = np.ones((self.n, self.n), bool)           # before the first update: unknown
         self._t: float | None = None
         self._carry = 0.0
         self._links: tuple[LinkState, ...] = ()
+        self._vp_key: tuple[bytes, bytes, bytes] | None = None   # virtual_people's last question and answer
+        self._vp_chosen: list[int] = []
 
     # ------------------------------------------------------------------
     def update(self, now: float, links: Iterable[LinkState], ready_cameras: Iterable[str],
@@ -118,39 +157,40 @@ class UnseenSpace:
         self._links = links
         people = list(occluding_people)
         occ = self._occluders(links, people)
-        cams = [self._cams[n] for n in ready_cameras if n in self._cams]
+        ks = sorted({self._cam_index[n] for n in ready_cameras if n in self._cam_index})
         track_xy = np.array([np.asarray(t.xy, float)[:2] for t in tracks], float).reshape(-1, 2)
-        finite = occ is not None and np.isfinite(track_xy).all() and all(np.isfinite(c[0]).all() for c in cams)
+        finite = occ is not None and np.isfinite(track_xy).all() and bool(self._cam_finite[ks].all())
         if not finite:
             self.occupied = np.ones((self.n, self.n), bool)
             self._t, self._carry = float(now), 0.0
             return
         a, b, r = occ
-        outside = ~self.watched
         grown = None if self._t is None else self._grown(now)
-        if grown is None:                       # first look: all cells
-            sel = np.ones(len(self._w), bool)
-        else:                                   # only cells someone could have reached can become occupied
-            sel = grown.ravel()[self._w]
-        W = np.zeros(self.n * self.n, bool)
-        seen = W.copy()
-        seen[self._w] = self._seen(cams, a, b, r, len(links), sel)
-        free = seen
-        if len(track_xy):
-            near = np.zeros(len(self._w), bool)
-            wxy = self._xy[self._w]
-            for t in track_xy:
-                near |= np.hypot(wxy[:, 0] - t[0], wxy[:, 1] - t[1]) <= 2.0 * self.person_radius
-            free[self._w[near]] = True
-        arm = W.copy()
-        n_links = len(links)
-        if n_links:
-            arm[self._w] = self._inside_arm(a[:n_links], b[:n_links], r[:n_links] - self.margin, sel)
-        keep_out = (free | arm).reshape(self.n, self.n)
+        # only cells someone could have reached can become occupied (first look: all cells); of those,
+        # the ones kept out (seen, a track's, the arm's) are computed, cheapest test first, each on the
+        # cells the earlier ones left
+        sel = np.arange(len(self._w)) if grown is None else np.flatnonzero(grown.ravel()[self._w])
+        keep = np.zeros(len(sel), bool)                           # kept out, over sel
+        if len(sel):
+            if len(track_xy):
+                wxy = self._wxy[sel]
+                d = np.hypot(wxy[None, :, 0] - track_xy[:, 0, None], wxy[None, :, 1] - track_xy[:, 1, None])
+                keep |= (d <= 2.0 * self.person_radius).any(axis=0)
+            n_links = len(links)
+            if n_links:
+                rest = np.flatnonzero(~keep)
+                keep[rest] = self._inside_arm_cells(a[:n_links], b[:n_links], r[:n_links] - self.margin,
+                                                    sel[rest])
+            rest = np.flatnonzero(~keep)
+            if len(rest) and ks:
+                keep[rest] = self._seen(np.array(ks), a, b, r, n_links, sel, rest)
+        keep_out = np.zeros(self.n * self.n, bool)
+        keep_out[self._w[sel[keep]]] = True
+        keep_out = keep_out.reshape(self.n, self.n)
         if grown is None:
             # every unseen cell connected to the outside through unseen cells
-            grown = self._flood(outside, ~keep_out)
-        self.occupied = (grown & ~keep_out) | outside
+            grown = self._flood(self._outside, ~keep_out)
+        self.occupied = (grown & ~keep_out) | self._outside
         self._t = float(now)
 
     def seed(self, xy: Sequence[float], radius: float) -> None:
@@ -179,10 +219,12 @@ class UnseenSpace:
         self._carry -= steps * self.cell
         if steps > MAX_GROW_CELLS:
             return np.ones((self.n, self.n), bool)
-        grown = self.occupied.astype(np.uint8)
+        if steps == 0:
+            return self.occupied.copy()
+        grown = self.occupied.view(np.uint8)
         for k in range(steps):
             grown = cv2.dilate(grown, _KERNELS[k % 2])
-        return grown.astype(bool)
+        return grown.view(bool)
 
     def occupied_xy(self) -> FloatArray:
         """(K, 2) centres of the watched cells possibly occupied now."""
@@ -198,13 +240,12 @@ class UnseenSpace:
         pts = self.occupied_xy()
         if len(pts) == 0 or not self._links:
             return ()
-        chosen: list[int] = []
-        for l in self._links:
-            a, b = np.asarray(l.a, float)[:2], np.asarray(l.b, float)[:2]
-            d = _point_segment_2d(pts, a, b)
-            k = int(np.argmin(d))
-            if k not in chosen:
-                chosen.append(k)
+        A = np.array([np.asarray(l.a, float)[:2] for l in self._links])        # (L, 2)
+        B = np.array([np.asarray(l.b, float)[:2] for l in self._links])
+        key = (pts.tobytes(), A.tobytes(), B.tobytes())          # the same cells and links: the same answer
+        if key != self._vp_key:
+            self._vp_key, self._vp_chosen = key, _nearest_points(pts, A, B)
+        chosen = self._vp_chosen
         z_d = self.cell * (1.0 + 0.5 * math.sqrt(2.0))
         cov = np.diag([z_d**2 / 4.0, z_d**2 / 4.0, 0.0, 0.0])
         return tuple(Track(-(i + 1), TrackStatus.TENTATIVE, self._t if self._t is not None else 0.0,
@@ -223,121 +264,185 @@ class UnseenSpace:
             return None
         return a, b, r
 
-    def _seen(self, cams, a, b, r, n_links: int, sel: np.ndarray) -> np.ndarray:
-        """(W,) watched cells seen by some ready camera, among the cells
-        ``sel`` (W,) (False elsewhere); occluders 0..n_links-1 are the arm's
-        links (exact 3-D test), the rest upright people."""
-        out = np.zeros(len(self._w), bool)
-        la, lb, lr = a[:n_links], b[:n_links], r[:n_links]
-        people = [(a[j, :2], r[j], b[j, 2]) for j in range(n_links, len(r))]
-        for pos, tgt, in_fov, az, rho in cams:
-            clear = in_fov & sel[:, None]                                 # (W, H)
-            if len(lr):
-                j, ci, hi = self._near_lines(pos, az, rho, tgt, la, lb, lr, sel)
-                keep = clear[ci, hi]
-                j, ci, hi = j[keep], ci[keep], hi[keep]
-                if len(j):
-                    t = tgt[ci, hi]
-                    d = paired_segment_distances(np.broadcast_to(pos, t.shape), t, la[j], lb[j])
-                    hit = d < lr[j]
-                    clear[ci[hit], hi[hit]] = False
-            for xy, rp, height in people:
-                self._behind_person(clear, pos, az, rho, tgt, xy, rp, height, sel)
-            out |= clear.sum(axis=1) >= self.need
-        return out
+    def _seen(self, ks, a, b, r, n_links: int, sel: np.ndarray, rest: np.ndarray) -> np.ndarray:
+        """(len(rest),) are the watched cells sel[rest] seen by one of the
+        ready cameras ks (indices into the stacked camera arrays)?  sel (S,):
+        the cells tested this update, as local watched-cell indices (a
+        person's shadow is computed over all of them, see ``_behind_people``);
+        occluders 0..n_links-1 are the arm's links (exact 3-D test), the rest
+        upright people."""
+        cells = sel[rest]
+        kc = (ks[:, None] * self._W + cells[None, :]).ravel()              # (K C,) camera-cell rows
+        clear = self._fov2.take(kc, axis=0)                                              # (K C, H) sight lines still clear
+        if n_links:
+            self._behind_links(clear, ks, cells, kc, a[:n_links], b[:n_links], r[:n_links])
+        if len(r) > n_links:
+            self._behind_people(clear, ks, sel, rest, kc, a[n_links:], b[n_links:, 2] + r[n_links:], r[n_links:])
+        return (clear.sum(axis=1) >= self.need).reshape(len(ks), len(cells)).any(axis=0)
 
-    @staticmethod
-    def _behind_person(clear, pos, az, rho, tgt, xy, rp, height, sel) -> None:
-        """Clear sight lines that pass within rp of an upright person at xy
-        (from the floor to ``height``) are no longer clear.  For an upright
-        axis the distance to a sight line is the floor distance of the axis
-        from the line's floor projection, wherever the line is between the
-        axis's end heights (exact; above the head it is not blocked)."""
-        d = np.asarray(xy, float) - pos[:2]
-        dp = math.hypot(d[0], d[1])
-        order, az_sorted, _ = az
-        if dp <= rp:                                                      # the camera is inside the capsule
-            clear[:] = False
-            return
-        mid, half = math.atan2(d[1], d[0]), math.asin(min(1.0, rp / dp)) + 1e-6
-        lo = (mid - half + math.pi) % (2 * math.pi) - math.pi
-        hi = (mid + half + math.pi) % (2 * math.pi) - math.pi
-        i0, i1 = np.searchsorted(az_sorted, (lo, hi))
-        idx = order[i0:i1] if lo <= hi else np.concatenate([order[i0:], order[:i1]])
-        idx = idx[(rho[idx] >= dp - rp) & sel[idx]]
-        if len(idx) == 0:
-            return
-        c = tgt[idx, 0, :2] - pos[:2]                                     # (K, 2) floor vectors to the cells
-        L2 = np.einsum("ij,ij->i", c, c)
-        s = np.clip(c @ d / np.maximum(L2, 1e-18), 0.0, 1.0)              # along the line, at the closest approach
-        foot = c * s[:, None]
-        near = np.hypot(foot[:, 0] - d[0], foot[:, 1] - d[1]) < rp
-        z = pos[2] + (tgt[idx, :, 2] - pos[2]) * s[:, None]               # (K, H) the line's height there
-        clear[idx] &= ~(near[:, None] & (z <= height + rp))
-
-    @staticmethod
-    def _near_lines(pos, az, rho, tgt, a, b, r, sel):
-        """(occluder, cell, height) index arrays of the sight lines from
-        ``pos`` to the targets that may pass within r[j] of capsule j: a
-        conservative prefilter of the exact test.  A line qualifies when its
-        cell is in the capsule's azimuth sector as seen from the camera
-        (widened by the radius; every direction when the capsule is over the
-        camera) and beyond its nearest floor distance, and the line's height,
-        over the capsule's range of floor distances, meets the capsule's."""
-        pa, pb = a[:, :2] - pos[:2], b[:, :2] - pos[:2]                 # (M, 2)
-        ra, rb = np.hypot(pa[:, 0], pa[:, 1]), np.hypot(pb[:, 0], pb[:, 1])
+    def _behind_links(self, clear, ks, cells, kc, a, b, r) -> None:
+        """Clear the sight lines (K C, H) from the cameras ks to the cells
+        that pass within r[j] of link capsule j (exact segment distances).
+        The exact test runs on the lines a conservative prefilter lets
+        through: a line qualifies when its cell is in the capsule's azimuth
+        sector as seen from the camera (widened by the radius; every
+        direction when the capsule is over the camera) and beyond its nearest
+        floor distance, and the line's height, over the capsule's range of
+        floor distances, meets the capsule's."""
+        K, C, M, H = len(ks), len(cells), len(r), self._H
+        pos = self._pos[ks]                                               # (K, 3)
+        pa = a[None, :, :2] - pos[:, None, :2]                            # (K, M, 2)
+        pb = b[None, :, :2] - pos[:, None, :2]
+        ra, rb = np.hypot(pa[..., 0], pa[..., 1]), np.hypot(pb[..., 0], pb[..., 1])     # (K, M)
         ab = pb - pa
-        L2 = np.einsum("ij,ij->i", ab, ab)
-        tt = np.where(L2 > 1e-18, np.clip(-np.einsum("ij,ij->i", pa, ab) / np.maximum(L2, 1e-18), 0.0, 1.0), 0.0)
-        foot = pa + tt[:, None] * ab
-        dmin = np.hypot(foot[:, 0], foot[:, 1])                          # nearest floor distance of the axis
-        fa, fb = np.arctan2(pa[:, 1], pa[:, 0]), np.arctan2(pb[:, 1], pb[:, 0])
-        span = (fb - fa + math.pi) % (2 * math.pi) - math.pi             # the shorter arc (the axis misses pos)
+        L2 = ab[..., 0] * ab[..., 0] + ab[..., 1] * ab[..., 1]
+        tt = np.where(L2 > 1e-18, _clip(-(pa[..., 0] * ab[..., 0] + pa[..., 1] * ab[..., 1])
+                                        / np.maximum(L2, 1e-18), 0.0, 1.0), 0.0)
+        foot = pa + tt[..., None] * ab
+        dmin = np.hypot(foot[..., 0], foot[..., 1])                       # nearest floor distance of the axis
+        fa, fb = np.arctan2(pa[..., 1], pa[..., 0]), np.arctan2(pb[..., 1], pb[..., 0])
+        span = (fb - fa + math.pi) % (2 * math.pi) - math.pi              # the shorter arc (the axis misses pos)
         mid = fa + 0.5 * span
         half = 0.5 * np.abs(span) + np.arcsin(np.minimum(1.0, r / np.maximum(np.minimum(ra, rb), 1e-9))) + 1e-6
-        # a cell is in capsule m's sector when lo <= azimuth < hi (or, across +-pi, either), the rule of
-        # np.searchsorted on the sorted azimuths; all capsules at once, as an (M, W) membership table (the
-        # pairs come out in another order than one capsule at a time, and nothing downstream depends on it)
+        # a cell is in the sector when lo <= azimuth < hi (or, across +-pi, either)
         lo = (mid - half + math.pi) % (2 * math.pi) - math.pi
         hi = (mid + half + math.pi) % (2 * math.pi) - math.pi
-        cell_az = az[2]
-        after_lo, before_hi = cell_az[None, :] >= lo[:, None], cell_az[None, :] < hi[:, None]
-        member = np.where((lo <= hi)[:, None], after_lo & before_hi, after_lo | before_hi)
-        member &= rho[None, :] >= (dmin - r)[:, None]
-        over = (dmin <= r) | (half >= math.pi)                             # the capsule is over the camera
-        member[over] = True
-        member &= sel[None, :]
-        j, ci = np.nonzero(member)
-        if len(j) == 0:
-            return np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros(0, np.intp)
-        s_lo = np.maximum(dmin - r, 0.0)[j, None]
-        s_hi = (np.maximum(ra, rb) + r)[j, None]
-        rr = np.maximum(rho[ci], 1e-9)[:, None]
-        dz = tgt[ci, :, 2] - pos[2]                                      # (P, H)
-        z1 = pos[2] + dz * np.minimum(s_lo / rr, 1.0)
-        z2 = pos[2] + dz * np.minimum(s_hi / rr, 1.0)
+        near_side = dmin - r
+        cell_az = self._az1[kc].reshape(K, 1, C)
+        after_lo, before_hi = cell_az >= lo[..., None], cell_az < hi[..., None]
+        member = np.where((lo <= hi)[..., None], after_lo & before_hi, after_lo | before_hi)     # (K, M, C)
+        member &= self._rho1[kc].reshape(K, 1, C) >= near_side[..., None]
+        member[(dmin <= r) | (half >= math.pi)] = True                    # the capsule is over the camera
+        p = np.flatnonzero(member)                                        # (k M + j) C + c
+        if len(p) == 0:
+            return
+        kj = p // C
+        kk = kj // M
+        row = kk * C + (p - kj * C)                                       # in clear
+        j = kj - kk * M
+        g = kc[row]
+        rr = self._rr1.take(g)[:, None]
+        dz = self._dz2.take(g, axis=0)                                         # (P, H)
+        pz = pos[kk, 2][:, None]
+        z1 = pz + dz * np.minimum(np.maximum(near_side, 0.0).ravel()[kj][:, None] / rr, 1.0)
+        z2 = pz + dz * np.minimum((np.maximum(ra, rb) + r).ravel()[kj][:, None] / rr, 1.0)
         zlo = (np.minimum(a[:, 2], b[:, 2]) - r)[j, None]
         zhi = (np.maximum(a[:, 2], b[:, 2]) + r)[j, None]
-        k, hi = np.nonzero((np.maximum(z1, z2) >= zlo) & (np.minimum(z1, z2) <= zhi))
-        return j[k], ci[k], hi
+        q = np.flatnonzero((np.maximum(z1, z2) >= zlo) & (np.minimum(z1, z2) <= zhi) & clear.take(row, axis=0))
+        if len(q) == 0:
+            return
+        pi = q // H
+        h = q - pi * H
+        kj, j, row = kj[pi], j[pi], row[pi]
+        line = g[pi] * H + h
+        # the exact distances of the lines (camera -> axis point) to the capsules' axes, as
+        # geometry.paired_segment_distances computes them, with the lines' part fixed at construction
+        d1, aa = self._d1.take(line, axis=1), self._a1.take(line)
+        d2 = (b - a).T                                                    # (3, M)
+        e = (d2.T * d2.T).sum(-1)
+        rv = (pos[:, None, :] - a[None, :, :]).reshape(-1, 3)             # (K M, 3): camera - capsule start
+        f = (np.repeat(d2.T[None], K, axis=0).reshape(-1, 3) * rv).sum(-1)
+        if (aa <= _EPS).any() or (e[j] <= _EPS).any():                     # a point: the general code
+            cell = g[pi] - (g[pi] // self._W) * self._W
+            d = paired_segment_distances(pos[row // C], self._tgt1[cell * H + h], a[j], b[j])
+        else:
+            d = _line_segment_distances(d1, aa, rv.T.take(kj, axis=1), d2.take(j, axis=1), e.take(j), f.take(kj))
+        hit = d < r[j]
+        clear.reshape(-1)[row[hit] * H + h[hit]] = False
+
+    def _behind_people(self, clear, ks, sel, rest, kc, xy, top, rp) -> None:
+        """Clear the sight lines (K C, H) from the cameras ks to the cells
+        sel[rest] that pass within rp of an upright person at xy (from the
+        floor to ``top`` - rp).  For an upright axis the distance to a sight
+        line is the floor distance of the axis from the line's floor
+        projection, wherever the line is between the axis's end heights
+        (exact; above the head it is not blocked).  Candidates: the cells in
+        the person's azimuth sector as seen from the camera and beyond the
+        person's near side.  (The floor dot products come from one matrix
+        product per camera and person over that sector's cells of sel: that
+        is how they were rounded, so the same cells are in it.)"""
+        K, S, C, H, W = len(ks), len(sel), len(rest), self._H, self._W
+        pos = self._pos[ks]
+        xs, ys, rps = xy[:, 0].tolist(), xy[:, 1].tolist(), rp.tolist()
+        gk, gq, los, his, wrap, reach = [], [], [], [], [], []
+        for i in range(K):
+            px, py = float(pos[i, 0]), float(pos[i, 1])
+            for q in range(len(rps)):
+                d0, d1 = xs[q] - px, ys[q] - py
+                dp = math.hypot(d0, d1)
+                if dp <= rps[q]:                                          # the camera is inside the capsule
+                    clear[i * C:(i + 1) * C] = False
+                    while gk and gk[-1] == i:
+                        for v in (gk, gq, los, his, wrap, reach):
+                            v.pop()
+                    break
+                mid, half = math.atan2(d1, d0), math.asin(min(1.0, rps[q] / dp)) + 1e-6
+                lo = (mid - half + math.pi) % (2 * math.pi) - math.pi
+                hi = (mid + half + math.pi) % (2 * math.pi) - math.pi
+                gk.append(i), gq.append(q), los.append(lo), his.append(hi), wrap.append(lo > hi)
+                reach.append(dp - rps[q])
+        if not gk:
+            return
+        gk, gq = np.array(gk), np.array(gq)
+        ks_sel = (ks[gk, None] * W + sel[None, :])                        # (G, S)
+        az = self._az1[ks_sel]
+        after, before = az >= np.array(los)[:, None], az < np.array(his)[:, None]
+        win = np.where(np.array(wrap)[:, None], after | before, after & before)
+        win &= self._rho1[ks_sel] >= np.array(reach)[:, None]
+        n_sector = win.sum(axis=1)                                        # the old matrix product's rows
+        mine = win[:, rest]                                               # (G, C)
+        e = np.flatnonzero(mine)
+        if len(e) == 0:
+            return
+        ge = e // C
+        loc = e - ge * C
+        row = gk[ge] * C + loc                                            # in clear
+        g = kc[row]
+        c = self._c22.take(g, axis=0)                                               # (E, 2) floor vectors to the cells
+        D = xy[gq, :2] - pos[gk, :2]                                      # (G, 2) to the people
+        cd = np.empty(len(e))
+        ends = np.cumsum(mine.sum(axis=1))
+        s0 = 0
+        for gi, s1 in enumerate(ends.tolist()):
+            if s1 > s0:
+                if s1 - s0 == 1 and n_sector[gi] > 1:                      # one row of several: as among them
+                    cd[s0] = (c[[s0, s0]] @ D[gi])[0]
+                else:
+                    cd[s0:s1] = c[s0:s1] @ D[gi]
+            s0 = s1
+        s = _clip(cd / self._l21[g], 0.0, 1.0)                            # along the line, at the closest approach
+        foot = c * s[:, None]
+        De = D.take(ge, axis=0)
+        near = np.hypot(foot[:, 0] - De[:, 0], foot[:, 1] - De[:, 1]) < rp[gq[ge]]
+        z = pos[gk[ge], 2][:, None] + self._dz2.take(g, axis=0) * s[:, None]          # (E, H) the line's height there
+        blocked = near[:, None] & (z <= top[gq[ge]][:, None])
+        clear.reshape(-1)[(row[:, None] * H + np.arange(H)).ravel()[blocked.ravel()]] = False
 
     def _inside_arm(self, a, b, r, sel=None) -> np.ndarray:
         """(W,) watched cells (among ``sel``, default all) where a person's
         axis would be closer to a link than the two radii (no person stands
         there)."""
-        wxy = self._xy[self._w]
-        out = np.zeros(len(wxy), bool)
-        lo, hi = AXIS_FRACTIONS[0] * self.person_height, AXIS_FRACTIONS[-1] * self.person_height
-        reach = float(np.max(np.hypot(np.r_[a[:, 0], b[:, 0]], np.r_[a[:, 1], b[:, 1]]))) + float(r.max()) \
-            + self.person_radius
-        inside = np.hypot(wxy[:, 0], wxy[:, 1]) <= reach
-        ci = np.flatnonzero(inside if sel is None else inside & sel)
-        if len(ci) == 0:
+        cells = np.arange(len(self._w)) if sel is None else np.flatnonzero(sel)
+        out = np.zeros(len(self._w), bool)
+        out[cells] = self._inside_arm_cells(a, b, r, cells)
+        return out
+
+    def _inside_arm_cells(self, a, b, r, cells) -> np.ndarray:
+        """(len(cells),) _inside_arm for the watched cells ``cells`` (local indices)."""
+        out = np.zeros(len(cells), bool)
+        if len(cells) == 0:
             return out
-        p0 = np.c_[wxy[ci], np.full(len(ci), lo)]
-        p1 = np.c_[wxy[ci], np.full(len(ci), hi)]
+        lo, hi = AXIS_FRACTIONS[0] * self.person_height, AXIS_FRACTIONS[-1] * self.person_height
+        ab = np.concatenate((a, b))
+        reach = float(np.max(np.hypot(ab[:, 0], ab[:, 1]))) + float(r.max()) + self.person_radius
+        inside = np.flatnonzero(self._cell_rho[cells] <= reach)
+        if len(inside) == 0:
+            return out
+        ci = cells[inside]
+        p0 = np.c_[self._wxy[ci], np.full(len(ci), lo)]
+        p1 = np.c_[self._wxy[ci], np.full(len(ci), hi)]
         d = segment_distances(p0, p1, a, b)
-        out[ci] = np.any(d < r[None, :] + self.person_radius, axis=1)
+        out[inside] = np.any(d < r[None, :] + self.person_radius, axis=1)
         return out
 
     @staticmethod
@@ -347,6 +452,58 @@ class UnseenSpace:
         n, labels = cv2.connectedComponents(grid, connectivity=8)
         hit = np.unique(labels[seed])
         return np.isin(labels, hit[hit > 0]) if n > 1 else seed.copy()
+
+
+def _line_segment_distances(d1, a, r, d2, e, f) -> FloatArray:
+    """(P,) geometry._segment_distance of the segments p0-p1 and q0-q1 for
+    the same arithmetic on the same numbers, where neither is a point
+    (a = |d1|^2 > eps, e = |d2|^2 > eps), from d1 = p1 - p0, d2 = q1 - q0,
+    r = p0 - q0 (each (3, P)), a, e and f = d2 . r (P,): the branches for
+    points are no-ops then and left out, the rest is written out term by
+    term in the order numpy sums a length-3 last axis."""
+    b = d1[0] * d2[0] + d1[1] * d2[1] + d1[2] * d2[2]
+    c = d1[0] * r[0] + d1[1] * r[1] + d1[2] * r[2]
+    den = a * e - b * b
+    ok = den > _EPS
+    s = np.where(ok, _clip((b * f - c * e) / np.where(ok, den, 1.0), 0.0, 1.0), 0.0)
+    t = (b * s + f) / e
+    s = np.where(t < 0.0, _clip(-c / a, 0.0, 1.0), np.where(t > 1.0, _clip((b - c) / a, 0.0, 1.0), s))
+    t = _clip(t, 0.0, 1.0)
+    diff = r + d1 * s - d2 * t
+    return np.sqrt(diff[0] * diff[0] + diff[1] * diff[1] + diff[2] * diff[2])
+
+
+def _nearest_points(pts: FloatArray, A: FloatArray, B: FloatArray) -> list[int]:
+    """Per link A[l]-B[l] (floor coordinates, (L, 2) each), in order, the
+    index of the point of pts (K, 2) nearest to the link's axis on the floor (the first of equals), duplicates left out:
+    what ``_point_segment_2d`` and argmin over all of pts give.  All links
+    at once with a plain dot product first, then, where more than one point
+    is within 1e-7 m of the nearest (the two roundings differ by far less),
+    ``_point_segment_2d`` over those points (its matrix product rounds each
+    row alike when there are two rows or more)."""
+    if len(pts) == 1:
+        return [0]
+    if not (np.isfinite(A).all() and np.isfinite(B).all()):
+        ks = [int(np.argmin(_point_segment_2d(pts, a, b))) for a, b in zip(A, B)]
+    else:
+        AB = B - A
+        L2 = (AB * AB).sum(axis=1)
+        pa = pts[None, :, :] - A[:, None, :]                               # (L, K, 2)
+        g = pa[..., 0] * AB[:, 0, None] + pa[..., 1] * AB[:, 1, None]
+        t = np.clip(g / np.where(L2 < 1e-18, 1.0, L2)[:, None], 0.0, 1.0)
+        t[L2 < 1e-18] = 0.0
+        d = np.hypot(pa[..., 0] - t * AB[:, 0, None], pa[..., 1] - t * AB[:, 1, None])
+        close = d <= d.min(axis=1, keepdims=True) + 1e-7
+        n_close = close.sum(axis=1)
+        ks = close.argmax(axis=1).tolist()
+        for l in np.flatnonzero(n_close != 1).tolist():
+            idx = np.flatnonzero(close[l]) if n_close[l] else np.arange(len(pts))     # (none: overflow)
+            ks[l] = int(idx[np.argmin(_point_segment_2d(pts[idx], A[l], B[l]))])
+    chosen: list[int] = []
+    for k in ks:
+        if k not in chosen:
+            chosen.append(k)
+    return chosen
 
 
 def _point_segment_2d(p: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
