@@ -101,15 +101,46 @@ class LineOfSight:
 
     def sees_disc(self, center: Sequence[float], radius: float) -> bool:
         """Is every place a person could stand within ``radius`` of
-        ``center`` (rings of samples; places inside the arm skipped) seen?"""
+        ``center`` (rings of samples; places inside the arm skipped) seen?
+        The same answer as ``sees`` and ``inside_arm`` asked of each sample,
+        for all samples at once."""
         if not self._ready or not math.isfinite(radius):
             return False
         cx, cy = float(center[0]), float(center[1])
-        for frac, n in _RINGS:
-            rr = frac * radius
-            for k in range(n):
-                ang = 2 * math.pi * k / n
-                p = (cx + rr * math.cos(ang), cy + rr * math.sin(ang))
-                if not self.inside_arm(p) and not self.sees(p):
-                    return False
-        return True
+        pts = [(cx + frac * radius * math.cos(2 * math.pi * k / n), cy + frac * radius * math.sin(2 * math.pi * k / n))
+               for frac, n in _RINGS for k in range(n)]
+        if not all(math.isfinite(v) for p in pts for v in p):
+            return False
+        P = np.array(pts, float)                                                     # (M, 2)
+        H = len(self.heights)
+        T = np.empty((len(P), H, 3))                                                 # (M, H, 3) body points
+        T[:, :, :2] = P[:, None, :]
+        T[:, :, 2] = self.heights
+        T = T.reshape(-1, 3)
+        nl = self._n_links
+        if nl:
+            d = segment_distances(T, T, self._a[:nl], self._b[:nl]).reshape(len(P), H, nl)
+            inside = np.any(d < self._r[:nl] - self.margin + self.person_radius, axis=(1, 2))
+        else:
+            inside = np.zeros(len(P), bool)
+        todo = ~inside
+        if not todo.any():
+            return True
+        P, T = P[todo], T.reshape(len(todo), H, 3)[todo].reshape(-1, 3)
+        M = len(P)
+        # a person's own capsule (within its radius of the sample) is not an occluder of it
+        blocker = np.ones((M, len(self._r)), bool)
+        blocker[:, nl:] = np.hypot(self._a[None, nl:, 0] - P[:, None, 0], self._a[None, nl:, 1] - P[:, None, 1]) \
+            >= self.person_radius
+        seen = np.zeros(M, bool)
+        for c, axis, max_inc in self._ready:
+            d = T - c
+            inc = np.arccos(np.clip(d @ axis / np.maximum(np.linalg.norm(d, axis=1), 1e-12), -1.0, 1.0))
+            in_view = ~np.any(inc.reshape(M, H) > max_inc, axis=1)
+            if len(self._r):
+                dist = segment_distances(np.broadcast_to(c, T.shape), T, self._a, self._b).reshape(M, H, -1)
+                clear = ~np.any((dist < self._r) & blocker[:, None, :], axis=(1, 2))
+            else:
+                clear = np.ones(M, bool)
+            seen |= in_view & clear
+        return bool(seen.all())

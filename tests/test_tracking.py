@@ -468,3 +468,29 @@ def test_a_repeated_prediction_is_reused_until_the_filter_changes():
     tr.update([Detection(stamp=0.4, xy=np.array([2.1, 0.0]), cov=0.01 * np.eye(2), cameras=("left",))])
     x3, _ = tr._predicted(t, 0.5)
     assert x3 is not x1 and abs(x3[0] - x1[0]) > 0.05        # a new update: predicted afresh
+
+
+def test_sees_disc_answers_as_sees_and_inside_arm_asked_of_each_sample():
+    """sees_disc tests all its samples at once; it must agree with the
+    per-sample definition (every sample inside the arm or seen) everywhere,
+    including discs at the edge of the view, around people and the arm."""
+    from safetyd.camera.fisheye import FisheyeCamera
+    from safetyd.config import load_zones
+    from safetyd.line_of_sight import _RINGS, LineOfSight
+    cams = [FisheyeCamera.from_config(c) for c in load_zones("zones/lab.yaml").cameras]
+    los = LineOfSight(cams, body_heights_m=(1.05, 1.58))
+    rng = np.random.default_rng(5)
+    answers = []
+    for _ in range(300):
+        links = [_column(*rng.uniform(-1.0, 1.0, 2), top=rng.uniform(0.5, 2.0), r=rng.uniform(0.05, 0.3))
+                 for _ in range(int(rng.integers(0, 4)))]
+        people = [(tuple(rng.uniform(-3, 3, 2)), 0.25, 1.75) for _ in range(int(rng.integers(0, 4)))]
+        ready = [c.name for c in cams if rng.random() < 0.8]
+        los.update(links, ready, people)
+        c, radius = rng.uniform(-4, 4, 2), rng.uniform(0.0, 1.5)
+        samples = [(c[0] + f * radius * math.cos(2 * math.pi * k / n), c[1] + f * radius * math.sin(2 * math.pi * k / n))
+                   for f, n in _RINGS for k in range(n)]
+        reference = bool(ready) and all(los.inside_arm(p) or los.sees(p) for p in samples)
+        assert los.sees_disc(c, radius) == reference
+        answers.append(reference)
+    assert 0.2 < np.mean(answers) < 0.8           # both answers are exercised
