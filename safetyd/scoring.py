@@ -64,14 +64,24 @@ def _dt(samples: list[TruthSample], i: int) -> float:
 
 
 def tracking_metrics(samples: list[TruthSample]) -> dict:
-    """Recall, identity switches and position RMSE with motmetrics, on
-    position distances (its IoU helper is not used).  Cycles in STARTUP
-    (background models still being built) are not scored."""
-    import motmetrics as mm
+    """Recall, identity switches and position RMSE: the CLEAR-MOT events of
+    motmetrics' ``MOTAccumulator`` (one frame per sample, squared position
+    distances, pairs farther than TRACK_MATCH_M not allowed), computed here
+    without its per-frame DataFrame bookkeeping.  Cycles in STARTUP
+    (background models still being built) are not scored.
 
-    acc = mm.MOTAccumulator(auto_id=True)
+    Per frame, as ``MOTAccumulator.update``: every true person still allowed
+    to pair with the track it was last matched to keeps it (MATCH); the rest
+    are assigned by motmetrics' own ``linear_sum_assignment`` (a pair counts
+    as SWITCH when the person was last matched to another track); the
+    people left over are MISSes.  tests/test_scoring.py checks the figures
+    against motmetrics itself."""
+    d2_max = TRACK_MATCH_M ** 2
     any_obj = False
-    oid: dict = {}            # motmetrics wants numeric ids
+    oid: dict = {}            # person id -> index (motmetrics wanted numeric ids; kept for the same order)
+    last: dict = {}           # person index -> track id it was last matched to (MOTAccumulator.m)
+    match_d: list[float] = [] # squared distance of every MATCH and SWITCH, in event order
+    n_obj = n_switch = 0
     for s in samples:
         if s.state == "STARTUP":
             continue
@@ -80,18 +90,65 @@ def tracking_metrics(samples: list[TruthSample]) -> dict:
         if not objs and not hyps:
             continue
         any_obj = any_obj or bool(objs)
-        o = np.array([s.person_xy[k] for k in objs], float).reshape(-1, 2)
-        h = np.array([s.tracks_xy[k] for k in hyps], float).reshape(-1, 2)
-        d = mm.distances.norm2squared_matrix(o, h, max_d2=TRACK_MATCH_M ** 2)
-        acc.update([oid.setdefault(k, len(oid)) for k in objs], [int(k) for k in hyps], d)
+        n_obj += len(objs)
+        if not objs or not hyps:
+            continue          # all MISS (counted above) or all false positives
+        oids = [oid.setdefault(k, len(oid)) for k in objs]
+        hids = [int(k) for k in hyps]
+        # squared distances as motmetrics.distances.norm2squared_matrix: dx^2 + dy^2, None beyond the gate
+        ox = [(float(s.person_xy[k][0]), float(s.person_xy[k][1])) for k in objs]
+        hx = [(float(s.tracks_xy[k][0]), float(s.tracks_xy[k][1])) for k in hyps]
+        D = []
+        for x, y in ox:
+            row = []
+            for u, v in hx:
+                dx, dy = x - u, y - v
+                d = dx * dx + dy * dy
+                row.append(d if d <= d2_max else None)
+            D.append(row)
+        o_done = [False] * len(oids)
+        h_done = [False] * len(hids)
+        # 1. carry forward the previous pairings that are still allowed
+        for i, o in enumerate(oids):
+            if o not in last:
+                continue
+            j = next((j for j, h in enumerate(hids) if not h_done[j] and h == last[o]), None)
+            if j is not None and D[i][j] is not None:
+                o_done[i] = h_done[j] = True
+                match_d.append(D[i][j])
+        # 2. the rest: minimum-cost assignment over the allowed pairs
+        free = [(i, j) for i in range(len(oids)) if not o_done[i]
+                for j in range(len(hids)) if not h_done[j] and D[i][j] is not None]
+        if len(free) == 1:
+            pairs = free              # one allowed pair: every optimal assignment takes it
+        elif free:
+            pairs = _assign(D, o_done, h_done)
+        else:
+            pairs = []
+        for i, j in pairs:
+            o, h = oids[i], hids[j]
+            if o in last and last[o] != h:
+                n_switch += 1
+            match_d.append(D[i][j])
+            last[o] = h
     if not any_obj:
         return {"track_recall": None, "id_switches": 0, "position_rmse_m": None}
-    ev = acc.mot_events
-    matches = ev[ev["Type"].isin(["MATCH", "SWITCH"])]
-    n_obj = int((ev["OId"].notna() & ev["Type"].isin(["MATCH", "SWITCH", "MISS"])).sum())
-    recall = len(matches) / n_obj if n_obj else None
-    rmse = float(np.sqrt(matches["D"].astype(float).mean())) if len(matches) else None
-    return {"track_recall": recall, "id_switches": int((ev["Type"] == "SWITCH").sum()), "position_rmse_m": rmse}
+    recall = len(match_d) / n_obj if n_obj else None
+    # the mean as pandas takes it (numpy's pairwise sum over the events in order)
+    rmse = float(np.sqrt(np.array(match_d, dtype=float).sum() / len(match_d))) if match_d else None
+    return {"track_recall": recall, "id_switches": n_switch, "position_rmse_m": rmse}
+
+
+def _assign(D: list, o_done: list, h_done: list) -> list[tuple[int, int]]:
+    """[(row, column)] of motmetrics' linear_sum_assignment on the distance
+    matrix with the taken rows and columns and the disallowed pairs as NaN
+    (exactly its call in MOTAccumulator.update), allowed pairs only, in its order."""
+    from motmetrics.lap import linear_sum_assignment
+
+    C = np.array([[np.nan if (o_done[i] or h_done[j] or d is None) else d for j, d in enumerate(row)]
+                  for i, row in enumerate(D)], dtype=float)
+    rids, cids = linear_sum_assignment(C)
+    return [(int(i), int(j)) for i, j in zip(rids, cids) if np.isfinite(C[i, j])]
 
 
 def score(samples: list[TruthSample], s_min_m: float) -> dict:

@@ -74,6 +74,64 @@ def test_tracking_metrics_recall_switches_rmse():
     assert m["position_rmse_m"] == pytest.approx(0.1)
 
 
+def _motmetrics_tracking(samples):
+    """tracking_metrics as motmetrics' MOTAccumulator computes it (the reference)."""
+    import motmetrics as mm
+
+    from safetyd.scoring import TRACK_MATCH_M, TRACK_RANGE_M
+
+    acc = mm.MOTAccumulator(auto_id=True)
+    any_obj = False
+    oid: dict = {}
+    for s in samples:
+        if s.state == "STARTUP":
+            continue
+        objs = [k for k, p in s.person_xy.items() if math.hypot(p[0], p[1]) <= TRACK_RANGE_M]
+        hyps = list(s.tracks_xy)
+        if not objs and not hyps:
+            continue
+        any_obj = any_obj or bool(objs)
+        o = np.array([s.person_xy[k] for k in objs], float).reshape(-1, 2)
+        h = np.array([s.tracks_xy[k] for k in hyps], float).reshape(-1, 2)
+        d = mm.distances.norm2squared_matrix(o, h, max_d2=TRACK_MATCH_M ** 2)
+        acc.update([oid.setdefault(k, len(oid)) for k in objs], [int(k) for k in hyps], d)
+    if not any_obj:
+        return {"track_recall": None, "id_switches": 0, "position_rmse_m": None}
+    ev = acc.mot_events
+    matches = ev[ev["Type"].isin(["MATCH", "SWITCH"])]
+    n_obj = int((ev["OId"].notna() & ev["Type"].isin(["MATCH", "SWITCH", "MISS"])).sum())
+    recall = len(matches) / n_obj if n_obj else None
+    rmse = float(np.sqrt(matches["D"].astype(float).mean())) if len(matches) else None
+    return {"track_recall": recall, "id_switches": int((ev["Type"] == "SWITCH").sum()), "position_rmse_m": rmse}
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_tracking_metrics_are_motmetrics_figures_exactly(seed):
+    """Crowded random timelines (people crossing, tracks swapping ids, lost, doubled, gated out, out of
+    range, STARTUP cycles): the same recall, switches and RMSE as motmetrics, bit for bit."""
+    from safetyd.scoring import tracking_metrics
+
+    rng = np.random.default_rng(seed)
+    n_people, n_tracks = int(rng.integers(1, 5)), int(rng.integers(1, 7))
+    start = rng.uniform(-6, 6, (n_people, 2))
+    vel = rng.uniform(-0.3, 0.3, (n_people, 2))
+    samples = []
+    for i in range(int(rng.integers(40, 160))):
+        people = {f"p{k}": start[k] + vel[k] * i * 0.1 for k in range(n_people) if rng.random() > 0.1}
+        tracks = {}
+        for k, xy in people.items():
+            if rng.random() < 0.8:
+                tid = int(rng.integers(1, n_tracks + 1)) if rng.random() < 0.2 else int(k[1:]) + 1
+                tracks[tid] = xy + rng.normal(0, 0.25, 2)
+        if rng.random() < 0.2:
+            tracks[int(rng.integers(1, n_tracks + 3))] = rng.uniform(-6, 6, 2)
+        state = "STARTUP" if i < 3 else "RUN"
+        samples.append(TruthSample(t=i * 0.1, state=state, reason="", speed_scale=1, min_separation_m=3,
+                                   arm_speed_mps=0, protective_distance_m=1, warning_distance_m=2,
+                                   recent_disturbance=False, person_xy=people, tracks_xy=tracks))
+    assert tracking_metrics(samples) == _motmetrics_tracking(samples)
+
+
 @pytest.mark.parametrize("p0,p1,q0,q1,d", [
     ((0, 0, 0), (1, 0, 0), (0, 1, 0), (1, 1, 0), 1.0),          # parallel
     ((0, 0, 0), (1, 0, 0), (0.5, -1, 1), (0.5, 1, 1), 1.0),     # crossing, 1 apart in z
