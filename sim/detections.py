@@ -65,14 +65,62 @@ class _Lens:
         self.R_T, self.t = X_CB[:3, :3].T, X_CB[:3, 3]
         self.position_B = cam.position_B
         self.max_incidence = cam.max_incidence
+        self._r_scale = 2.0 * cam.radius_px
+        self._cx, self._cy = float(cam.cx), float(cam.cy)
 
     def bearing_base(self, p_B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(theta, alpha) of base-frame points (..., 3).  The (N, 3) @ (3, 3)
+        product gives the same values for any N >= 2 (one matrix-matrix
+        kernel); a single row, (1, 3), is a vector-matrix product that rounds
+        differently: ``bearing_each`` keeps that one's values."""
         return self.cam.ray_to_bearing(p_B @ self.R_T + self.t)
 
+    def bearing_each(self, p_B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(theta (N,), alpha (N,)) of points (N, 3), each as ``bearing_base``
+        of that point alone ((1, 3)): a stacked (N, 1, 3) product runs the
+        vector-matrix kernel once per point."""
+        theta, alpha = self.cam.ray_to_bearing(p_B[:, None, :] @ self.R_T + self.t)
+        return theta[:, 0], alpha[:, 0]
+
     def pixel(self, theta: float, alpha: float) -> tuple[float, float]:
-        cam = self.cam
-        r = 2.0 * cam.radius_px * np.asarray(alpha, dtype=float) / math.pi
-        return float(cam.cx + r * np.cos(theta)), float(cam.cy + r * np.sin(theta))
+        # 2 R alpha / pi, then (cx + r cos theta, cy + r sin theta): in floats, the same operations
+        r = float(self._r_scale * alpha / math.pi)
+        return self._cx + r * math.cos(theta), self._cy + r * math.sin(theta)
+
+
+@dataclass
+class _Sight:
+    """One camera's view of the people in the room at one instant (index n:
+    the n-th person in the room):
+
+    vis[n]: the fraction of the 18 body points in the field of view with a
+        clear sight line (not inside an arm link or another person);
+    top_hidden[n]: the sight line to the head top passes through an arm link;
+    alpha (n, 18), clear_of_arm (n, 18): the points' incidences, and in view
+        with a sight line clear of the arm;
+    theta, a_axis (3 n,): bearing and incidence of the axis at the camera's
+        height, the head top and the feet, per person.
+    """
+
+    vis: list
+    top_hidden: np.ndarray
+    alpha: np.ndarray
+    clear_of_arm: np.ndarray
+    theta: np.ndarray
+    a_axis: np.ndarray
+
+    def top_seen(self, n: int) -> float | None:
+        """None when the head top is in the open; else the incidence of the
+        highest body point this camera sees past the arm (what the pixel
+        pipeline's blob then starts at: its top cut by the arm's mask)."""
+        if not self.top_hidden[n]:
+            return None
+        seen = self.clear_of_arm[n]
+        return float(self.alpha[n][seen].min()) if seen.any() else None
+
+    def bearings(self, n: int) -> tuple:
+        """(theta of the axis, incidence of the head top, incidence of the feet) of person n."""
+        return self.theta[3 * n], float(self.a_axis[3 * n + 1]), self.a_axis[3 * n + 2]
 
 
 def _wrap(a: float) -> float:
@@ -101,20 +149,30 @@ class SimDetections:
     def _on_frame(self, k: int, stamp: float) -> None:
         w = self.world
         level = w.light_level()
-        truth = w.ground_truth()
-        occ = None
+        outs: dict[str, PerceptionOutput | None] = {}
+        looking = []                      # (name, state, health) of the cameras that report blobs now
         for name in self.camera_names:
             st = self._state[name]
             kinds = w.faults.camera_faults(name, w.t)
             if "dropout" in kinds:
-                out = None
+                outs[name] = None
             elif "freeze" in kinds and st.last_output is not None:
-                out = st.last_output
+                outs[name] = st.last_output
             else:
-                if occ is None:
-                    occ = self._occluders(truth)
-                out = self._output(name, st, k, stamp, level, kinds, truth, occ)
-                st.last_output = out
+                dark = "blackout" in kinds or level <= 0.02
+                health = self._health(name, st, k, stamp, level, dark, noisy="noise" in kinds)
+                if dark or not health.ready:
+                    outs[name] = st.last_output = PerceptionOutput(health=health, blobs=())
+                else:
+                    looking.append((name, st, health))
+        if looking:
+            occ = self._occluders(w.ground_truth())
+            sights = self._sights([self._lens[name] for name, _, _ in looking], occ) if occ[0] else None
+            for j, (name, st, health) in enumerate(looking):
+                out = self._output(name, st, k, stamp, health, occ[0], None if sights is None else sights[j])
+                outs[name] = st.last_output = out
+        for name in self.camera_names:
+            st, out = self._state[name], outs[name]
             if out is not None:
                 st.pending.append((k + int(self.noise.latency_frames), out))
             still = []
@@ -155,103 +213,108 @@ class SimDetections:
         return CameraHealth(camera=name, stamp=stamp, seq=k, ready=started and not rebuilding,
                             rebuilding=started and rebuilding, frozen=False, dark=dark)
 
-    def _output(self, name, st, k, stamp, level, kinds, truth, occ=None) -> PerceptionOutput:
-        w = self.world
+    def _output(self, name, st, k, stamp, health, people, sight) -> PerceptionOutput:
+        """The blobs of a ready camera: per person in the room (in order) a miss
+        draw and the noise, then the blob if enough of it is visible."""
         nz = self.noise
-        dark = "blackout" in kinds or level <= 0.02
-        health = self._health(name, st, k, stamp, level, dark, noisy="noise" in kinds)
-        if dark or not health.ready:
-            return PerceptionOutput(health=health, blobs=())
-        rng = np.random.default_rng([int(w.spec.seed), 0xDE7, st.index, int(k)])
+        rng = np.random.default_rng([int(self.world.spec.seed), 0xDE7, st.index, int(k)])
         sigma = math.radians(nz.bearing_sigma_deg)
         p_miss = nz.miss_probability
-        cam = w.cameras[name]
         lens = self._lens[name]
-        people, (arm_a, arm_b, arm_r), (ppl_a, ppl_b, ppl_r) = occ if occ is not None else self._occluders(truth)
         blobs = []
         for n, (i, person) in enumerate(people):
-            # occluders: the arm's links, then the other people in the room (in order)
-            others = [m for m in range(len(people)) if m != n]
-            q0 = np.concatenate([arm_a, ppl_a[others]])
-            q1 = np.concatenate([arm_b, ppl_b[others]])
-            r = np.concatenate([arm_r, ppl_r[others]])
-            vis = self._visible(lens, person, q0, q1, r)
+            vis = sight.vis[n]
             u_miss = rng.random()
             n_bear = rng.standard_normal(3)
             n_area = rng.standard_normal()
             if vis < VISIBLE_FRACTION_MIN or u_miss < p_miss:
                 continue
             blob = self._blob(name, lens, person, stamp, 100 * (st.index + 1) + i + 1,
-                              sigma * n_bear, n_area, vis, self._top_seen(lens, person, arm_a, arm_b, arm_r))
+                              sigma * n_bear, n_area, vis, sight.top_seen(n), sight.bearings(n))
             if blob is not None:
                 blobs.append(blob)
         return PerceptionOutput(health=health, blobs=tuple(blobs))
 
-    # ------------------------------------------------------------------
     @staticmethod
-    def body_points(cam, person, n_h: int = 6) -> np.ndarray:
-        """(3 n_h, 3) points on the body surface facing the camera (base frame):
-        three columns (side offsets -0.7, 0, 0.7 r), n_h heights each."""
-        c = cam.position_B
-        xy = np.asarray(person.xy, float)
-        d = xy - c[:2]
-        dist = float(np.hypot(*d))
-        toward = -d / dist if dist > 1e-9 else np.array([1.0, 0.0])
-        side = np.array([-toward[1], toward[0]])
-        r = person.radius_m
-        key = (float(person.height_m), int(n_h))
-        cols = _BODY_COLUMNS.get(key)
-        if cols is None:           # per height: the point heights, three times, and the column of each point
-            zs = np.linspace(0.1 * person.height_m, 0.97 * person.height_m, n_h)
-            if len(_BODY_COLUMNS) > 64:
-                _BODY_COLUMNS.clear()
-            cols = _BODY_COLUMNS[key] = (np.tile(zs, 3), np.repeat(np.arange(3), n_h))
-        base = (xy + toward * r * 0.7)[None, :] + (side * r)[None, :] * _SIDE_OFFSETS[:, None]    # (3, 2)
-        pts = np.empty((3 * n_h, 3))
-        pts[:, :2] = base[cols[1]]
-        pts[:, 2] = cols[0]
+    def body_points(positions: np.ndarray, people, n_h: int = 6) -> np.ndarray:
+        """(C, N, 3 n_h, 3) points on the body surface of each person facing each
+        camera (positions (C, 3), base frame): three columns (side offsets -0.7,
+        0, 0.7 r), n_h heights each.  people: [PersonTruth] (N)."""
+        xy = np.array([np.asarray(p.xy, float) for p in people])                      # (N, 2)
+        r = np.array([float(p.radius_m) for p in people])[None, :, None]              # (1, N, 1)
+        d = xy[None, :, :] - positions[:, None, :2]                                   # (C, N, 2)
+        dist = np.hypot(d[..., 0], d[..., 1])[..., None]
+        near = dist <= 1e-9
+        toward = -d / np.where(near, 1.0, dist)
+        if near.any():
+            toward = np.where(near, np.array([1.0, 0.0]), toward)
+        side = np.stack([-toward[..., 1], toward[..., 0]], axis=-1)
+        base = (xy + toward * r * 0.7)[:, :, None, :] + (side * r)[:, :, None, :] * _SIDE_OFFSETS[:, None]
+        pts = np.empty((len(positions), len(people), 3 * n_h, 3))                    # base: (C, N, 3, 2)
+        for n, p in enumerate(people):
+            key = (float(p.height_m), int(n_h))
+            cols = _BODY_COLUMNS.get(key)
+            if cols is None:       # per height: the point heights, three times, and the column of each point
+                zs = np.linspace(0.1 * p.height_m, 0.97 * p.height_m, n_h)
+                if len(_BODY_COLUMNS) > 64:
+                    _BODY_COLUMNS.clear()
+                cols = _BODY_COLUMNS[key] = (np.tile(zs, 3), np.repeat(np.arange(3), n_h))
+            pts[:, n, :, :2] = base[:, n, cols[1]]
+            pts[:, n, :, 2] = cols[0]
         return pts
 
-    def _visible(self, lens: _Lens, person, q0, q1, r) -> float:
-        pts = self.body_points(lens, person)
-        _, alpha = lens.bearing_base(pts)
-        in_view = alpha <= lens.max_incidence
-        if len(r) == 0:
-            return float(np.mean(in_view))
-        c = np.broadcast_to(lens.position_B, pts.shape)
-        # a sight line camera -> point is blocked where it passes inside an occluder capsule
-        blocked = np.any(segment_distances(c, pts, q0, q1) < r[None, :], axis=1)
-        return float(np.mean(in_view & ~blocked))
-
-    def _top_seen(self, lens: _Lens, person, a, b, r) -> float | None:
-        """None when the head top is in the open; else the incidence of the
-        highest body point this camera sees past the arm (what the pixel
-        pipeline's blob then starts at: its top cut by the arm's mask)."""
-        if len(r) == 0:
-            return None
-        c = lens.position_B[None, :]
-        top = np.array([[float(person.xy[0]), float(person.xy[1]), person.height_m]])
-        if not np.any(segment_distances(c, top, a, b) < r[None, :]):
-            return None
-        pts = self.body_points(lens, person)
-        _, alpha = lens.bearing_base(pts)
-        seen = (alpha <= lens.max_incidence) & ~np.any(
-            segment_distances(np.broadcast_to(c, pts.shape), pts, a, b) < r[None, :], axis=1)
-        return float(alpha[seen].min()) if seen.any() else None
+    def _sights(self, lenses: list[_Lens], occ) -> list[_Sight]:
+        """What each of ``lenses`` sees of the people in the room at this
+        instant: one segment-distance pass for all cameras and people (each
+        distance is computed element by element, so it is the value a pass per
+        camera and person gives)."""
+        people, (arm_a, arm_b, arm_r), (ppl_a, ppl_b, ppl_r) = occ
+        C, n, L = len(lenses), len(people), len(arm_r)
+        persons = [p for _, p in people]
+        cams = np.array([lens.position_B for lens in lenses])                          # (C, 3)
+        pts = self.body_points(cams, persons)                                          # (C, n, 18, 3)
+        n_pts = pts.shape[2]
+        alpha = np.array([lens.bearing_base(pts[j].reshape(-1, 3))[1] for j, lens in enumerate(lenses)])
+        alpha = alpha.reshape(C, n, n_pts)
+        in_view = alpha <= np.array([lens.max_incidence for lens in lenses])[:, None, None]
+        # sight lines camera -> body points, then camera -> head tops, against the arm's links and
+        # every person (a person's own column is ignored below)
+        tops = np.array([[float(p.xy[0]), float(p.xy[1]), p.height_m] for p in persons])
+        ends = np.concatenate([pts.reshape(-1, 3), np.tile(tops, (C, 1))])
+        starts = np.concatenate([np.repeat(cams, n * n_pts, axis=0), np.repeat(cams, n, axis=0)])
+        inside = segment_distances(starts, ends, np.concatenate([arm_a, ppl_a]), np.concatenate([arm_b, ppl_b])
+                                   ) < np.concatenate([arm_r, ppl_r])[None, :]
+        body = inside[:C * n * n_pts].reshape(C, n, n_pts, L + n)
+        by_arm = body[..., :L].any(axis=-1)                                             # (C, n, 18)
+        by_people = body[..., L:].copy()
+        by_people[:, np.arange(n), :, np.arange(n)] = False                             # not by oneself
+        seen = in_view & ~(by_arm | by_people.any(axis=-1))
+        # float(np.mean(...)) of a person's 18 points: count / 18, one correctly rounded division
+        counts = seen.sum(axis=-1).tolist()
+        top_hidden = inside[C * n * n_pts:, :L].any(axis=-1).reshape(C, n)
+        clear_of_arm = in_view & ~by_arm
+        out = []
+        for j, lens in enumerate(lenses):
+            # the blob's three bearings per person: of the axis at the camera's height, the head top, the feet
+            zc = float(lens.position_B[2])
+            axis = np.array([[float(p.xy[0]), float(p.xy[1]), z] for p in persons for z in (zc, p.height_m, 0.0)])
+            theta, a_axis = lens.bearing_each(axis)
+            out.append(_Sight([c / n_pts for c in counts[j]], top_hidden[j], alpha[j], clear_of_arm[j],
+                              theta, a_axis))
+        return out
 
     def _blob(self, name, lens, person, stamp, pattern_id, n_bear, n_area, vis,
-              top_seen: float | None = None) -> Blob | None:
+              top_seen: float | None, bearings: tuple[float, float, float]) -> Blob | None:
+        """bearings: (theta of the axis at the camera's height, incidence of the
+        head top, incidence of the feet), noise-free."""
         cam = lens.cam
         x, y = float(person.xy[0]), float(person.xy[1])
-        zc = float(lens.position_B[2])
-        theta, _ = lens.bearing_base(np.array([[x, y, zc]]))
-        _, a_top = lens.bearing_base(np.array([[x, y, person.height_m]]))
-        _, a_bot = lens.bearing_base(np.array([[x, y, 0.0]]))
+        theta, a_top, a_bot = bearings
         max_inc = lens.max_incidence
-        theta = _wrap(theta[0] + n_bear[0])
-        a_top = float(a_top[0]) if top_seen is None else max(float(a_top[0]), top_seen)
+        theta = _wrap(theta + n_bear[0])
+        a_top = a_top if top_seen is None else max(a_top, top_seen)
         a_top = min(max(a_top + n_bear[1], 0.0), max_inc)
-        a_bot = min(max(float(a_bot[0] + n_bear[2]), 0.0), max_inc)
+        a_bot = min(max(float(a_bot + n_bear[2]), 0.0), max_inc)
         if a_bot < a_top:
             a_top, a_bot = a_bot, a_top
         # projected size: radial extent x tangential width

@@ -146,3 +146,46 @@ def test_vectorised_segment_distances_match_the_scalar_solution():
     i, j = 7, 6
     A, B = P0[i] + u * (P1[i] - P0[i]), Q0[j] + u * (Q1[j] - Q0[j])
     assert D[i, j] == pytest.approx(np.linalg.norm(A[:, None] - B[None], axis=-1).min(), abs=2e-3)
+
+
+def test_one_pass_over_all_cameras_and_people_is_the_per_person_computation(lab):
+    """sim.detections tests every sight line of every camera and person in one
+    segment-distance pass: visibility and the head-top incidence are exactly what
+    one pass per camera and person (against the arm and the *other* people) gives."""
+    from sim.detections import SimDetections
+    from sim.ground_truth import segment_distances
+
+    rng = np.random.default_rng(7)
+    humans = tuple(HumanSpec(f"h{i}", path=((0.0, *rng.uniform(-1.6, 1.6, 2)), (3.0, *rng.uniform(-1.6, 1.6, 2))))
+                   for i in range(4))
+    w = World(WorldSpec(zones=lab, humans=humans, arm_task="sweep", face_px=64, seed=3))
+    det = SimDetections(w)
+    lenses = [det._lens[n] for n in w.camera_names]
+    checked = hidden = 0
+    for t in np.arange(0.1, 3.0, 0.1):
+        w.step_to(float(t))
+        occ = det._occluders(w.ground_truth())
+        people, (arm_a, arm_b, arm_r), (ppl_a, ppl_b, ppl_r) = occ
+        if not people:
+            continue
+        sights = det._sights(lenses, occ)
+        for lens, sight in zip(lenses, sights):
+            for n, (_, p) in enumerate(people):
+                others = [m for m in range(len(people)) if m != n]
+                pts = det.body_points(lens.position_B[None, :], [p])[0, 0]
+                _, alpha = lens.bearing_base(pts)
+                c = np.broadcast_to(lens.position_B, pts.shape)
+                d = segment_distances(c, pts, np.concatenate([arm_a, ppl_a[others]]),
+                                      np.concatenate([arm_b, ppl_b[others]]))
+                blocked = np.any(d < np.concatenate([arm_r, ppl_r[others]])[None, :], axis=1)
+                in_view = alpha <= lens.max_incidence
+                assert sight.vis[n] == float(np.mean(in_view & ~blocked))
+                top = np.array([[p.xy[0], p.xy[1], p.height_m]])
+                if np.any(segment_distances(lens.position_B[None, :], top, arm_a, arm_b) < arm_r[None, :]):
+                    seen = in_view & ~np.any(segment_distances(c, pts, arm_a, arm_b) < arm_r[None, :], axis=1)
+                    assert sight.top_seen(n) == (float(alpha[seen].min()) if seen.any() else None)
+                    hidden += 1
+                else:
+                    assert sight.top_seen(n) is None
+                checked += 1
+    assert checked > 100 and hidden > 0
