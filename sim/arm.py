@@ -39,11 +39,6 @@ from safetyd.arm_model import ArmModel
 from safetyd.geometry import wrap_angle
 from safetyd.types import Command, CommandMode, FloatArray
 
-try:                         # the ufunc behind np.clip (np.clip's Python wrapper costs ~5 us a call)
-    from numpy._core.umath import clip as _clip
-except ImportError:          # numpy < 2
-    from numpy.core.umath import clip as _clip
-
 HOME_DEG = (0.0, 30.0, 0.0, 60.0, 0.0, 45.0, 0.0)
 SWEEP_AMPLITUDE_DEG = 90.0
 SWEEP_PERIOD_S = 12.0
@@ -57,22 +52,31 @@ ACCEL_HEADROOM = 1.25
 # tasks: q(s) and dq/ds
 # --------------------------------------------------------------------------
 class Task:
-    """A joint-space task: ``q(s)`` (n,) rad and ``qdot(s)`` = dq/ds (n,) rad/s."""
+    """A joint-space task: ``q(s)`` (n,) rad and ``qdot(s)`` = dq/ds (n,) rad/s.
+    Subclasses give them as lists of floats (``q_values``, ``qdot_values``:
+    the controller runs on floats, 240 times per simulated second)."""
 
-    def q(self, s: float) -> FloatArray: ...
+    def q_values(self, s: float) -> list[float]: ...
 
-    def qdot(self, s: float) -> FloatArray: ...
+    def qdot_values(self, s: float) -> list[float]: ...
+
+    def q(self, s: float) -> FloatArray:
+        return np.array(self.q_values(s))
+
+    def qdot(self, s: float) -> FloatArray:
+        return np.array(self.qdot_values(s))
 
 
 class IdleTask(Task):
     def __init__(self, home_rad: FloatArray):
         self.home = np.asarray(home_rad, dtype=float)
+        self._home = self.home.tolist()
 
-    def q(self, s):
-        return self.home.copy()
+    def q_values(self, s):
+        return list(self._home)
 
-    def qdot(self, s):
-        return np.zeros_like(self.home)
+    def qdot_values(self, s):
+        return [0.0] * len(self._home)
 
 
 class SweepTask(Task):
@@ -85,17 +89,18 @@ class SweepTask(Task):
     def __init__(self, home_rad: FloatArray, amplitude: float = math.radians(SWEEP_AMPLITUDE_DEG),
                  period_s: float = SWEEP_PERIOD_S, nod: float = math.radians(8.0)):
         self.home = np.asarray(home_rad, dtype=float)
+        self._home = self.home.tolist()
         self.A, self.w, self.B = amplitude, 2 * math.pi / period_s, nod
 
-    def q(self, s):
-        q = self.home.copy()
+    def q_values(self, s):
+        q = list(self._home)
         q[0] = self.A * math.sin(self.w * s)
         q[1] += self.B * math.sin(2 * self.w * s) * (1 - math.cos(self.w * s)) / 2
         return q
 
-    def qdot(self, s):
+    def qdot_values(self, s):
         w, B = self.w, self.B
-        v = np.zeros_like(self.home)
+        v = [0.0] * len(self._home)
         v[0] = self.A * w * math.cos(w * s)
         v[1] = B * (2 * w * math.cos(2 * w * s) * (1 - math.cos(w * s)) / 2
                     + math.sin(2 * w * s) * w * math.sin(w * s) / 2)
@@ -117,6 +122,9 @@ class WaypointTask(Task):
         self.Q = np.array([np.asarray(w[1], dtype=float) for w in waypoints])
         self.smooth, self.cyclic = smooth, cyclic
         self._t = self.t.tolist()          # floats for bisect (np.searchsorted costs ~1 us a call)
+        self._Q = self.Q.tolist()
+        # per segment: (its start, its end - its start), the same differences as Q[i + 1] - Q[i]
+        self._dQ = [(self._Q[i], (self.Q[i + 1] - self.Q[i]).tolist()) for i in range(len(self._Q) - 1)]
 
     def _locate(self, s: float) -> tuple[int, float] | None:
         t = self._t
@@ -129,27 +137,28 @@ class WaypointTask(Task):
         i = bisect.bisect_right(t, s) - 1
         return i, (s - t[i]) / (t[i + 1] - t[i])
 
-    def _end(self, s: float) -> FloatArray:
+    def _end(self, s: float) -> list[float]:
         if self.cyclic:
-            return self.Q[0].copy()
-        return self.Q[0].copy() if s <= self.t[0] else self.Q[-1].copy()
+            return list(self._Q[0])
+        return list(self._Q[0]) if s <= self._t[0] else list(self._Q[-1])
 
-    def q(self, s):
+    def q_values(self, s):
         loc = self._locate(s)
         if loc is None:
             return self._end(s)
         i, tau = loc
         w = (1 - math.cos(math.pi * tau)) / 2 if self.smooth else tau
-        return self.Q[i] + w * (self.Q[i + 1] - self.Q[i])
+        q0, dq = self._dQ[i]
+        return [a + w * d for a, d in zip(q0, dq)]
 
-    def qdot(self, s):
+    def qdot_values(self, s):
         loc = self._locate(s)
         if loc is None:
-            return np.zeros(self.Q.shape[1])
+            return [0.0] * len(self._Q[0])
         i, tau = loc
-        T = self.t[i + 1] - self.t[i]
+        T = self._t[i + 1] - self._t[i]
         dw = math.pi / 2 * math.sin(math.pi * tau) / T if self.smooth else 1.0 / T
-        return dw * (self.Q[i + 1] - self.Q[i])
+        return [dw * d for d in self._dQ[i][1]]
 
 
 def pick_place_task() -> WaypointTask:
@@ -216,9 +225,26 @@ class ControlOutput:
     q_ref: FloatArray            # (n,) the task's reference position
 
 
+def _clip(x: float, lo: float, hi: float) -> float:
+    """np.clip of one float, as numpy does it: max then min, each keeping x
+    unless the bound is strictly beyond it (and NaN as it is)."""
+    if not (x > lo or x != x):
+        x = lo
+    return x if (x < hi or x != x) else hi
+
+
+def _sign(e: float) -> float:
+    """np.sign of one float (+0.0 for either zero)."""
+    return 1.0 if e > 0 else (-1.0 if e < 0 else (0.0 if e == 0 else e))
+
+
 class ArmController:
     """Turns the latest command and the measured joint state into joint
-    velocity commands, once per simulation step.  Pure numpy; deterministic."""
+    velocity commands, once per simulation step.  Deterministic.
+
+    Per joint, in floats (``step_values``; ``step`` gives the same numbers as
+    arrays): the operations of the vectorised formulas, in the same order, so
+    the values are those numpy computes element by element."""
 
     def __init__(self, model: ArmModel, task: Task, stopping_time_s: float, dead_man_s: float):
         self.model = model
@@ -228,15 +254,21 @@ class ArmController:
         self.v_max = model.max_velocity.copy()                  # (n,) URDF limits
         # a_j = v_max_j / T_s: full speed to rest in T_s
         self.a_max = self.v_max / self.T_s
-        self._neg_v_max = -self.v_max
+        self._v_max, self._a_max = self.v_max.tolist(), self.a_max.tolist()
+        self._lower, self._upper = np.asarray(model.lower, float).tolist(), np.asarray(model.upper, float).tolist()
         self._dv_dt, self._dv = None, None               # (dt, deceleration limit per step at dt)
         self.phase = 0.0
         self.s_eff = 0.0
-        self.v_prev = np.zeros(model.n)
+        self._v_prev = [0.0] * model.n
         self.command: Command | None = None
         self.command_time = -math.inf
         self.rejoining = False
-        self._hold_q: FloatArray | None = None
+        self._hold_q: list[float] | None = None
+
+    @property
+    def v_prev(self) -> FloatArray:
+        """(n,) the last velocity command."""
+        return np.array(self._v_prev)
 
     def initial_q(self) -> FloatArray:
         return self.model.clip(self.task.q(0.0))
@@ -256,78 +288,77 @@ class ArmController:
 
     # ------------------------------------------------------------------
     @staticmethod
-    def _approach(err: FloatArray, cap: FloatArray, a: FloatArray, kp: float) -> FloatArray:
+    def _approach(err: list, cap: list, a: list, kp: float) -> list[float]:
         """Velocity toward a target error ``err`` that can stop in time:
         v = sign(e) min(cap, sqrt(2 a |e|), kp |e|)."""
-        mag = np.minimum(np.minimum(cap, np.sqrt(2 * a * np.abs(err))), kp * np.abs(err))
-        return np.sign(err) * mag
+        return [_sign(e) * min(min(c, math.sqrt(2 * aj * abs(e))), kp * abs(e)) for e, c, aj in zip(err, cap, a)]
 
     def step(self, q: FloatArray, t: float, dt: float) -> ControlOutput:
-        q = np.asarray(q, dtype=float)
+        v_cmd, v_nom, q_ref = self.step_values(np.asarray(q, dtype=float).tolist(), t, dt)
+        return ControlOutput(np.array(v_cmd), np.array(v_nom), np.array(q_ref))
+
+    def step_values(self, q: list[float], t: float, dt: float) -> tuple[list, list, list]:
+        """(v_cmd, v_nominal, q_ref) as lists of floats for joint positions q (list)."""
         mode = self.mode(t)
         cmd = self.command
+        v_max, a_max = self._v_max, self._a_max
         if mode == CommandMode.REORIENT:
             if self._hold_q is None:
-                self._hold_q = q.copy()
+                self._hold_q = list(q)
             self.s_eff = 0.0
             self.rejoining = True           # the task resumes only after rejoining its path
-            scale = float(np.clip(cmd.speed_scale, 0.0, 1.0))
-            cap = self.v_max * REJOIN_SPEED_FRACTION * scale
-            cap1 = min(self.v_max[0] * scale,
-                       cmd.max_joint_speed if cmd.max_joint_speed is not None else self.v_max[0])
+            scale = _clip(float(cmd.speed_scale), 0.0, 1.0)
+            cap = [v * REJOIN_SPEED_FRACTION * scale for v in v_max]
+            cap1 = min(v_max[0] * scale,
+                       cmd.max_joint_speed if cmd.max_joint_speed is not None else v_max[0])
             cap[0] = cap1
-            target = self._hold_q.copy()
+            target = list(self._hold_q)
             if cmd.reorient_azimuth is not None:
-                target[0] = reorient_target_q1(self.model, self._hold_q, cmd.reorient_azimuth)
-            v_des = self._approach(target - q, cap, self.a_max, KP_TRACK)
-            cap_nom = np.maximum(cap, 0.0)
-            cap_nom[0] = min(self.v_max[0], cmd.max_joint_speed if cmd.max_joint_speed is not None else self.v_max[0])
-            v_nom = self._approach(target - q, cap_nom, self.a_max, KP_TRACK)
+                target[0] = reorient_target_q1(self.model, np.array(self._hold_q), cmd.reorient_azimuth)
+            err = [a - b for a, b in zip(target, q)]
+            v_des = self._approach(err, cap, a_max, KP_TRACK)
+            cap_nom = [max(c, 0.0) for c in cap]
+            cap_nom[0] = min(v_max[0], cmd.max_joint_speed if cmd.max_joint_speed is not None else v_max[0])
+            v_nom = self._approach(err, cap_nom, a_max, KP_TRACK)
             if cmd.joint1_velocity is not None:
                 # the daemon's image-based turn: joint 1 at the commanded velocity (within the caps),
                 # nominal = the same at full scale
-                v_des[0] = float(np.clip(cmd.joint1_velocity, -cap1, cap1))
-                v_nom[0] = float(np.clip(cmd.joint1_velocity / max(scale, 1e-3), -cap_nom[0], cap_nom[0]))
+                v_des[0] = _clip(float(cmd.joint1_velocity), -cap1, cap1)
+                v_nom[0] = _clip(cmd.joint1_velocity / max(scale, 1e-3), -cap_nom[0], cap_nom[0])
                 target[0] = q[0]
             q_ref = target
         else:
-            # (np.clip's ufunc and Python min/max on scalars: the same values as np.clip, without
-            # its per-call overhead; this runs 240 times per simulated second)
             self._hold_q = None
             s_target = min(max(float(cmd.speed_scale), 0.0), 1.0) if mode == CommandMode.MOVE else 0.0
             # s_eff ramps toward the commanded scale at 1/T_s per second
             ds_max = dt / self.T_s
             self.s_eff += min(max(s_target - self.s_eff, -ds_max), ds_max)
-            q_ref = _clip(self.task.q(self.phase), self.model.lower, self.model.upper)
-            err = q_ref - q
+            q_ref = [_clip(x, lo, hi) for x, lo, hi in zip(self.task.q_values(self.phase), self._lower, self._upper)]
+            err = [a - b for a, b in zip(q_ref, q)]
             # rejoin the path after REORIENT (tracking lag alone never pauses the task)
-            if self.rejoining and float(np.abs(err).max()) < REJOIN_EXIT_RAD:
+            if self.rejoining and max(abs(e) for e in err) < REJOIN_EXIT_RAD:
                 self.rejoining = False
             if self.rejoining:
-                cap = self.v_max * REJOIN_SPEED_FRACTION
-                v_des = self._approach(err, cap * self.s_eff, self.a_max, KP_TRACK)
-                v_nom = self._approach(err, cap, self.a_max, KP_TRACK)
+                cap = [v * REJOIN_SPEED_FRACTION for v in v_max]
+                v_des = self._approach(err, [c * self.s_eff for c in cap], a_max, KP_TRACK)
+                v_nom = self._approach(err, cap, a_max, KP_TRACK)
             else:
-                qd = self.task.qdot(self.phase)
                 # v = s (qdot_task(s) + Kp (q_ref - q)), then capped per joint below
-                v_nom = qd + _clip(KP_TRACK * err, self._neg_v_max, self.v_max)
-                v_des = self.s_eff * v_nom
+                v_nom = [d + _clip(KP_TRACK * e, -v, v)
+                         for d, e, v in zip(self.task.qdot_values(self.phase), err, v_max)]
+                s_eff = self.s_eff
+                v_des = [s_eff * v for v in v_nom]
                 # phase advance: ds = s_eff dt
                 self.phase += self.s_eff * dt
-        # per-joint caps (the URDF's velocity limits) and the deceleration limit
-        v_max, neg_v_max = self.v_max, self._neg_v_max
-        v_des = _clip(v_des, neg_v_max, v_max)
+        # per-joint caps (the URDF's velocity limits), the deceleration limit, the joint ranges
+        # (never drive further out of the range)
         if self._dv_dt != dt:
-            self._dv_dt, self._dv = dt, ACCEL_HEADROOM * self.a_max * dt
-        dv = self._dv
-        v_cmd = self.v_prev + _clip(v_des - self.v_prev, -dv, dv)
-        v_cmd = _clip(v_cmd, neg_v_max, v_max)
-        # joint ranges: never drive further out of the range
-        at_upper = q >= self.model.upper
-        if at_upper.any():
-            v_cmd = np.where(at_upper & (v_cmd > 0), 0.0, v_cmd)
-        at_lower = q <= self.model.lower
-        if at_lower.any():
-            v_cmd = np.where(at_lower & (v_cmd < 0), 0.0, v_cmd)
-        self.v_prev = v_cmd
-        return ControlOutput(v_cmd, _clip(v_nom, neg_v_max, v_max), np.asarray(q_ref, dtype=float))
+            self._dv_dt, self._dv = dt, (ACCEL_HEADROOM * self.a_max * dt).tolist()
+        v_cmd = []
+        for vd, vp, dv, v, qj, lo, hi in zip(v_des, self._v_prev, self._dv, v_max, q, self._lower, self._upper):
+            vc = _clip(vp + _clip(_clip(vd, -v, v) - vp, -dv, dv), -v, v)
+            if (qj >= hi and vc > 0) or (qj <= lo and vc < 0):
+                vc = 0.0
+            v_cmd.append(vc)
+        self._v_prev = v_cmd
+        return v_cmd, [_clip(x, -v, v) for x, v in zip(v_nom, v_max)], q_ref

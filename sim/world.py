@@ -94,7 +94,7 @@ class _RenderScene:
         if self.synced_step == world.step_count:
             return
         c = self.client
-        for j, q, qd in zip(self.joint_indices, world._q.tolist(), world._qd.tolist()):
+        for j, q, qd in zip(self.joint_indices, world._q, world._qd):
             p.resetJointState(self.arm_id, j, q, qd, physicsClientId=c)
         world.people.sync_bodies()
         self.synced_step = world.step_count
@@ -116,9 +116,11 @@ class World:
         self.model = ArmModel.load(zones.robot.model)
         self.controller = ArmController(self.model, make_task(spec.arm_task, self.model.n),
                                         zones.robot.stopping_time_s, spec.dead_man_s)
-        self._q = np.array(self.controller.initial_q(), dtype=float)
-        self._qd = np.zeros(self.model.n)
-        self._v_nominal = np.zeros(self.model.n)
+        # joint positions, velocities and the nominal velocities: lists of floats (stepped 240 times a second)
+        self._q = np.asarray(self.controller.initial_q(), dtype=float).tolist()
+        self._qd = [0.0] * self.model.n
+        self._v_nominal = [0.0] * self.model.n
+        self._lower, self._upper = np.asarray(self.model.lower, float).tolist(), np.asarray(self.model.upper, float).tolist()
         # people, light, faults; the pybullet scene (renderers, sensors) on the first render
         self.people = People(None, spec.humans, spec.room_size_m)
         self.faults = Faults(spec.faults, self.camera_names, self.model.n)
@@ -181,19 +183,28 @@ class World:
     def step_to(self, t: float) -> None:
         """Advance to time t in fixed steps (the last step reached is the one
         at or just past t - dt/2).  Each step: the controller's velocities
-        from the joints now, then q += v dt, held inside the joint range."""
+        from the joints now, then q += v dt, held inside the joint range (a
+        joint held at a bound gets the velocity that reached it).  In floats,
+        joint by joint: the values of the same array expressions.  A
+        controller with only ``step`` (ControlOutput arrays) works too."""
         dt = self.dt
-        lo, hi = self.model.lower, self.model.upper
+        lo, hi = self._lower, self._upper
+        ctl = self.controller
+        values = getattr(ctl, "step_values", None)
         while self.t + 0.5 * dt <= t:
-            out = self.controller.step(self._q, self.t, dt)
-            self._v_nominal = out.v_nominal
-            v = out.v_cmd
-            q = self._q + v * dt
-            if (q > hi).any() or (q < lo).any():
-                q_in = np.clip(q, lo, hi)
-                v = np.where(q_in != q, (q_in - self._q) / dt, v)
-                q = q_in
-            self._q, self._qd = q, v.copy()
+            q0 = self._q
+            if values is not None:
+                v, self._v_nominal, _ = values(q0, self.t, dt)
+            else:
+                out = ctl.step(np.array(q0), self.t, dt)
+                v, self._v_nominal = out.v_cmd.tolist(), out.v_nominal.tolist()
+            q = [a + b * dt for a, b in zip(q0, v)]
+            v = list(v)                          # (the controller keeps its own as the last command)
+            for j, (x, l, h) in enumerate(zip(q, lo, hi)):
+                if x > h or x < l:               # np.clip, and the velocity that reaches the bound
+                    q[j] = h if x > h else l
+                    v[j] = (q[j] - q0[j]) / dt
+            self._q, self._qd = q, v
             self.step_count += 1
             self.t = self.step_count * dt
             self._cache.clear()
@@ -243,7 +254,7 @@ class World:
     # ------------------------------------------------------------------
     # arm
     def _true_joints(self) -> tuple[np.ndarray, np.ndarray]:
-        return self._q.copy(), self._qd.copy()
+        return np.array(self._q), np.array(self._qd)
 
     def apply(self, command: Command) -> None:
         self.controller.receive(command, self.t)
@@ -251,7 +262,7 @@ class World:
     def joint_state(self) -> JointState:
         q, qd = self._true_joints()
         return JointState(stamp=self.t, positions=q + self.faults.encoder_bias(self.t), velocities=qd,
-                          nominal_velocities=self._v_nominal.copy())
+                          nominal_velocities=np.array(self._v_nominal))
 
     # ------------------------------------------------------------------
     # light and images
