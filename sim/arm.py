@@ -226,11 +226,27 @@ class ControlOutput:
 
 
 def _clip(x: float, lo: float, hi: float) -> float:
-    """np.clip of one float, as numpy does it: max then min, each keeping x
-    unless the bound is strictly beyond it (and NaN as it is)."""
+    """One element of the clip ufunc with array bounds (numpy's _NPY_CLIP:
+    max then min, each taking the bound unless x is strictly inside it; NaN
+    kept).  Signed zeros make it differ from ``_clip_scalar``."""
     if not (x > lo or x != x):
         x = lo
     return x if (x < hi or x != x) else hi
+
+
+def _clip_scalar(x: float, lo: float, hi: float) -> float:
+    """np.clip(x, lo, hi) of Python scalars: x unless strictly beyond a bound."""
+    return lo if x < lo else (hi if x > hi else x)
+
+
+def _minimum(a: float, b: float) -> float:
+    """np.minimum of two floats (on a tie, e.g. -0.0 and 0.0, the second; NaN kept)."""
+    return a if (a < b or a != a) else b
+
+
+def _maximum(a: float, b: float) -> float:
+    """np.maximum of two floats (on a tie the second; NaN kept)."""
+    return a if (a > b or a != a) else b
 
 
 def _sign(e: float) -> float:
@@ -291,7 +307,7 @@ class ArmController:
     def _approach(err: list, cap: list, a: list, kp: float) -> list[float]:
         """Velocity toward a target error ``err`` that can stop in time:
         v = sign(e) min(cap, sqrt(2 a |e|), kp |e|)."""
-        return [_sign(e) * min(min(c, math.sqrt(2 * aj * abs(e))), kp * abs(e)) for e, c, aj in zip(err, cap, a)]
+        return [_sign(e) * _minimum(_minimum(c, math.sqrt(2 * aj * abs(e))), kp * abs(e)) for e, c, aj in zip(err, cap, a)]
 
     def step(self, q: FloatArray, t: float, dt: float) -> ControlOutput:
         v_cmd, v_nom, q_ref = self.step_values(np.asarray(q, dtype=float).tolist(), t, dt)
@@ -307,7 +323,7 @@ class ArmController:
                 self._hold_q = list(q)
             self.s_eff = 0.0
             self.rejoining = True           # the task resumes only after rejoining its path
-            scale = _clip(float(cmd.speed_scale), 0.0, 1.0)
+            scale = float(_clip_scalar(cmd.speed_scale, 0.0, 1.0))
             cap = [v * REJOIN_SPEED_FRACTION * scale for v in v_max]
             cap1 = min(v_max[0] * scale,
                        cmd.max_joint_speed if cmd.max_joint_speed is not None else v_max[0])
@@ -317,14 +333,14 @@ class ArmController:
                 target[0] = reorient_target_q1(self.model, np.array(self._hold_q), cmd.reorient_azimuth)
             err = [a - b for a, b in zip(target, q)]
             v_des = self._approach(err, cap, a_max, KP_TRACK)
-            cap_nom = [max(c, 0.0) for c in cap]
+            cap_nom = [_maximum(c, 0.0) for c in cap]
             cap_nom[0] = min(v_max[0], cmd.max_joint_speed if cmd.max_joint_speed is not None else v_max[0])
             v_nom = self._approach(err, cap_nom, a_max, KP_TRACK)
             if cmd.joint1_velocity is not None:
                 # the daemon's image-based turn: joint 1 at the commanded velocity (within the caps),
                 # nominal = the same at full scale
-                v_des[0] = _clip(float(cmd.joint1_velocity), -cap1, cap1)
-                v_nom[0] = _clip(cmd.joint1_velocity / max(scale, 1e-3), -cap_nom[0], cap_nom[0])
+                v_des[0] = float(_clip_scalar(cmd.joint1_velocity, -cap1, cap1))
+                v_nom[0] = float(_clip_scalar(cmd.joint1_velocity / max(scale, 1e-3), -cap_nom[0], cap_nom[0]))
                 target[0] = q[0]
             q_ref = target
         else:

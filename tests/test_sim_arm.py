@@ -190,3 +190,25 @@ def test_controller_alone_is_deterministic():
             out.append(o.v_cmd)
         runs.append(np.array(out))
     assert np.array_equal(runs[0], runs[1])
+
+
+def test_float_clip_and_sign_are_numpys():
+    """The controller's per-joint clip, minimum, maximum and sign give numpy's values, signed zeros
+    included: the clip
+    ufunc with array bounds (the vector formulas) and np.clip of scalars (the scale, joint 1's turn)."""
+    from numpy._core.umath import clip as clip_ufunc
+
+    from sim.arm import _clip, _clip_scalar, _maximum, _minimum, _sign
+
+    vals = [-2.0, -1.0, -0.5, -0.0, 0.0, 0.5, 1.0, 2.0, 1e-300, -1e-300]
+    for x in vals:
+        assert np.array(_sign(x)).tobytes() == np.sign(np.array(x)).tobytes()
+        for y in vals:
+            assert np.array(_minimum(x, y)).tobytes() == np.minimum(np.full(7, x), np.full(7, y))[0].tobytes()
+            assert np.array(_maximum(x, y)).tobytes() == np.maximum(np.full(7, x), np.full(7, y))[0].tobytes()
+        for lo in vals:
+            for hi in vals:
+                if lo <= hi:
+                    arr = clip_ufunc(np.array([x]), np.array([lo]), np.array([hi]))[0]
+                    assert np.array(_clip(x, lo, hi)).tobytes() == arr.tobytes(), (x, lo, hi)
+                    assert np.array(_clip_scalar(x, lo, hi)).tobytes() == np.array(np.clip(x, lo, hi)).tobytes()
