@@ -146,36 +146,77 @@ def relight(mu: np.ndarray, crop: np.ndarray, known: np.ndarray, block: int = 16
     squares gain is G = sum(x y) / sum(x x) and its residual
     sum(y y) - sum(x y)^2 / sum(x x); b0 is the candidate in ``black_levels``
     with the least total residual, and G is interpolated bilinearly between
-    block centres.
+    block centres.  (``Relighter`` does the same in buffers it keeps.)
     """
-    h, w = known.shape
-    bw, bh = max(1, w // block), max(1, h // block)
-    m = (known > 0).astype(np.float32)
-    n = crop.astype(np.float32)
+    return Relighter()(mu, crop, known, block, black_levels).copy()
 
-    def mean(a):                                    # block means of a over all pixels
-        return cv2.resize(a, (bw, bh), interpolation=cv2.INTER_AREA).astype(np.float64)
 
-    c = mean(m)[..., None]                          # (bh, bw, 1) share of known pixels
-    mk = m[..., None]
-    S_m, S_n = mean(mu * mk), mean(n * mk)          # (bh, bw, 3), per pixel of the block
-    S_mm, S_nn, S_mn = mean(mu * mu * mk), mean(n * n * mk), mean(mu * n * mk)
-    ok = (c[..., 0] > 0.2)
-    if not np.any(ok):
-        return mu.copy()
-    b = black_levels[:, None, None, None]           # (B, 1, 1, 1)
-    # sums about b0:  x = mu - b0, y = n - b0
-    Sxx = S_mm - 2 * b * S_m + b * b * c
-    Syy = S_nn - 2 * b * S_n + b * b * c
-    Sxy = S_mn - b * (S_m + S_n) + b * b * c
-    resid = Syy - Sxy ** 2 / np.maximum(Sxx, 1e-9)
-    total = np.where(ok[None, :, :, None], resid, 0.0).sum(axis=(1, 2, 3))
-    k = int(np.argmin(total))
-    b0 = float(black_levels[k])
-    G = (Sxy[k] / np.maximum(Sxx[k], 1e-9)).astype(np.float32)       # (bh, bw, 3)
-    G = fill_blocks(G, ok)
-    G_full = cv2.resize(G, (w, h), interpolation=cv2.INTER_LINEAR)
-    return (b0 + G_full * (mu - b0)).astype(np.float32)
+class Relighter:
+    """``relight`` with its (h, w, 3) float32 temporaries kept between calls
+    (one per camera: a rebuild allocated ~20 MB of fresh arrays, and on this
+    machine the first touch of fresh pages cost as much as the arithmetic).
+    The result is a buffer of the object, valid until the next call;
+    ``frame`` holds the last ``crop`` as float32."""
+
+    def __init__(self):
+        self._shape: tuple | None = None
+
+    def _buffers(self, mu: np.ndarray, crop: np.ndarray, known: np.ndarray) -> None:
+        key = (known.shape, mu.shape, mu.dtype)
+        if self._shape != key:
+            self._shape = key
+            h, w = known.shape
+            self._m = np.empty((h, w), np.float32)
+            self._mk = np.empty((h, w, 3), np.float32)
+            self.frame = np.empty(crop.shape, np.float32)
+            dt = np.result_type(mu.dtype, np.float32)
+            self._A = np.empty(np.broadcast_shapes(mu.shape, (h, w, 3)), dt)
+            self._B = np.empty((h, w, 3), np.float32)
+            self._sq = np.empty(self._A.shape, dt)
+
+    def __call__(self, mu: np.ndarray, crop: np.ndarray, known: np.ndarray, block: int = 16,
+                 black_levels: np.ndarray = np.arange(0.0, 33.0, 1.0)) -> np.ndarray:
+        self._buffers(mu, crop, known)
+        h, w = known.shape
+        bw, bh = max(1, w // block), max(1, h // block)
+        m = np.greater(known, 0, out=self._m, casting="unsafe")        # 0. or 1.
+        n = self.frame
+        n[...] = crop
+
+        def mean(a):                                    # block means of a over all pixels
+            return cv2.resize(a, (bw, bh), interpolation=cv2.INTER_AREA).astype(np.float64)
+
+        c = mean(m)[..., None]                          # (bh, bw, 1) share of known pixels
+        # the masked values x mk, with mk = m in every channel (a plain product: numpy's broadcast of
+        # an (h, w, 1) costs ~10x more), and the squares from them: mk is 0 or 1, so (mu mk)(mu mk),
+        # (n mk)(n mk) and (mu mk)(n mk) are mu mu mk, n n mk and mu n mk to the bit (signed zeros
+        # included: a zero of either sign squared is +0; n >= 0, so (mu mk)(n mk) has mu n mk's sign)
+        mk = cv2.cvtColor(m, cv2.COLOR_GRAY2BGR, dst=self._mk)
+        A, B, sq = np.multiply(mu, mk, out=self._A), np.multiply(n, mk, out=self._B), self._sq
+        S_m, S_n = mean(A), mean(B)                     # (bh, bw, 3), per pixel of the block
+        S_mm = mean(np.multiply(A, A, out=sq))
+        S_nn = mean(np.multiply(B, B, out=sq))
+        S_mn = mean(np.multiply(A, B, out=sq))
+        ok = (c[..., 0] > 0.2)
+        if not np.any(ok):
+            np.copyto(A, mu)
+            return A
+        b = black_levels[:, None, None, None]           # (B, 1, 1, 1)
+        # sums about b0:  x = mu - b0, y = n - b0
+        Sxx = S_mm - 2 * b * S_m + b * b * c
+        Syy = S_nn - 2 * b * S_n + b * b * c
+        Sxy = S_mn - b * (S_m + S_n) + b * b * c
+        resid = Syy - Sxy ** 2 / np.maximum(Sxx, 1e-9)
+        total = np.where(ok[None, :, :, None], resid, 0.0).sum(axis=(1, 2, 3))
+        k = int(np.argmin(total))
+        b0 = float(black_levels[k])
+        G = (Sxy[k] / np.maximum(Sxx[k], 1e-9)).astype(np.float32)       # (bh, bw, 3)
+        G = fill_blocks(G, ok)
+        G_full = cv2.resize(G, (w, h), interpolation=cv2.INTER_LINEAR)
+        out = np.subtract(mu, b0, out=A)                # b0 + G (mu - b0), in place, in mu's precision
+        np.multiply(G_full, out, out=out)
+        np.add(b0, out, out=out)
+        return out if out.dtype == np.float32 else out.astype(np.float32)
 
 
 def fill_blocks(G: np.ndarray, ok: np.ndarray) -> np.ndarray:

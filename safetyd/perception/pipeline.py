@@ -27,7 +27,7 @@ from safetyd.perception.egomotion import ArmMask
 from safetyd.perception.foreground import (FrameLevel, RawBlob, changed_share, extract_blobs, identical, looks_like_object,
                                           merge, relit_model, revealed_background, union_box)
 from safetyd.perception.health import Phase, SignalCheck
-from safetyd.perception.illumination import IlluminationMonitor, relight
+from safetyd.perception.illumination import IlluminationMonitor, Relighter
 from safetyd.perception.initial import MedianInitialiser
 from safetyd.perception.patterns import PatternTracker, wrap
 from safetyd.perception.roi import Roi
@@ -71,6 +71,7 @@ class CameraPerception:
         azimuth = np.arctan2(r[:, None], c[None, :]).astype(np.float32)
         self.illumination = IlluminationMonitor(self.roi.mask, azimuth, cfg.illumination_change_fraction,
                                                  origin=(self.roi.x0, self.roi.y0))
+        self._relight = Relighter()
         self.frame_level = FrameLevel(shape, motion_threshold=math.ceil(cfg.k_sigma * cfg.sigma_floor))
         self.arm = ArmMask(camera, self.roi)
         self.signal = SignalCheck(self.roi.mask, origin=(self.roi.x0, self.roi.y0))
@@ -285,9 +286,9 @@ class CameraPerception:
         # not trusted: the previous frame's foreground and the arm, dilated (people and the arm move)
         unsure = cv2.dilate(cv2.bitwise_or(self._fg, self.arm.mask), self._dilate)
         known = cv2.subtract(valid, unsure)
-        mu = relight(self.model.mu, crop, known)
+        mu = self._relight(self.model.mu, crop, known)           # (a buffer of the relighter's)
         if copy_frame:
-            cv2.copyTo(crop.astype(np.float32), known, mu)
+            cv2.copyTo(self._relight.frame, known, mu)           # (the crop as float32)
         self.model.replace(mu)
         arm_unsure = cv2.dilate(self.arm.mask, self._dilate)
         self._set_provisional(cv2.bitwise_or(self._provisional, arm_unsure))
