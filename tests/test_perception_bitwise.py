@@ -68,3 +68,47 @@ def test_relighter_gives_relight_of_the_previous_code_to_the_bit(seed):
     none = np.zeros((64, 80), np.uint8)                                  # nothing known: the old mean
     mu = rng.uniform(0, 255, (64, 80, 3)).astype(np.float32)
     assert _same(r(mu, crop[:64, :80], none), mu)
+
+
+def _ref_gradient_on(grey, pts, reduce=np.mean):
+    gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)
+    return float(reduce(np.hypot(gx[pts[:, 1], pts[:, 0]], gy[pts[:, 1], pts[:, 0]])))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_outline_gradient_from_the_neighbours_is_cv2_sobel_to_the_bit(seed):
+    from safetyd.perception.foreground import _gradient_on
+    rng = np.random.default_rng(seed)
+    for _ in range(50):
+        h, w = rng.integers(3, 60, 2)
+        grey = rng.integers(0, 256, (h, w), dtype=np.uint8)
+        if rng.random() < 0.5:
+            grey = cv2.GaussianBlur(grey, (0, 0), 1.5)
+        pts = np.stack([rng.integers(1, w - 1, 40), rng.integers(1, h - 1, 40)], axis=1)
+        for reduce in (np.mean, np.median):
+            assert _gradient_on(grey, pts, reduce) == _ref_gradient_on(grey, pts, reduce)
+        view = rng.integers(0, 256, (h, w + 5), dtype=np.uint8)[:, 2:2 + w]          # not contiguous
+        assert _gradient_on(view, pts) == _ref_gradient_on(np.ascontiguousarray(view), pts)
+
+
+def test_colour_codes_of_the_masked_pixels_are_the_patch_codes_there():
+    from safetyd.perception.foreground import _colour_codes
+    rng = np.random.default_rng(3)
+    patch = rng.integers(0, 256, (30, 41, 3), dtype=np.uint8)
+    sel = rng.random((30, 41)) < 0.3
+    q = (patch >> 4).astype(np.intp)
+    ref = ((q[..., 0] << 8) | (q[..., 1] << 4) | q[..., 2])[sel]
+    assert np.array_equal(_colour_codes(patch[sel]), ref)
+    assert np.array_equal(_colour_codes(patch)[sel], ref)
+
+
+def test_gate_rows_are_the_scalar_position_distances():
+    import math
+    from safetyd.perception.patterns import PatternTracker, TrackedPattern
+    rng = np.random.default_rng(5)
+    t = PatternTracker(pano=None, memory=10)
+    for _ in range(200):
+        o = TrackedPattern(1, float(rng.uniform(-4, 4)), float(rng.normal(0, 0.1)), lost=int(rng.integers(0, 12)))
+        az = [float(a) for a in rng.uniform(-math.pi, math.pi, 7)] + [o.azimuth, o.azimuth + math.pi, -math.pi, math.pi]
+        assert t._d_pos_row(o, az) == [t._d_pos(o, a) for a in az]

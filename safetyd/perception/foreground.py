@@ -339,16 +339,29 @@ def explained_by_ring(crop: np.ndarray, mu_u8: np.ndarray, blob: RawBlob, arm: n
 
 
 def _colour_codes(bgr: np.ndarray) -> np.ndarray:
-    """(h, w) intp colour code of a (h, w, 3) uint8 patch at 16 levels a channel:
-    (c0 >> 4) << 8 | (c1 >> 4) << 4 | (c2 >> 4)."""
-    q = (bgr >> 4).astype(np.intp)
+    """(h, w) colour code of a (h, w, 3) uint8 patch at 16 levels a channel:
+    (c0 >> 4) << 8 | (c1 >> 4) << 4 | (c2 >> 4), as uint16 (an index; intp
+    arithmetic on the patch cost ~5x more)."""
+    q = np.right_shift(bgr, 4).astype(np.uint16)
     return (q[..., 0] << 8) | (q[..., 1] << 4) | q[..., 2]
 
 
 def _gradient_on(grey: np.ndarray, pts: np.ndarray, reduce=np.mean) -> float:
-    gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3)
-    gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3)
-    return float(reduce(np.hypot(gx[pts[:, 1], pts[:, 0]], gy[pts[:, 1], pts[:, 0]])))
+    """``reduce`` of the 3x3 Sobel magnitude of ``grey`` (h, w) uint8 at the
+    points (N, 2) (x, y), all at least 1 px inside: cv2.Sobel's CV_32F
+    response there, from the 8 neighbours of the points only (integer sums
+    under 2^11, exact in any order: the same float32 values)."""
+    w = grey.shape[1]
+    g = grey.ravel() if grey.flags.c_contiguous else np.ascontiguousarray(grey).ravel()
+    nb = g[(pts[:, 1] * w + pts[:, 0])[:, None] + (_NB_DY * w + _NB_DX)]      # (N, 8) uint8
+    gxy = (nb.astype(np.int32) @ _SOBEL).astype(np.float32)      # (N, 2): d/dx, d/dy
+    return float(reduce(np.hypot(gxy[:, 0], gxy[:, 1])))
+
+
+# the 8 neighbours (dy, dx) of a point, and the 3x3 Sobel kernels (x, y) on them
+_NB_DY = np.array([-1, -1, -1, 0, 0, 1, 1, 1], np.intp)
+_NB_DX = np.array([-1, 0, 1, -1, 1, -1, 0, 1], np.intp)
+_SOBEL = np.array([[-1, -1], [0, -2], [1, -1], [-2, 0], [2, 0], [-1, 1], [0, 2], [1, 1]], np.int32)
 
 
 _NEAR_ARM = cv2.getStructuringElement(cv2.MORPH_RECT, (5, 5))

@@ -169,11 +169,12 @@ class PatternTracker:
         """(len(objects), len(obs)) matching costs, _INF where not allowed."""
         max_app = self.max_appearance if max_appearance is None else max_appearance
         C = np.full((len(objects), len(obs)), _INF)
+        azimuths = [b.azimuth for b in obs]
         for i, o in enumerate(objects):
-            for j, b in enumerate(obs):
-                d_pos = self._d_pos(o, b.azimuth)
+            for j, d_pos in enumerate(self._d_pos_row(o, azimuths)):
                 if d_pos > 1.0:
                     continue
+                b = obs[j]
                 d_app = float(cv2.compareHist(o.hist, b.hist, cv2.HISTCMP_BHATTACHARYYA))
                 if d_app > max_app:
                     continue
@@ -183,6 +184,21 @@ class PatternTracker:
     def _d_pos(self, o: TrackedPattern, azimuth: float) -> float:
         k = o.lost + 1
         return abs(wrap(azimuth - (o.azimuth + o.omega * k))) / self._gate(o)
+
+    def _d_pos_row(self, o: TrackedPattern, azimuths: list[float]) -> list[float]:
+        """[_d_pos(o, a) for a in azimuths], the same operations with the
+        object's prediction and gate taken once and ``wrap`` inlined."""
+        k = o.lost + 1
+        pred = o.azimuth + o.omega * k
+        gate = self._gate(o)
+        pi, two_pi, fmod = math.pi, 2.0 * math.pi, math.fmod
+        row = []
+        for a in azimuths:
+            w = fmod(a - pred + pi, two_pi)
+            if w <= 0.0:
+                w += two_pi
+            row.append(abs(w - pi) / gate)
+        return row
 
     def match(self, azimuths: list[float], alpha_tops: list[float],
               observe: Callable[[int], PatternObservation], relaxed: bool = False) -> list[int]:
@@ -206,11 +222,12 @@ class PatternTracker:
                 cache[j] = observe(j)
             return cache[j]
 
-        gate = [[self._d_pos(o, az) <= 1.0 for az in azimuths] for o in self.objects]
+        gate = [[d <= 1.0 for d in self._d_pos_row(o, azimuths)] for o in self.objects]
+        in_gates = [sum(g[j] for g in gate) for j in range(n)]      # objects whose gate holds blob j
         matched: set[int] = set()
         for i, o in enumerate(self.objects):
             js = [j for j in range(n) if gate[i][j]]
-            if o.lost == 0 and len(js) == 1 and sum(g[js[0]] for g in gate) == 1:
+            if o.lost == 0 and len(js) == 1 and in_gates[js[0]] == 1:
                 j = js[0]
                 self._update(o, azimuths[j], alpha_tops[j], obs(j) if o.age % REFRESH_EVERY == 0 else None)
                 ids[j] = o.id
