@@ -180,7 +180,7 @@ class Localiser:
                     for j, b in enumerate(cam_blobs):
                         if self._azimuth_bound(q, Sigma, b) > AZIMUTH_BOUND_MARGIN * pregate:
                             continue
-                        if self._innovation_chi2(fit, b) > pregate:
+                        if self._innovation_chi2(fit, b, Sigma) > pregate:
                             continue
                         f = self._fit(members + [b], q_init=fit.q)
                         trial[i, j] = f
@@ -206,7 +206,7 @@ class Localiser:
         R_noise = Sigma @ fit.JtWJ @ Sigma
         B = Sigma[:, 2] / self.sigma_h**2
         return LocatedDetection(
-            stamp=float(np.mean([b.stamp for b in members])),
+            stamp=_mean([b.stamp for b in members]),
             xy=fit.q[:2].copy(), cov=0.5 * (Sigma[:2, :2] + Sigma[:2, :2].T),
             cameras=tuple(sorted({b.camera for b in members})),
             height_m=float(fit.q[2]), h0=self.h0,
@@ -214,14 +214,46 @@ class Localiser:
             chi2=fit.chi2, dof=fit.n_meas - 2,
         )
 
-    def _innovation_chi2(self, fit: _Fit, b: Blob) -> float:
+    def _innovation_chi2(self, fit: _Fit, b: Blob, Sigma: list[list[float]] | None = None) -> float:
         """First-order rise of the chi-square if blob b joined the fit:
         nu^T S^-1 nu with S = J Sigma J^T + I in whitened units (exact for a
-        linear model; used as a cheap pre-gate before the full fit)."""
+        linear model; used as a cheap pre-gate before the full fit).  Scalar
+        arithmetic (S is at most 3 x 3 and positive definite: Cholesky);
+        Sigma: the fit's as lists, if the caller has them."""
         rows, res, n = self._linearise([b], tuple(fit.q.tolist()), b.stamp)
-        J, nu = np.array(rows[:n]), np.array(res[:n])
-        S = J @ fit.Sigma @ J.T + np.eye(n)
-        return float(nu @ np.linalg.solve(S, nu))
+        S_ = fit.Sigma.tolist() if Sigma is None else Sigma
+        (s00, s01, s02), (s10, s11, s12), (s20, s21, s22) = S_
+        # u_i = Sigma J_i^T;  S_ij = J_j . u_i + delta_ij
+        U = []
+        for i in range(n):
+            j0, j1, j2 = rows[i]
+            U.append((s00 * j0 + s01 * j1 + s02 * j2, s10 * j0 + s11 * j1 + s12 * j2,
+                      s20 * j0 + s21 * j1 + s22 * j2))
+        L: list[list[float]] = []
+        z: list[float] = []
+        for i in range(n):
+            Li = []
+            ji = rows[i]
+            for j in range(i + 1):
+                u = U[j]
+                v = ji[0] * u[0] + ji[1] * u[1] + ji[2] * u[2] + (1.0 if i == j else 0.0)
+                Lj = Li if i == j else L[j]
+                for k in range(j):
+                    v -= Li[k] * Lj[k]
+                if i == j:
+                    if not v > 0.0:               # not positive definite in floating point: numpy decides
+                        J, nu = np.array(rows[:n]), np.array(res[:n])
+                        S = J @ fit.Sigma @ J.T + np.eye(n)
+                        return float(nu @ np.linalg.solve(S, nu))
+                    Li.append(math.sqrt(v))
+                else:
+                    Li.append(v / L[j][j])
+            L.append(Li)
+            zi = res[i]
+            for k in range(i):
+                zi -= Li[k] * z[k]
+            z.append(zi / Li[i])
+        return math.fsum(v * v for v in z)
 
     def _azimuth_bound(self, q: list[float], Sigma: list[list[float]], b: Blob) -> float:
         """A lower bound of ``_innovation_chi2(fit, b)`` from the azimuth
@@ -231,13 +263,17 @@ class Localiser:
         unwhitened units.  Scalar arithmetic, a few microseconds: a person at
         another azimuth is refused without linearising."""
         R, c = self._R_CB_list[b.camera], self._c_B_list[b.camera]
+        R0, R1 = R[0], R[1]
         px, py, pz = q[0] - c[0], q[1] - c[1], q[2] - self.r_head - c[2]
-        s0 = R[0][0] * px + R[0][1] * py + R[0][2] * pz
-        s1 = R[1][0] * px + R[1][1] * py + R[1][2] * pz
+        s0 = R0[0] * px + R0[1] * py + R0[2] * pz
+        s1 = R1[0] * px + R1[1] * py + R1[2] * pz
         d = max(s0 * s0 + s1 * s1, 1e-12)
         # g = d theta / d q = (-s1, s0, 0) R_CB / rho^2
-        g = [(-s1 * R[0][k] + s0 * R[1][k]) / d for k in range(3)]
-        var = self.sigma_theta ** 2 + sum(g[a] * Sigma[a][k] * g[k] for a in range(3) for k in range(3))
+        g0, g1, g2 = (-s1 * R0[0] + s0 * R1[0]) / d, (-s1 * R0[1] + s0 * R1[1]) / d, (-s1 * R0[2] + s0 * R1[2]) / d
+        (S00, S01, S02), (S10, S11, S12), (S20, S21, S22) = Sigma
+        var = self.sigma_theta ** 2 + (g0 * S00 * g0 + g0 * S01 * g1 + g0 * S02 * g2
+                                       + g1 * S10 * g0 + g1 * S11 * g1 + g1 * S12 * g2
+                                       + g2 * S20 * g0 + g2 * S21 * g1 + g2 * S22 * g2)
         nu = _wrap(b.azimuth - math.atan2(s1, s0))
         return nu * nu / var if var > 0.0 else 0.0
 
@@ -259,17 +295,28 @@ class Localiser:
 
         Returns the solution, its covariance Sigma (3, 3), the measurements'
         information J^T W J (3, 3) and the chi-square of the whitened residuals.
+        The iterations accumulate A^T A and A^T e directly (``_normal_sums``,
+        the same arithmetic as ``_linearise`` then ``_sums``, row by row).
         """
         q = (self._initial(members[0]) if q_init is None else np.array(q_init, dtype=float))
-        t_mean = float(np.mean([b.stamp for b in members]))
+        t_mean = _mean([b.stamp for b in members])
+        plan = self._plan(members, t_mean)
         x, y, h = (float(v) for v in q)
         lo, hi = HEIGHT_BOUNDS_M
+        p_h = 1.0 / self.sigma_h                  # the height prior's row (0, 0, 1 / sigma_h)
         for _ in range(GN_ITERATIONS):
-            rows, res, _n = self._linearise(members, (x, y, h), t_mean)
+            n00, n01, n02, n11, n12, n22, g0, g1, g2 = self._normal_sums(plan, x, y, h)
+            # the prior row last, as in _sums (its zero entries add exact zeros)
+            n22 += p_h * p_h
+            g2 += p_h * ((self.h0 - h) / self.sigma_h)
             # dq = argmin |A dq - e|^2 = (A^T A)^-1 A^T e.  The prior row fixes h only: with a degenerate
             # bearing (a person right over a camera) x, y can be undetermined: then (and whenever A^T A is
             # ill-conditioned) least squares (minimum-norm step), never an inverse of a singular matrix
-            dx, dy, dh = _gn_step(rows, res)
+            step3 = _cholesky_step(n00, n01, n02, n11, n12, n22, g0, g1, g2)
+            if step3 is None:
+                rows, res, _n = self._linearise(members, (x, y, h), t_mean)
+                step3 = _lstsq_step(rows, res)
+            dx, dy, dh = step3
             step = math.sqrt(dx * dx + dy * dy)
             if step > 2.0:                       # trust region: at most 2 m per step
                 f = 2.0 / step
@@ -277,14 +324,130 @@ class Localiser:
             x, y, h = x + dx, y + dy, min(max(h + dh, lo), hi)
             if math.sqrt(dx * dx + dy * dy + dh * dh) < GN_TOLERANCE_M:
                 break
-        rows, res, n_meas = self._linearise(members, (x, y, h), t_mean)
-        M = _normal(rows[:-1])                    # the measurements' information, without the prior row
-        AtA = M.copy()
-        AtA[2, 2] += rows[-1][2] * rows[-1][2]
+        res: list[float] = []
+        n00, n01, n02, n11, n12, n22 = self._normal_sums(plan, x, y, h, res)[:6]
+        n_meas = len(res)
+        res.append((self.h0 - h) / self.sigma_h)
+        M = np.array([[n00, n01, n02], [n01, n11, n12], [n02, n12, n22]])   # without the prior row
         # Sigma = (A^T A)^-1; a direction the measurements do not fix gets a huge, honest variance
         # (the person's Z_d then covers the cell and the supervisor stops) instead of an exception
-        Sigma = np.linalg.inv(AtA + SIGMA_FLOOR_INFO * np.eye(3))
+        F = SIGMA_FLOOR_INFO
+        Sigma = np.linalg.inv(np.array([[n00 + F, n01, n02], [n01, n11 + F, n12],
+                                        [n02, n12, (n22 + p_h * p_h) + F]]))
         return _Fit(q=np.array([x, y, h]), Sigma=Sigma, JtWJ=M, chi2=math.fsum(v * v for v in res), n_meas=n_meas)
+
+    def _plan(self, members: list[Blob], t_mean: float) -> list[tuple]:
+        """Per-blob constants of a fit (camera pose, time skew, which rows it has), once per fit."""
+        multi = len(members) > 1
+        plan = []
+        for b in members:
+            R0, R1, R2 = self._R_CB_list[b.camera]
+            c0, c1, c2 = self._c_B_list[b.camera]
+            a_clip = self._a_clip[b.camera]
+            plan.append((R0, R1, R2, c0, c1, c2, SKEW_SPEED_MPS * abs(b.stamp - t_mean), b.azimuth,
+                         not (b.top_occluded and multi), b.top_occluded, b.incidence_top,
+                         b.incidence_bottom < a_clip, b.incidence_bottom, a_clip))
+        return plan
+
+    def _normal_sums(self, plan: list[tuple], qx: float, qy: float, qh: float,
+                     res: list[float] | None = None) -> tuple[float, ...]:
+        """``_sums(rows[:-1], res[:-1])`` of ``_linearise`` at q without building the rows:
+        the same expressions in the same order (``_edge_incidence`` and
+        ``_top_measurement`` written out), the prior row left to the caller.
+        With ``res``, the whitened residuals are appended to it."""
+        n00 = n01 = n02 = n11 = n12 = n22 = g0 = g1 = g2 = 0.0
+        r, r_head = self.r, self.r_head
+        sigma_theta, sigma_alpha = self.sigma_theta, self.sigma_alpha
+        r_eff2, rh_eff2 = (1.05 * r) ** 2, (1.05 * r_head) ** 2
+        rr, rhrh = r * r, r_head * r_head
+        beta_cap = 1.0 / 1.05
+        pi, two_pi = math.pi, 2.0 * math.pi
+        sqrt, atan2, asin, hypot = math.sqrt, math.atan2, math.asin, math.hypot
+        for R0, R1, R2, c0, c1, c2, skew, azimuth, use_top, occluded, a_top, bottom, a_bot, a_clip in plan:
+            px, py, pz = qx - c0, qy - c1, qh - r_head - c2
+            s0 = R0[0] * px + R0[1] * py + R0[2] * pz
+            s1 = R1[0] * px + R1[1] * py + R1[2] * pz
+            s2 = R2[0] * px + R2[1] * py + R2[2] * pz
+            rho2 = s0 * s0 + s1 * s1
+            d = max(rho2, 1e-12)
+            rho = sqrt(d)
+            n2 = rho2 + s2 * s2
+            n = sqrt(n2)
+            if skew != 0.0:
+                sig_t = hypot(sigma_theta, skew / rho)
+                sig_a = hypot(sigma_alpha, skew / max(n, 1e-6))
+            else:                                   # hypot(s, 0) == s exactly
+                sig_t, sig_a = sigma_theta, sigma_alpha
+            # azimuth row
+            gx, gy = -s1 / d, s0 / d
+            a0 = (gx * R0[0] + gy * R1[0]) / sig_t
+            a1 = (gx * R0[1] + gy * R1[1]) / sig_t
+            a2 = (gx * R0[2] + gy * R1[2]) / sig_t
+            e = ((azimuth - atan2(s1, s0) + pi) % two_pi - pi) / sig_t
+            n00 += a0 * a0
+            n01 += a0 * a1
+            n02 += a0 * a2
+            n11 += a1 * a1
+            n12 += a1 * a2
+            n22 += a2 * a2
+            g0 += a0 * e
+            g1 += a1 * e
+            g2 += a2 * e
+            if res is not None:
+                res.append(e)
+            if use_top:
+                # _edge_incidence(s, r_head, -1)
+                beta = asin(min(r_head / n, beta_cap))
+                k = rho * n2
+                kb = r_head / (n2 * sqrt(max(n2, rh_eff2) - rhrh))
+                alpha = atan2(rho, s2) - beta
+                h0_, h1_, h2_ = s0 * s2 / k + kb * s0, s1 * s2 / k + kb * s1, -rho / n2 + kb * s2
+                sig_top = sig_a if not occluded else hypot(sig_a, a_top / 3.0)
+                a0 = (h0_ * R0[0] + h1_ * R1[0] + h2_ * R2[0]) / sig_top
+                a1 = (h0_ * R0[1] + h1_ * R1[1] + h2_ * R2[1]) / sig_top
+                a2 = (h0_ * R0[2] + h1_ * R1[2] + h2_ * R2[2]) / sig_top
+                e = (a_top - alpha) / sig_top
+                n00 += a0 * a0
+                n01 += a0 * a1
+                n02 += a0 * a2
+                n11 += a1 * a1
+                n12 += a1 * a2
+                n22 += a2 * a2
+                g0 += a0 * e
+                g1 += a1 * e
+                g2 += a2 * e
+                if res is not None:
+                    res.append(e)
+            if bottom:
+                pz = r - c2
+                t0 = R0[0] * px + R0[1] * py + R0[2] * pz
+                t1 = R1[0] * px + R1[1] * py + R1[2] * pz
+                t2 = R2[0] * px + R2[1] * py + R2[2] * pz
+                # _edge_incidence(t, r, +1)
+                trho2 = t0 * t0 + t1 * t1
+                trho = sqrt(max(trho2, 1e-12))
+                tn2 = trho2 + t2 * t2
+                ab = atan2(trho, t2) + asin(min(r / sqrt(tn2), beta_cap))
+                if ab < a_clip:
+                    k = trho * tn2
+                    kb = -r / (tn2 * sqrt(max(tn2, r_eff2) - rr))
+                    h0_, h1_, h2_ = t0 * t2 / k + kb * t0, t1 * t2 / k + kb * t1, -trho / tn2 + kb * t2
+                    a0 = (h0_ * R0[0] + h1_ * R1[0] + h2_ * R2[0]) / sig_a
+                    a1 = (h0_ * R0[1] + h1_ * R1[1] + h2_ * R2[1]) / sig_a
+                    a2 = 0.0
+                    e = (a_bot - ab) / sig_a
+                    n00 += a0 * a0
+                    n01 += a0 * a1
+                    n02 += a0 * a2
+                    n11 += a1 * a1
+                    n12 += a1 * a2
+                    n22 += a2 * a2
+                    g0 += a0 * e
+                    g1 += a1 * e
+                    g2 += a2 * e
+                    if res is not None:
+                        res.append(e)
+        return n00, n01, n02, n11, n12, n22, g0, g1, g2
 
     def _linearise(self, members: list[Blob], q: tuple[float, float, float], t_mean: float
                    ) -> tuple[list[tuple[float, float, float]], list[float], int]:
@@ -378,7 +541,15 @@ def _gn_step(rows: list[tuple[float, float, float]], res: list[float]) -> tuple[
     """argmin |A dq - e|: the normal equations by a 3x3 Cholesky factorisation
     in scalar arithmetic, or numpy's least squares (minimum norm) when A^T A is
     (nearly) singular."""
-    n00, n01, n02, n11, n12, n22, g0, g1, g2 = _sums(rows, res)
+    step = _cholesky_step(*_sums(rows, res))
+    return step if step is not None else _lstsq_step(rows, res)
+
+
+def _cholesky_step(n00: float, n01: float, n02: float, n11: float, n12: float, n22: float,
+                   g0: float, g1: float, g2: float) -> tuple[float, float, float] | None:
+    """(A^T A)^-1 A^T e from the six entries of A^T A and A^T e by a 3x3
+    Cholesky factorisation in scalar arithmetic; None when a pivot is below
+    ``CHOLESKY_MIN_PIVOT`` of its diagonal (then least squares)."""
     if n00 > 0.0:
         l00 = math.sqrt(n00)
         l10, l20 = n01 / l00, n02 / l00
@@ -397,6 +568,11 @@ def _gn_step(rows: list[tuple[float, float, float]], res: list[float]) -> tuple[
                 d1 = (z1 - l21 * d2) / l11
                 d0 = (z0 - l10 * d1 - l20 * d2) / l00
                 return d0, d1, d2
+    return None
+
+
+def _lstsq_step(rows: list[tuple[float, float, float]], res: list[float]) -> tuple[float, float, float]:
+    """Minimum-norm least squares argmin |A dq - e| (numpy) for an ill-conditioned A^T A."""
     dq = np.linalg.lstsq(np.array(rows), np.array(res), rcond=None)[0]
     return float(dq[0]), float(dq[1]), float(dq[2])
 
@@ -441,6 +617,18 @@ def _top_measurement(b: Blob, sig_a: float) -> tuple[float, float]:
     if not b.top_occluded:
         return b.incidence_top, sig_a
     return b.incidence_top, math.hypot(sig_a, b.incidence_top / 3.0)
+
+
+def _mean(values: list[float]) -> float:
+    """np.mean of a short list of floats, to the bit: numpy adds fewer than 8
+    values in order from 0 (pairwise summation starts at 8), then divides by the count."""
+    n = len(values)
+    if n >= 8:
+        return float(np.mean(values))
+    total = 0.0
+    for v in values:
+        total += v
+    return float(total / n)
 
 
 def _finite_blob(b: Blob) -> bool:
