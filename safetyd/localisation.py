@@ -527,12 +527,6 @@ def _sums(rows: list[tuple[float, float, float]], res: list[float] | None = None
     return n00, n01, n02, n11, n12, n22, g0, g1, g2
 
 
-def _normal(rows: list[tuple[float, float, float]]) -> FloatArray:
-    """A^T A (3, 3) of the rows."""
-    n00, n01, n02, n11, n12, n22 = _sums(rows)[:6]
-    return np.array([[n00, n01, n02], [n01, n11, n12], [n02, n12, n22]])
-
-
 # Cholesky pivots below this share of their diagonal (A^T A ill-conditioned) hand the step to lstsq
 CHOLESKY_MIN_PIVOT = 1e-8
 

@@ -180,3 +180,34 @@ def test_a_person_right_over_a_camera_gives_a_huge_uncertainty_not_an_exception(
     d = dets[0]
     assert np.all(np.isfinite(d.cov)) and np.all(np.isfinite(d.xy))
     assert np.hypot(*(d.xy - cam.position_B[:2])) < 1.0          # over the camera, not somewhere else
+
+
+def test_fused_normal_equations_equal_the_rows_they_stand_for(lab):
+    # _fit accumulates A^T A and A^T e without building A (_normal_sums); with the prior row
+    # added they must be _sums of _linearise's rows to the bit, skewed stamps, occluded tops
+    # and clipped feet included
+    import dataclasses
+    from safetyd import localisation as L
+    loc = Localiser(lab, CFG)
+    rng = np.random.default_rng(8)
+    checked = 0
+    for _ in range(200):
+        xy = rng.uniform(-4, 4, 2)
+        blobs = observe(lab, [Person(tuple(xy), float(rng.uniform(1.5, 2.0)), R)], 1.0, rng, sigma_deg=0.7)
+        if not blobs:
+            continue
+        blobs = [dataclasses.replace(b, stamp=1.0 + float(rng.choice([0.0, 0.0, 0.03])),
+                                     top_occluded=bool(rng.random() < 0.3)) for b in blobs]
+        t_mean = L._mean([b.stamp for b in blobs])
+        q = (float(xy[0] + rng.normal(0, 0.3)), float(xy[1] + rng.normal(0, 0.3)), float(rng.uniform(0.5, 2.5)))
+        rows, res, n = loc._linearise(blobs, q, t_mean)
+        fused_res: list[float] = []
+        sums = list(loc._normal_sums(loc._plan(blobs, t_mean), *q, fused_res))
+        p = 1.0 / loc.sigma_h
+        sums[5] += p * p
+        sums[8] += p * res[-1]
+        assert tuple(sums) == L._sums(rows, res)
+        assert fused_res == res[:n]
+        assert tuple(loc._normal_sums(loc._plan(blobs, t_mean), *q))[:6] == L._sums(rows[:-1])[:6]
+        checked += 1
+    assert checked > 150
