@@ -154,25 +154,12 @@ def evaluate_both(p: SsmParams, prox: ProximityResult, tracks: tuple[Track, ...]
                   worst_case_task: bool, with_worst: bool) -> tuple[SsmResult, SsmResult | None]:
     """(task SSM, worst-case SSM or None) sharing the separation and v_h work.
 
-    Up to ``PAIRWISE_MAX_PAIRS`` pairs, pair by pair in scalar arithmetic
-    (``_evaluate_both_pairs``: there numpy's per-call cost was most of it),
-    beyond as whole arrays (``_evaluate_both_arrays``, the definition); the
-    two use the same operations on every pair, so the same values."""
-    if 0 < len(prox.track_index) <= PAIRWISE_MAX_PAIRS:
-        return _evaluate_both_pairs(p, prox, tracks, latency_s, worst_case_task, with_worst)
-    return _evaluate_both_arrays(p, prox, tracks, latency_s, worst_case_task, with_worst)
-
-
-# Above this many link-person pairs the whole-array evaluation is the cheaper one
-# (crossover measured at about 28-30 pairs with 7 links)
-PAIRWISE_MAX_PAIRS = 24
-
-
-def _evaluate_both_pairs(p: SsmParams, prox: ProximityResult, tracks: tuple[Track, ...], latency_s: float,
-                         worst_case_task: bool, with_worst: bool) -> tuple[SsmResult, SsmResult | None]:
-    """``evaluate_both`` pair by pair (at least one pair): protective_distance on
-    floats, max_speed_scale and _human_speed written out per pair with numpy's
-    max/min tie and NaN rules."""
+    Evaluated pair by pair in scalar arithmetic (for tens of pairs
+    numpy's per-call cost was most of it) with the same operations as the
+    vectorised definition ``_evaluate_both_arrays`` (protective_distance,
+    max_speed_scale, _human_speed), so the same values."""
+    if len(prox.track_index) == 0:
+        return _evaluate_both_arrays(p, prox, tracks, latency_s, worst_case_task, with_worst)
     T_r = p.reaction_time_s + float(latency_s)
     rows = [(*np.asarray(t.xy, dtype=float).tolist(), *np.asarray(t.v, dtype=float).tolist(),
              float(t.speed_toward_arm), float(t.z_d)) for t in tracks]
@@ -249,7 +236,7 @@ def _minimum(a: float, b: float) -> float:
 
 def _evaluate_both_arrays(p: SsmParams, prox: ProximityResult, tracks: tuple[Track, ...], latency_s: float,
                           worst_case_task: bool, with_worst: bool) -> tuple[SsmResult, SsmResult | None]:
-    """``evaluate_both`` as whole-array operations (the definition; used for no pairs and for many)."""
+    """``evaluate_both`` as whole-array operations (the definition; used for no pairs)."""
     ti = prox.track_index
     if len(ti):
         # per track: x, y, vx, vy, speed toward the arm, z_d

@@ -128,9 +128,8 @@ def test_worst_case_uses_the_max_tcp_speed_and_latency_goes_into_the_reaction_ti
 
 
 def test_pairwise_evaluation_equals_the_array_definition_on_random_scenes():
-    # evaluate_both runs pair by pair in scalar arithmetic for few pairs; that must give the
-    # whole-array definition's answer for the task and worst-case variants, contact and
-    # stationary people included
+    # evaluate_both runs pair by pair in scalar arithmetic; it must give the whole-array
+    # definition's answer for the task and worst-case variants, contact and stationary people included
     rng = np.random.default_rng(5)
     p_lin = ssm.SsmParams(1.6, 0.1, 0.3, 0.0, 0.1, 0.02, 1.0, 1.0)
     fields = ("S", "v_h", "v_r1", "Z_d", "K", "S_p1", "W", "s")
@@ -146,7 +145,7 @@ def test_pairwise_evaluation_equals_the_array_definition_on_random_scenes():
             lat = float(rng.uniform(0, 0.2))
             for worst_task in (False, True):
                 for with_worst in (False, True):
-                    got = ssm._evaluate_both_pairs(p, prox, tracks, lat, worst_task, with_worst)
+                    got = ssm.evaluate_both(p, prox, tracks, lat, worst_task, with_worst)
                     ref = ssm._evaluate_both_arrays(p, prox, tracks, lat, worst_task, with_worst)
                     for g, r in zip(got, ref):
                         assert (g is None) == (r is None)
