@@ -44,7 +44,6 @@ S is unknown in [0, Z_d]; we take S = 0.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -152,91 +151,7 @@ def evaluate(p: SsmParams, prox: ProximityResult, tracks: tuple[Track, ...], lat
 
 def evaluate_both(p: SsmParams, prox: ProximityResult, tracks: tuple[Track, ...], latency_s: float,
                   worst_case_task: bool, with_worst: bool) -> tuple[SsmResult, SsmResult | None]:
-    """(task SSM, worst-case SSM or None) sharing the separation and v_h work.
-
-    Evaluated pair by pair in scalar arithmetic (for tens of pairs
-    numpy's per-call cost was most of it) with the same operations as the
-    vectorised definition ``_evaluate_both_arrays`` (protective_distance,
-    max_speed_scale, _human_speed), so the same values."""
-    if len(prox.track_index) == 0:
-        return _evaluate_both_arrays(p, prox, tracks, latency_s, worst_case_task, with_worst)
-    T_r = p.reaction_time_s + float(latency_s)
-    rows = [(*np.asarray(t.xy, dtype=float).tolist(), *np.asarray(t.v, dtype=float).tolist(),
-             float(t.speed_toward_arm), float(t.z_d)) for t in tracks]
-    X = [rows[i] for i in prox.track_index.tolist()]
-    d = prox.distance.tolist()
-    S = [dk + x[5] if dk > 0.0 else 0.0 for dk, x in zip(d, X)]
-    v_h = _human_speed_pairs(p, prox.point_on_link.tolist(), X)
-    Z_d = [x[5] for x in X]
-    arrays = (np.array(S, dtype=float), np.array(v_h, dtype=float), np.array(Z_d, dtype=float))
-    worst = None
-    if with_worst or worst_case_task:
-        worst = _finish_pairs(p, S, v_h, [p.max_tcp_speed_mps] * len(S), T_r, Z_d, arrays)
-    if worst_case_task:
-        task = worst
-    else:
-        task = _finish_pairs(p, S, v_h, [_maximum(v, 0.0) for v in prox.speed_toward.tolist()], T_r, Z_d, arrays)
-    return task, (worst if with_worst else None)
-
-
-def _finish_pairs(p: SsmParams, S, v_h, v_r1, T_r, Z_d, arrays) -> SsmResult:
-    """``_finish`` on lists of floats: each pair through the same expressions."""
-    s_, K_, S1_, W_ = [], [], [], []
-    margin = p.warning_margin_m
-    for Sk, vh, vr, zd in zip(S, v_h, v_r1, Z_d):
-        s_.append(_max_speed_scale_1(p, Sk, vh, vr, T_r, zd))
-        K_.append(protective_distance(p, 0.0, vh, vr, T_r, zd))
-        S_p1 = protective_distance(p, 1.0, vh, vr, T_r, zd)
-        S1_.append(S_p1)
-        W_.append(S_p1 + margin)
-    S_a, vh_a, zd_a = arrays
-    return SsmResult(S_a, vh_a, np.array(v_r1, dtype=float), zd_a, T_r, np.array(K_, dtype=float),
-                     np.array(S1_, dtype=float), np.array(W_, dtype=float), np.array(s_, dtype=float))
-
-
-def _max_speed_scale_1(p: SsmParams, S: float, v_h: float, v_r1: float, T_r: float, Z_d: float) -> float:
-    """``max_speed_scale`` of one pair (floats), operation for operation."""
-    A = p.stopping_distance_m
-    B = v_h * p.stopping_time_s + v_r1 * T_r
-    K = v_h * T_r + p.intrusion_distance_m + Z_d + p.robot_uncertainty_m
-    D = S - K
-    Dp = _maximum(D, 0.0)
-    x = B * B + 4.0 * A * Dp
-    den = B + (math.sqrt(x) if x >= 0.0 else math.nan)      # np.sqrt: NaN below 0
-    s = 2.0 * Dp / den if den > 0.0 else math.inf
-    s = _minimum(s, 1.0)
-    return s if D > 0.0 else 0.0
-
-
-def _human_speed_pairs(p: SsmParams, point_on_link: list, X: list) -> list[float]:
-    """``_human_speed`` per pair (lists; X rows as in _human_speed), operation for
-    operation (2-term dot products from +0, as numpy's einsum adds them)."""
-    out = []
-    K = p.human_speed_mps
-    for pl, (x, y, vx, vy, toward_arm, _) in zip(point_on_link, X):
-        u0, u1 = pl[0] - x, pl[1] - y
-        un = math.sqrt(u0 * u0 + u1 * u1 + 0.0)
-        if un > 1e-9:
-            toward_link = (vx * u0 + vy * u1 + 0.0) / un
-        else:
-            toward_link = math.sqrt(vx * vx + vy * vy + 0.0)
-        out.append(_maximum(_maximum(toward_arm, toward_link), K))
-    return out
-
-
-def _maximum(a: float, b: float) -> float:
-    """np.maximum of two floats (NaN kept; on a tie, e.g. -0.0 and 0.0, the second)."""
-    return a if (a > b or a != a) else b
-
-
-def _minimum(a: float, b: float) -> float:
-    """np.minimum of two floats (NaN kept; on a tie the second)."""
-    return a if (a < b or a != a) else b
-
-
-def _evaluate_both_arrays(p: SsmParams, prox: ProximityResult, tracks: tuple[Track, ...], latency_s: float,
-                          worst_case_task: bool, with_worst: bool) -> tuple[SsmResult, SsmResult | None]:
-    """``evaluate_both`` as whole-array operations (the definition; used for no pairs)."""
+    """(task SSM, worst-case SSM or None) sharing the separation and v_h work."""
     ti = prox.track_index
     if len(ti):
         # per track: x, y, vx, vy, speed toward the arm, z_d

@@ -125,32 +125,3 @@ def test_worst_case_uses_the_max_tcp_speed_and_latency_goes_into_the_reaction_ti
     assert worst.v_r1[0] == pytest.approx(P.max_tcp_speed_mps)
     assert task.T_r == pytest.approx(0.14)
     assert worst.s[0] < task.s[0]
-
-
-def test_pairwise_evaluation_equals_the_array_definition_on_random_scenes():
-    # evaluate_both runs pair by pair in scalar arithmetic; it must give the whole-array
-    # definition's answer for the task and worst-case variants, contact and stationary people included
-    rng = np.random.default_rng(5)
-    p_lin = ssm.SsmParams(1.6, 0.1, 0.3, 0.0, 0.1, 0.02, 1.0, 1.0)
-    fields = ("S", "v_h", "v_r1", "Z_d", "K", "S_p1", "W", "s")
-    for trial in range(300):
-        links = [pole_link(float(rng.uniform(-1.5, 1.5)), z0=float(rng.uniform(0.1, 0.5)),
-                           z1=float(rng.uniform(0.6, 1.5))) for _ in range(int(rng.integers(1, 5)))]
-        tracks = tuple(person(float(rng.uniform(-2, 2)), float(rng.uniform(-2, 2)), tid=i,
-                              v=tuple(rng.standard_normal(2) * rng.choice([0.0, 1.0])),
-                              speed_toward_arm=float(rng.uniform(-1, 2)), z_d=float(rng.uniform(0, 0.6)))
-                       for i in range(int(rng.integers(1, 4))))
-        prox = proximity.compute(links, list(tracks))
-        for p in (P, p_lin):
-            lat = float(rng.uniform(0, 0.2))
-            for worst_task in (False, True):
-                for with_worst in (False, True):
-                    got = ssm.evaluate_both(p, prox, tracks, lat, worst_task, with_worst)
-                    ref = ssm._evaluate_both_arrays(p, prox, tracks, lat, worst_task, with_worst)
-                    for g, r in zip(got, ref):
-                        assert (g is None) == (r is None)
-                        if g is None:
-                            continue
-                        assert g.T_r == r.T_r
-                        for f in fields:
-                            np.testing.assert_allclose(getattr(g, f), getattr(r, f), rtol=1e-13, atol=1e-15)
