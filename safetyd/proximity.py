@@ -202,86 +202,26 @@ def compute(links: Sequence[LinkState], tracks: Sequence[Track]) -> ProximityRes
     link_objs = [link_object(l.a, l.b, l.radius) for l in links]
     dist: list[float] = []
     near: list = []
-    request, distance, new_result = _REQUEST, fcl.distance, fcl.DistanceResult
     for t in tracks:
         po = person_object(t)
         for lo in link_objs:
-            res = new_result()                  # fresh: a reused result keeps its old minimum
-            dist.append(distance(lo, po, request, res))
+            res = fcl.DistanceResult()          # fresh: a reused result keeps its old minimum
+            dist.append(fcl.distance(lo, po, _REQUEST, res))
             near.extend(res.nearest_points)
     d = np.array(dist, dtype=float)
     pts = np.array(near, dtype=float).reshape(-1, 2, 3) if near else np.zeros((0, 2, 3))
     # FCL: -1 / negative on overlap, NaN on degenerate input -> contact
     d = np.where(d > 0.0, d, 0.0)
-    if nL and nT:
-        k = np.arange(nT * nL)
-        ti, li = k // nL, k % nL                # = np.repeat(arange(nT), nL), np.tile(arange(nL), nT)
-    else:
-        ti = np.repeat(np.arange(nT), nL)
-        li = np.tile(np.arange(nL), nT)
+    ti = np.repeat(np.arange(nT), nL)
+    li = np.tile(np.arange(nL), nT)
     p_link, p_person = pts[:, 0], pts[:, 1]
-    speed = _speed_toward_pairs(links, tracks, pts, d)
+    speed = _speed_toward(links, tracks, ti, li, p_link, p_person, d)
     return ProximityResult(d, p_link, p_person, speed, ti, li,
                            tuple(t.id for t in tracks), tuple(l.name for l in links))
 
 
-def _speed_toward_pairs(links, tracks, pts: FloatArray, dist: FloatArray) -> FloatArray:
-    """``_speed_toward`` (the definition, vectorised) pair by pair in scalar
-    arithmetic: for 10-40 pairs numpy's per-call cost was most of it.
-
-    The same operations per pair; the 3-term dot products are added as numpy's
-    einsum adds them on this build, ((x0 y0 + x2 y2) + x1 y1) from +0, and the
-    maximum and clip are numpy's (NaN kept; a tie goes to the second operand,
-    to the bound), so the answer is the vectorised one (to the bit here, to
-    rounding elsewhere; tests/test_proximity.py compares them)."""
-    if len(dist) == 0:
-        return np.zeros(0)
-    LV = [tuple(np.asarray(v, dtype=float).tolist() for v in (l.a, l.b, l.va, l.vb)) for l in links]
-    XY = [np.asarray(t.xy, dtype=float).tolist() for t in tracks]
-    nL = len(links)
-    sqrt, eps = math.sqrt, _EPS
-    out: list[float] = []
-    for k, ((pl, pp), dk) in enumerate(zip(pts.tolist(), dist.tolist())):
-        A, B, VA, VB = LV[k % nL]
-        n0, n1, n2 = pp[0] - pl[0], pp[1] - pl[1], pp[2] - pl[2]
-        norm = sqrt((n0 * n0 + n2 * n2) + n1 * n1)
-        if dk <= 0.0 or norm < eps:
-            # contact: the horizontal direction from the link's nearest axis point to the person's axis
-            x, y = XY[k // nL]
-            ab0, ab1, ab2 = B[0] - A[0], B[1] - A[1], B[2] - A[2]
-            L2 = (ab0 * ab0 + ab2 * ab2) + ab1 * ab1
-            t0, t1, t2 = x - A[0], y - A[1], pl[2] - A[2]
-            u = ((t0 * ab0 + t2 * ab2) + t1 * ab1 + 0.0) / _np_maximum(L2, eps)
-            u = _np_clip(u, 0.0, 1.0)
-            n0, n1, n2 = x - (A[0] + u * ab0), y - (A[1] + u * ab1), 0.0
-            norm = sqrt((n0 * n0 + n2 * n2) + n1 * n1)
-        if norm >= eps:
-            n0, n1, n2 = n0 / norm, n1 / norm, n2 / norm
-            ta = (VA[0] * n0 + VA[2] * n2) + VA[1] * n1 + 0.0
-            tb = (VB[0] * n0 + VB[2] * n2) + VB[1] * n1 + 0.0
-            out.append(_np_maximum(ta, tb))
-        else:
-            out.append(sqrt(_np_maximum((VA[0] * VA[0] + VA[2] * VA[2]) + VA[1] * VA[1],
-                                        (VB[0] * VB[0] + VB[2] * VB[2]) + VB[1] * VB[1])))
-    return np.array(out, dtype=float)
-
-
-def _np_maximum(a: float, b: float) -> float:
-    """np.maximum of two floats (NaN kept; on a tie, e.g. -0.0 and 0.0, the second)."""
-    return a if (a > b or a != a) else b
-
-
-def _np_clip(x: float, lo: float, hi: float) -> float:
-    """One element of np.clip on an array (max then min, each taking the bound
-    unless x is strictly inside it; NaN kept)."""
-    if not (x > lo or x != x):
-        x = lo
-    return x if (x < hi or x != x) else hi
-
-
 def _speed_toward(links, tracks, ti, li, p_link, p_person, dist) -> FloatArray:
-    """(P,) closing speed of each link toward its person at nominal speed
-    (the definition; ``compute`` evaluates it as ``_speed_toward_pairs``).
+    """(P,) closing speed of each link toward its person at nominal speed.
 
     n = (p_person - p_link) / |...| is the unit direction from the link to the
     person.  On contact (d = 0) the nearest points coincide; n is then the

@@ -225,28 +225,3 @@ def test_no_people_or_no_links_gives_no_pairs():
     assert len(proximity.compute([pole_link()], [])) == 0
     assert len(proximity.compute([], [person(1.0)])) == 0
     assert proximity.compute([pole_link()], []).pairs()[:] == ()
-
-
-def test_pairwise_closing_speed_equals_the_vectorised_definition_on_random_scenes():
-    # compute() evaluates the closing speed pair by pair in scalar arithmetic; it must give
-    # _speed_toward's answer (contact, degenerate and signed-zero velocities included)
-    rng = np.random.default_rng(11)
-    n_contact = 0
-    for _ in range(400):
-        links = []
-        for j in range(int(rng.integers(1, 8))):
-            a = rng.uniform(-1, 1, 3)
-            b = a + rng.uniform(-0.5, 0.5, 3) * rng.choice([0.0, 1.0, 1.0, 1.0])
-            va = rng.standard_normal(3) * rng.choice([-0.0, 0.0, 1.0, 1.0])
-            vb = rng.standard_normal(3) * rng.choice([-0.0, 0.0, 1.0, 1.0])
-            links.append(link(a, b, r=float(rng.uniform(0.03, 0.2)), va=va, vb=vb, name=f"l{j}"))
-        tracks = [person(*(rng.uniform(-1.5, 1.5, 2) * rng.choice([0.0, 1.0, 1.0, 1.0])), tid=i,
-                         z_d=float(rng.uniform(0.0, 0.5))) for i in range(int(rng.integers(1, 5)))]
-        res = proximity.compute(links, tracks)
-        ref = proximity._speed_toward(links, tracks, res.track_index, res.link_index,
-                                      res.point_on_link, res.point_on_person, res.distance)
-        n_contact += int((res.distance <= 0.0).sum())
-        np.testing.assert_allclose(res.speed_toward, ref, rtol=1e-12, atol=1e-15)
-        assert np.array_equal(res.track_index, np.repeat(np.arange(len(tracks)), len(links)))
-        assert np.array_equal(res.link_index, np.tile(np.arange(len(links)), len(tracks)))
-    assert n_contact > 100
