@@ -295,8 +295,7 @@ class Localiser:
 
         Returns the solution, its covariance Sigma (3, 3), the measurements'
         information J^T W J (3, 3) and the chi-square of the whitened residuals.
-        The iterations accumulate A^T A and A^T e directly (``_normal_sums``,
-        the same arithmetic as ``_linearise`` then ``_sums``, row by row).
+        The iterations accumulate A^T A and A^T e directly (``_normal_sums``).
         """
         q = (self._initial(members[0]) if q_init is None else np.array(q_init, dtype=float))
         t_mean = _mean([b.stamp for b in members])
@@ -350,11 +349,14 @@ class Localiser:
         return plan
 
     def _normal_sums(self, plan: list[tuple], qx: float, qy: float, qh: float,
-                     res: list[float] | None = None) -> tuple[float, ...]:
-        """``_sums(rows[:-1], res[:-1])`` of ``_linearise`` at q without building the rows:
-        the same expressions in the same order (``_edge_incidence`` and
-        ``_top_measurement`` written out), the prior row left to the caller.
-        With ``res``, the whitened residuals are appended to it."""
+                     res: list[float] | None = None, rows: list | None = None) -> tuple[float, ...]:
+        """The measurement model, linearised at q: the six entries of A^T A and
+        A^T e (n00, n01, n02, n11, n12, n22, g0, g1, g2) of the blobs' whitened
+        rows (azimuth, head top, feet; module doc), the height prior's row left
+        to the caller.  ``_edge_incidence`` and ``_top_measurement`` are written
+        out (they are the definitions; tests/test_localisation.py checks this
+        code against them to the bit).  With ``res`` / ``rows``, the whitened
+        residuals / Jacobian rows are appended to them (``_linearise``)."""
         n00 = n01 = n02 = n11 = n12 = n22 = g0 = g1 = g2 = 0.0
         r, r_head = self.r, self.r_head
         sigma_theta, sigma_alpha = self.sigma_theta, self.sigma_alpha
@@ -395,6 +397,8 @@ class Localiser:
             g2 += a2 * e
             if res is not None:
                 res.append(e)
+            if rows is not None:
+                rows.append((a0, a1, a2))
             if use_top:
                 # _edge_incidence(s, r_head, -1)
                 beta = asin(min(r_head / n, beta_cap))
@@ -418,6 +422,8 @@ class Localiser:
                 g2 += a2 * e
                 if res is not None:
                     res.append(e)
+                if rows is not None:
+                    rows.append((a0, a1, a2))
             if bottom:
                 pz = r - c2
                 t0 = R0[0] * px + R0[1] * py + R0[2] * pz
@@ -447,96 +453,28 @@ class Localiser:
                     g2 += a2 * e
                     if res is not None:
                         res.append(e)
+                    if rows is not None:
+                        rows.append((a0, a1, a2))
         return n00, n01, n02, n11, n12, n22, g0, g1, g2
 
     def _linearise(self, members: list[Blob], q: tuple[float, float, float], t_mean: float
                    ) -> tuple[list[tuple[float, float, float]], list[float], int]:
         """Whitened Jacobian A (m+1 rows of 3) and residuals e (m+1) at q, as
-        lists; the last row is the height prior.  Scalar arithmetic on the
-        3-vectors (numpy's per-call overhead on 3-vectors was most of the
-        localiser's time)."""
+        lists; the last row is the height prior.  The rows are the ones
+        ``_normal_sums`` accumulates (one implementation of the measurement
+        model), for the least-squares fallback and the pre-gate."""
         rows: list[tuple[float, float, float]] = []
         res: list[float] = []
-        r, r_head = self.r, self.r_head
-        qx, qy, qh = q
-        for b in members:
-            R0, R1, R2 = self._R_CB_list[b.camera]
-            c = self._c_B_list[b.camera]
-            # s_top = R_CB ((x, y, h - r_h) - c_B);  d s / d q = R_CB (p_B is (x, y, h - r_h))
-            px, py, pz = qx - c[0], qy - c[1], qh - r_head - c[2]
-            s0 = R0[0] * px + R0[1] * py + R0[2] * pz
-            s1 = R1[0] * px + R1[1] * py + R1[2] * pz
-            s2 = R2[0] * px + R2[1] * py + R2[2] * pz
-            rho2 = s0 * s0 + s1 * s1
-            rho = math.sqrt(max(rho2, 1e-12))
-            # azimuth noise grows with the time skew between this blob and the others
-            skew = SKEW_SPEED_MPS * abs(b.stamp - t_mean)
-            sig_t = math.hypot(self.sigma_theta, skew / rho)
-            sig_a = math.hypot(self.sigma_alpha, skew / max(math.sqrt(rho2 + s2 * s2), 1e-6))
-            # theta = atan2(s_y, s_x);  d theta / d s = (-s_y, s_x, 0) / rho^2
-            d = max(rho2, 1e-12)
-            gx, gy = -s1 / d, s0 / d
-            rows.append(((gx * R0[0] + gy * R1[0]) / sig_t, (gx * R0[1] + gy * R1[1]) / sig_t,
-                         (gx * R0[2] + gy * R1[2]) / sig_t))
-            res.append(_wrap(b.azimuth - math.atan2(s1, s0)) / sig_t)
-            # alpha_top = atan2(rho, s_z) - asin(r_h / |s|)
-            alpha, g0, g1, g2 = _edge_incidence(s0, s1, s2, r_head, -1.0)
-            if not (b.top_occluded and len(members) > 1):      # a hidden top is left to the other cameras
-                a_obs, sig_top = _top_measurement(b, sig_a)
-                rows.append(((g0 * R0[0] + g1 * R1[0] + g2 * R2[0]) / sig_top,
-                             (g0 * R0[1] + g1 * R1[1] + g2 * R2[1]) / sig_top,
-                             (g0 * R0[2] + g1 * R1[2] + g2 * R2[2]) / sig_top))
-                res.append((a_obs - alpha) / sig_top)
-            # feet: alpha_bottom = atan2(rho, s_z) + asin(r / |s|), s at (x, y, r); used only
-            # when both the blob and the model put them inside the view (else the lens clips them)
-            a_clip = self._a_clip[b.camera]
-            if b.incidence_bottom < a_clip:
-                pz = r - c[2]
-                t0 = R0[0] * px + R0[1] * py + R0[2] * pz
-                t1 = R1[0] * px + R1[1] * py + R1[2] * pz
-                t2 = R2[0] * px + R2[1] * py + R2[2] * pz
-                ab, g0, g1, g2 = _edge_incidence(t0, t1, t2, r, +1.0)
-                if ab < a_clip:
-                    # d sb / d q: p_B = (x, y, r) does not depend on h
-                    rows.append(((g0 * R0[0] + g1 * R1[0] + g2 * R2[0]) / sig_a,
-                                 (g0 * R0[1] + g1 * R1[1] + g2 * R2[1]) / sig_a, 0.0))
-                    res.append((b.incidence_bottom - ab) / sig_a)
+        self._normal_sums(self._plan(members, t_mean), q[0], q[1], q[2], res, rows)
         n_meas = len(res)
         # height prior: (h0 - h) / sigma_h
         rows.append((0.0, 0.0, 1.0 / self.sigma_h))
-        res.append((self.h0 - qh) / self.sigma_h)
+        res.append((self.h0 - q[2]) / self.sigma_h)
         return rows, res, n_meas
-
-
-def _sums(rows: list[tuple[float, float, float]], res: list[float] | None = None) -> tuple[float, ...]:
-    """The six distinct entries of A^T A (n00, n01, n02, n11, n12, n22) and,
-    with residuals, A^T e (g0, g1, g2), accumulated in scalar arithmetic."""
-    n00 = n01 = n02 = n11 = n12 = n22 = g0 = g1 = g2 = 0.0
-    for k, (a0, a1, a2) in enumerate(rows):
-        n00 += a0 * a0
-        n01 += a0 * a1
-        n02 += a0 * a2
-        n11 += a1 * a1
-        n12 += a1 * a2
-        n22 += a2 * a2
-        if res is not None:
-            e = res[k]
-            g0 += a0 * e
-            g1 += a1 * e
-            g2 += a2 * e
-    return n00, n01, n02, n11, n12, n22, g0, g1, g2
 
 
 # Cholesky pivots below this share of their diagonal (A^T A ill-conditioned) hand the step to lstsq
 CHOLESKY_MIN_PIVOT = 1e-8
-
-
-def _gn_step(rows: list[tuple[float, float, float]], res: list[float]) -> tuple[float, float, float]:
-    """argmin |A dq - e|: the normal equations by a 3x3 Cholesky factorisation
-    in scalar arithmetic, or numpy's least squares (minimum norm) when A^T A is
-    (nearly) singular."""
-    step = _cholesky_step(*_sums(rows, res))
-    return step if step is not None else _lstsq_step(rows, res)
 
 
 def _cholesky_step(n00: float, n01: float, n02: float, n11: float, n12: float, n22: float,

@@ -182,10 +182,64 @@ def test_a_person_right_over_a_camera_gives_a_huge_uncertainty_not_an_exception(
     assert np.hypot(*(d.xy - cam.position_B[:2])) < 1.0          # over the camera, not somewhere else
 
 
-def test_fused_normal_equations_equal_the_rows_they_stand_for(lab):
-    # _fit accumulates A^T A and A^T e without building A (_normal_sums); with the prior row
-    # added they must be _sums of _linearise's rows to the bit, skewed stamps, occluded tops
-    # and clipped feet included
+def _reference_rows(loc, members, q, t_mean):
+    """The measurement model's whitened rows and residuals (without the prior
+    row), written from its definitions (_edge_incidence, _top_measurement, _wrap):
+    the reference for Localiser._normal_sums, which writes them out."""
+    from safetyd import localisation as L
+    rows, res = [], []
+    qx, qy, qh = q
+    for b in members:
+        R0, R1, R2 = loc._R_CB_list[b.camera]
+        c = loc._c_B_list[b.camera]
+        px, py, pz = qx - c[0], qy - c[1], qh - loc.r_head - c[2]
+        s0 = R0[0] * px + R0[1] * py + R0[2] * pz
+        s1 = R1[0] * px + R1[1] * py + R1[2] * pz
+        s2 = R2[0] * px + R2[1] * py + R2[2] * pz
+        rho2 = s0 * s0 + s1 * s1
+        rho = math.sqrt(max(rho2, 1e-12))
+        skew = L.SKEW_SPEED_MPS * abs(b.stamp - t_mean)
+        sig_t = math.hypot(loc.sigma_theta, skew / rho)
+        sig_a = math.hypot(loc.sigma_alpha, skew / max(math.sqrt(rho2 + s2 * s2), 1e-6))
+        d = max(rho2, 1e-12)
+        gx, gy = -s1 / d, s0 / d
+        rows.append(((gx * R0[0] + gy * R1[0]) / sig_t, (gx * R0[1] + gy * R1[1]) / sig_t,
+                     (gx * R0[2] + gy * R1[2]) / sig_t))
+        res.append(L._wrap(b.azimuth - math.atan2(s1, s0)) / sig_t)
+        alpha, g0, g1, g2 = L._edge_incidence(s0, s1, s2, loc.r_head, -1.0)
+        if not (b.top_occluded and len(members) > 1):
+            a_obs, sig_top = L._top_measurement(b, sig_a)
+            rows.append(((g0 * R0[0] + g1 * R1[0] + g2 * R2[0]) / sig_top,
+                         (g0 * R0[1] + g1 * R1[1] + g2 * R2[1]) / sig_top,
+                         (g0 * R0[2] + g1 * R1[2] + g2 * R2[2]) / sig_top))
+            res.append((a_obs - alpha) / sig_top)
+        a_clip = loc._a_clip[b.camera]
+        if b.incidence_bottom < a_clip:
+            pz = loc.r - c[2]
+            t0 = R0[0] * px + R0[1] * py + R0[2] * pz
+            t1 = R1[0] * px + R1[1] * py + R1[2] * pz
+            t2 = R2[0] * px + R2[1] * py + R2[2] * pz
+            ab, g0, g1, g2 = L._edge_incidence(t0, t1, t2, loc.r, +1.0)
+            if ab < a_clip:
+                rows.append(((g0 * R0[0] + g1 * R1[0] + g2 * R2[0]) / sig_a,
+                             (g0 * R0[1] + g1 * R1[1] + g2 * R2[1]) / sig_a, 0.0))
+                res.append((b.incidence_bottom - ab) / sig_a)
+    return rows, res
+
+
+def _row_sums(rows, res):
+    """A^T A's six entries and A^T e, accumulated row by row."""
+    n = [0.0] * 9
+    for (a0, a1, a2), e in zip(rows, res):
+        for k, v in enumerate((a0 * a0, a0 * a1, a0 * a2, a1 * a1, a1 * a2, a2 * a2, a0 * e, a1 * e, a2 * e)):
+            n[k] += v
+    return tuple(n)
+
+
+def test_the_written_out_measurement_model_equals_its_definitions_to_the_bit(lab):
+    # _normal_sums writes out _edge_incidence and _top_measurement and accumulates A^T A, A^T e
+    # without building A; its rows, residuals and sums must be the definitions' to the bit
+    # (skewed stamps, occluded tops and clipped feet included)
     import dataclasses
     from safetyd import localisation as L
     loc = Localiser(lab, CFG)
@@ -200,14 +254,9 @@ def test_fused_normal_equations_equal_the_rows_they_stand_for(lab):
                                      top_occluded=bool(rng.random() < 0.3)) for b in blobs]
         t_mean = L._mean([b.stamp for b in blobs])
         q = (float(xy[0] + rng.normal(0, 0.3)), float(xy[1] + rng.normal(0, 0.3)), float(rng.uniform(0.5, 2.5)))
+        ref_rows, ref_res = _reference_rows(loc, blobs, q, t_mean)
         rows, res, n = loc._linearise(blobs, q, t_mean)
-        fused_res: list[float] = []
-        sums = list(loc._normal_sums(loc._plan(blobs, t_mean), *q, fused_res))
-        p = 1.0 / loc.sigma_h
-        sums[5] += p * p
-        sums[8] += p * res[-1]
-        assert tuple(sums) == L._sums(rows, res)
-        assert fused_res == res[:n]
-        assert tuple(loc._normal_sums(loc._plan(blobs, t_mean), *q))[:6] == L._sums(rows[:-1])[:6]
+        assert rows[:-1] == ref_rows and res[:n] == ref_res and n == len(ref_res)
+        assert tuple(loc._normal_sums(loc._plan(blobs, t_mean), *q)) == _row_sums(ref_rows, ref_res)
         checked += 1
     assert checked > 150
