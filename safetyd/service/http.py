@@ -54,8 +54,8 @@ class ServiceMetrics:
                                buckets=CYCLE_BUCKETS_S, registry=r)
         self.cycles = Counter("safetyd_cycles", "Supervisor cycles run", registry=r)
         self.overruns = Counter("safetyd_cycle_overruns", "Cycles that started more than one period late", registry=r)
-        self.latency = Gauge("safetyd_pipeline_latency_seconds", "Age of the newest perception input at decision time",
-                             registry=r)
+        self.latency = Gauge("safetyd_pipeline_latency_seconds",
+                             "Age of the oldest camera's newest frame at decision time (added to T_r)", registry=r)
         self.latency_hist = Histogram("safetyd_pipeline_latency_hist_seconds", "Pipeline latency distribution",
                                       buckets=LATENCY_BUCKETS_S, registry=r)
         self.events = Counter("safetyd_events", "Events appended to the event log", registry=r)
