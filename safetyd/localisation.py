@@ -357,7 +357,7 @@ class Localiser:
         out (they are the definitions; tests/test_localisation.py checks this
         code against them to the bit).  With ``res`` / ``rows``, the whitened
         residuals / Jacobian rows are appended to them (``_linearise``)."""
-        n00 = n01 = n02 = n11 = n12 = n22 = g0 = g1 = g2 = 0.0
+        out: list[tuple[float, float, float, float]] = []     # (row, residual) in order
         r, r_head = self.r, self.r_head
         sigma_theta, sigma_alpha = self.sigma_theta, self.sigma_alpha
         r_eff2, rh_eff2 = (1.05 * r) ** 2, (1.05 * r_head) ** 2
@@ -386,19 +386,7 @@ class Localiser:
             a1 = (gx * R0[1] + gy * R1[1]) / sig_t
             a2 = (gx * R0[2] + gy * R1[2]) / sig_t
             e = ((azimuth - atan2(s1, s0) + pi) % two_pi - pi) / sig_t
-            n00 += a0 * a0
-            n01 += a0 * a1
-            n02 += a0 * a2
-            n11 += a1 * a1
-            n12 += a1 * a2
-            n22 += a2 * a2
-            g0 += a0 * e
-            g1 += a1 * e
-            g2 += a2 * e
-            if res is not None:
-                res.append(e)
-            if rows is not None:
-                rows.append((a0, a1, a2))
+            out.append((a0, a1, a2, e))
             if use_top:
                 # _edge_incidence(s, r_head, -1)
                 beta = asin(min(r_head / n, beta_cap))
@@ -411,19 +399,7 @@ class Localiser:
                 a1 = (h0_ * R0[1] + h1_ * R1[1] + h2_ * R2[1]) / sig_top
                 a2 = (h0_ * R0[2] + h1_ * R1[2] + h2_ * R2[2]) / sig_top
                 e = (a_top - alpha) / sig_top
-                n00 += a0 * a0
-                n01 += a0 * a1
-                n02 += a0 * a2
-                n11 += a1 * a1
-                n12 += a1 * a2
-                n22 += a2 * a2
-                g0 += a0 * e
-                g1 += a1 * e
-                g2 += a2 * e
-                if res is not None:
-                    res.append(e)
-                if rows is not None:
-                    rows.append((a0, a1, a2))
+                out.append((a0, a1, a2, e))
             if bottom:
                 pz = r - c2
                 t0 = R0[0] * px + R0[1] * py + R0[2] * pz
@@ -442,19 +418,22 @@ class Localiser:
                     a1 = (h0_ * R0[1] + h1_ * R1[1] + h2_ * R2[1]) / sig_a
                     a2 = 0.0
                     e = (a_bot - ab) / sig_a
-                    n00 += a0 * a0
-                    n01 += a0 * a1
-                    n02 += a0 * a2
-                    n11 += a1 * a1
-                    n12 += a1 * a2
-                    n22 += a2 * a2
-                    g0 += a0 * e
-                    g1 += a1 * e
-                    g2 += a2 * e
-                    if res is not None:
-                        res.append(e)
-                    if rows is not None:
-                        rows.append((a0, a1, a2))
+                    out.append((a0, a1, a2, e))
+        n00 = n01 = n02 = n11 = n12 = n22 = g0 = g1 = g2 = 0.0
+        for a0, a1, a2, e in out:                 # row by row, in order (the sums' rounding depends on it)
+            n00 += a0 * a0
+            n01 += a0 * a1
+            n02 += a0 * a2
+            n11 += a1 * a1
+            n12 += a1 * a2
+            n22 += a2 * a2
+            g0 += a0 * e
+            g1 += a1 * e
+            g2 += a2 * e
+        if res is not None:
+            res.extend(o[3] for o in out)
+        if rows is not None:
+            rows.extend(o[:3] for o in out)
         return n00, n01, n02, n11, n12, n22, g0, g1, g2
 
     def _linearise(self, members: list[Blob], q: tuple[float, float, float], t_mean: float
