@@ -396,6 +396,94 @@ def test_a_person_walking_in_is_not_an_illumination_change():
     assert P.light_changes == 0 and out.health.ready and len(out.blobs) == 1
 
 
+COLOURS = [(40, 40, 200), (200, 80, 40), (40, 160, 60), (180, 40, 180), (30, 200, 200), (200, 200, 40),
+           (90, 30, 30), (30, 90, 30)]
+
+
+def crowd(k: int, n: int = 16):
+    """n people walking in from all round the lens edge at once (frame 0:
+    their heads at 88 deg incidence, 2 deg nearer a frame) until some are
+    close (heads at 45 deg), then round the lens together: about 44 % of the
+    lens circle, more than ``illumination_change_fraction``."""
+    return [(-math.pi + (i + 0.5) * 2 * math.pi / n + 0.004 * k,
+             math.radians(max(45 + 6 * (i % 3), 88 - 2 * k)), math.radians(92), math.radians(7),
+             COLOURS[i % len(COLOURS)])
+            for i in range(n)]
+
+
+def crowd_arrives(P: CameraPerception, s: Synth, frames: int = 25) -> None:
+    """An empty room until the model is ready, then the crowd walks in."""
+    warm(P, s, lambda k: ())
+    for k in range(frames):
+        P.process(s.frame(crowd(k))[0], [])
+
+
+def test_a_crowd_all_around_the_lens_is_not_an_illumination_change():
+    # the raw foreground covers more than illumination_change_fraction of the image in every sector,
+    # which the whole-image test took for a light switch (bench/latency.py's 20 people: the cameras
+    # rebuilt on half the frames, and the supervisor stopped, blind); the pixels that were background
+    # in the last frame stay background, and the test judges those
+    cam = camera()
+    s = Synth(cam, seed=6)
+    P = CameraPerception(cam, CFG)
+    crowd_arrives(P, s)
+    n = 25
+    ready, counts, raw = 0, [], []
+    for k in range(n, n + 60):
+        f, truth = s.frame(crowd(k))
+        out = P.process(f, [])
+        ready += out.health.ready
+        counts.append(len(out.blobs))
+        raw.append(P.last_raw_fraction)
+    assert min(raw) > CFG.illumination_change_fraction          # the old test's trigger, every frame
+    assert P.light_changes == 0 and ready == 60
+    assert counts == [16] * 60
+    assert f1(P.last_foreground, truth) >= 0.95
+
+
+@pytest.mark.parametrize("gain", [0.35, 1.6])
+def test_a_light_switch_with_a_crowd_in_view_is_detected_and_the_camera_settles(gain):
+    cam = camera()
+    s = Synth(cam, seed=6)
+    P = CameraPerception(cam, CFG)
+    crowd_arrives(P, s)
+    n = 25
+    for k in range(n, n + 10):
+        P.process(s.frame(crowd(k))[0], [])
+    assert P.light_changes == 0
+    out = P.process(s.frame(crowd(n + 10), gain=gain)[0], [])
+    assert P.light_changes == 1 and out.health.rebuilding
+    ready_at = None
+    for k in range(n + 11, n + 40):
+        f, truth = s.frame(crowd(k), gain=gain)
+        out = P.process(f, [])
+        if out.health.ready and ready_at is None:
+            ready_at = k - (n + 10)
+    # ready once the settling frames are over, although the crowd's raw foreground stays above the
+    # share the whole-image settling test allowed
+    assert ready_at is not None and ready_at <= 6
+    assert P.light_changes == 1 and len(out.blobs) == 16 and f1(P.last_foreground, truth) >= 0.9
+
+
+def test_the_background_change_falls_back_to_the_whole_image_when_the_last_frame_was_mostly_foreground():
+    cam = camera()
+    P = CameraPerception(cam, CFG)
+    mon, roi = P.illumination, P.roi.mask
+    raw = np.zeros_like(roi)
+    raw[:, : roi.shape[1] // 2] = 255
+    raw = cv2.bitwise_and(raw, roi)
+    whole = cv2.countNonZero(raw) / cv2.countNonZero(roi)
+    # no last foreground: the share of the whole image
+    assert mon.background_change(raw, roi)[0] == pytest.approx(whole)
+    # the last foreground was the same half: none of the rest changed
+    assert mon.background_change(raw, roi, raw)[0] == 0.0
+    # the last foreground covered 90 % of the image: too little left to judge, the whole image again
+    most = roi.copy()
+    most[: int(0.9 * roi.shape[0]), :] = 0
+    most = cv2.subtract(roi, most)
+    assert mon.background_change(raw, roi, most)[0] == pytest.approx(whole)
+
+
 def test_relight_recovers_a_smooth_gain_about_the_black_level():
     rng = np.random.default_rng(8)
     h, w = 240, 320

@@ -87,6 +87,9 @@ class CameraPerception:
         self._raw = np.zeros(shape, np.uint8)
         self._fg = np.zeros(shape, np.uint8)
         self._fg_box = (0, 0, 0, 0)                   # (x, y, w, h) outside which _fg is zero
+        # what _fg says of the last frame, for the light-change test: "ok" (the last frame's foreground),
+        # "none" (the model was just built: no last frame to compare with), "blank" (dark or frozen)
+        self._fg_state = "none"
         self._bg = np.zeros(shape, np.uint8)
         self._prev: np.ndarray | None = None
         self._settle = 0
@@ -139,6 +142,7 @@ class CameraPerception:
         if dark or frozen:
             self._fg.fill(0)
             self._fg_box = (0, 0, 0, 0)
+            self._fg_state = "blank"
             return self._output(frame, (), frozen=frozen, dark=dark)
 
         if self.phase == Phase.INITIALISING:
@@ -155,6 +159,7 @@ class CameraPerception:
                 self.phase = Phase.READY
             self._fg.fill(0)
             self._fg_box = (0, 0, 0, 0)
+            self._fg_state = "none"
             return self._output(frame, ())
 
         # pixel level
@@ -164,7 +169,14 @@ class CameraPerception:
         raw = self.model.classify(crop, valid, self._raw)
         raw_count = cv2.countNonZero(raw)
         self.last_raw_fraction = raw_count / max(valid_count, 1)
-        sudden = self.illumination.is_sudden_change(raw, raw_count, valid, valid_count)
+        # the sudden test judges the pixels the last frame had as background (a crowd is not a light
+        # switch); on the first frame of a new model there is no last frame to judge by, and the model
+        # was just built from these frames (the window restarts on a light change): the gain test alone
+        if self._fg_state == "none":
+            sudden = False
+        else:
+            sudden = self.illumination.is_sudden_change(raw, raw_count, valid, valid_count,
+                                                        self._fg if self._fg_state == "ok" else None, self._dilate)
         light_changed = sudden or \
             self.illumination.is_gain_change(self.illumination.sector_gains(crop, self.model.mu, valid, img), GAIN_TOL)
         if light_changed:
@@ -173,15 +185,21 @@ class CameraPerception:
                 self._reveal(crop, valid)
             raw = self.model.classify(crop, valid, self._raw)
             raw_count = cv2.countNonZero(raw)
+        settling = self.phase == Phase.REBUILDING
+        # settled: the model explains the background again (judged as the sudden test judges, on what
+        # the last frame had as background: a crowd in view does not hold the camera in "rebuilding")
+        settled = settling and self._settle <= 1 and self.illumination.background_change(
+            raw, valid, self._fg if self._fg_state == "ok" else None, self._dilate)[0] \
+            < 0.5 * self.cfg.illumination_change_fraction
         # frame level
         fg = self._fg
         boxes = self.frame_level.refine(raw, fg, self._fg_box)
         self._fg_box = union_box(boxes)                                # fg is zero outside it
+        self._fg_state = "ok"
         for x, y, w, h in boxes:
             # a box the opening emptied (and no other box reaches into) has nothing to trim
             if cv2.countNonZero(fg[max(y - 1, 0):y + h + 1, max(x - 1, 0):x + w + 1]):
                 self.model.trim_edges(crop, fg, x, y, w, h)
-        settling = self.phase == Phase.REBUILDING
         self.model.update(crop, self._background(valid, fg), rate=SETTLE_RATE if settling else None)
         blobs = extract_blobs(fg, self.cfg.min_blob_area_px, self._fg_box) if boxes else []
         if not light_changed:                                 # across a light switch nothing is "motion"
@@ -190,7 +208,7 @@ class CameraPerception:
         out = self._blobs(frame, crop, blobs)
         if settling:
             self._settle -= 1
-            if self._settle <= 0 and raw_count < 0.5 * self.cfg.illumination_change_fraction * valid_count:
+            if self._settle <= 0 and settled:
                 self.phase = Phase.READY
         return self._output(frame, out)
 
