@@ -441,47 +441,60 @@ def test_a_crowd_all_around_the_lens_is_not_an_illumination_change():
     assert f1(P.last_foreground, truth) >= 0.95
 
 
+def crowd_leaves(k: int, n: int = 16):
+    """The crowd of ``crowd`` walking back out past the lens edge, k frames after it starts to."""
+    out = [(th, a_top + math.radians(2 * k), a_bot, hw, c) for th, a_top, a_bot, hw, c in crowd(60, n)]
+    return [p for p in out if p[1] < math.radians(92)]
+
+
 @pytest.mark.parametrize("gain", [0.35, 1.6])
-def test_a_light_switch_with_a_crowd_in_view_is_detected_and_the_camera_settles(gain):
+def test_a_light_switch_with_a_crowd_in_view_is_detected_and_the_camera_waits_for_the_crowd_to_thin(gain):
+    # right after a light change the model's own errors are steady foreground too, so the crowd test is
+    # not trusted then (campaign run c4-0025): the camera stays rebuilding, blind (the arm stopped), while
+    # the crowd covers more than the settling share, and is ready soon after it thins
     cam = camera()
     s = Synth(cam, seed=6)
     P = CameraPerception(cam, CFG)
     crowd_arrives(P, s)
-    n = 25
-    for k in range(n, n + 10):
+    for k in range(25, 60):
         P.process(s.frame(crowd(k))[0], [])
-    assert P.light_changes == 0
-    out = P.process(s.frame(crowd(n + 10), gain=gain)[0], [])
-    assert P.light_changes == 1 and out.health.rebuilding
+    assert P.light_changes == 0 and P.ready
+    out = P.process(s.frame(crowd(60), gain=gain)[0], [])
+    assert P.light_changes >= 1 and out.health.rebuilding
+    for k in range(15):
+        out = P.process(s.frame(crowd(60), gain=gain)[0], [])
+        assert not out.health.ready
     ready_at = None
-    for k in range(n + 11, n + 40):
-        f, truth = s.frame(crowd(k), gain=gain)
+    for k in range(40):
+        f, truth = s.frame(crowd_leaves(k), gain=gain)
         out = P.process(f, [])
         if out.health.ready and ready_at is None:
-            ready_at = k - (n + 10)
-    # ready once the settling frames are over, although the crowd's raw foreground stays above the
-    # share the whole-image settling test allowed
-    assert ready_at is not None and ready_at <= 6
-    assert P.light_changes == 1 and len(out.blobs) == 16 and f1(P.last_foreground, truth) >= 0.9
+            ready_at = k
+    assert ready_at is not None and ready_at <= 30
+    assert out.health.ready and len(out.blobs) == 0 and np.count_nonzero(P.last_foreground) < 500
 
 
-def test_the_background_change_falls_back_to_the_whole_image_when_the_last_frame_was_mostly_foreground():
+def test_the_last_frames_background_decides_a_crowd_from_light_noise_or_too_little_to_judge():
     cam = camera()
     P = CameraPerception(cam, CFG)
-    mon, roi = P.illumination, P.roi.mask
-    raw = np.zeros_like(roi)
-    raw[:, : roi.shape[1] // 2] = 255
-    raw = cv2.bitwise_and(raw, roi)
-    whole = cv2.countNonZero(raw) / cv2.countNonZero(roi)
-    # no last foreground: the share of the whole image
-    assert mon.background_change(raw, roi)[0] == pytest.approx(whole)
-    # the last foreground was the same half: none of the rest changed
-    assert mon.background_change(raw, roi, raw)[0] == 0.0
-    # the last foreground covered 90 % of the image: too little left to judge, the whole image again
+    mon, roi, kernel = P.illumination, P.roi.mask, P._dilate
+    rng = np.random.default_rng(5)
+    mu = rng.uniform(60, 200, roi.shape + (3,)).astype(np.float32)
+    crop = np.rint(mu).astype(np.uint8)
+    half = np.zeros_like(roi)
+    half[:, : roi.shape[1] // 2] = 255
+    half = cv2.bitwise_and(half, roi)                    # people there last frame and now
+    steady = lambda raw, prev, img: mon.is_crowd(raw, roi, prev, kernel, img, mu)
+    assert steady(half, half, crop)                      # the rest unchanged, its light too: a crowd
+    assert not steady(half, np.zeros_like(roi), crop)    # no last foreground: nothing to judge by
     most = roi.copy()
-    most[: int(0.9 * roi.shape[0]), :] = 0
-    most = cv2.subtract(roi, most)
-    assert mon.background_change(raw, roi, most)[0] == pytest.approx(whole)
+    most[int(0.95 * roi.shape[0]):, :] = 0               # last frame nearly all foreground: too little left
+    assert not steady(half, most, crop)
+    darker = np.rint(0.8 * mu).astype(np.uint8)          # the light went down 20 %
+    assert not steady(half, half, darker)
+    assert not steady(roi, half, crop)                   # the rest changed with its light at 1: noise
+    # the whole-image test alone cannot tell: both are sudden changes
+    assert mon.is_sudden_change(roi, cv2.countNonZero(roi), roi, cv2.countNonZero(roi))
 
 
 def test_relight_recovers_a_smooth_gain_about_the_black_level():

@@ -38,10 +38,13 @@ import numpy as np
 from safetyd.perception.roi import FrameSamples
 
 
-# The crowd rule of is_sudden_change: the pixels that were background in the last frame must be at
-# least this share of the image, and a sector needs this many of their grid samples to vote.
+# is_crowd: the pixels the last frame had as background must be at least this share of the image, with
+# this many grid samples in at least half the sectors ...
 MIN_KNOWN_SHARE = 0.15
 MIN_SECTOR_SAMPLES = 20
+# ... and the median over the sectors of their luminance ratio frame / model within this of 1 (the gain
+# test's GAIN_TOL is 0.10: a ramp well under it already makes the raw foreground a crowd's size)
+STEADY_GAIN_TOL = 0.03
 
 
 class IlluminationMonitor:
@@ -77,15 +80,11 @@ class IlluminationMonitor:
 
     def sector_fractions(self, raw: np.ndarray, valid: np.ndarray) -> np.ndarray:
         """(n_sectors,) foreground share of each azimuth sector (grid sampled)."""
-        return self._sector_fractions_counts(raw, valid)[0]
-
-    def _sector_fractions_counts(self, raw: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(n_sectors,) foreground share of each sector's valid grid samples, and their count."""
         v = valid[self._ys, self._xs] > 0
         f = raw[self._ys, self._xs] > 0
         n = np.bincount(self._sector[v], minlength=self.n_sectors)
         k = np.bincount(self._sector[v & f], minlength=self.n_sectors)
-        return k / np.maximum(n, 1), n
+        return k / np.maximum(n, 1)
 
     def sector_gains(self, crop: np.ndarray, mu: np.ndarray, valid: np.ndarray,
                      image: np.ndarray | None = None) -> np.ndarray:
@@ -136,49 +135,46 @@ class IlluminationMonitor:
         down = np.count_nonzero(gains < 1.0 / (1.0 + tol)) / n
         return bool(max(up, down) >= self.min_sector_share)
 
-    def is_sudden_change(self, raw: np.ndarray, raw_count: int, valid: np.ndarray, valid_count: int,
-                         previous_foreground: np.ndarray | None = None,
-                         kernel: np.ndarray | None = None) -> bool:
-        """Is the raw foreground a light change?  ``previous_foreground``: the
-        last frame's foreground (None when there is none to trust, e.g. after
-        a dark or frozen frame); ``kernel``: how far people can have moved
-        since, as a dilation.
-
-        With the last foreground, the test is taken on the pixels that were
-        background then and are not next to what was foreground
-        (``background_change``): light changes them all at once, people
-        walking do not (they were in last frame's foreground, and moved at
-        most the kernel), so a crowd that covers half the image is not taken
-        for a light switch."""
+    def is_sudden_change(self, raw: np.ndarray, raw_count: int, valid: np.ndarray, valid_count: int) -> bool:
+        """The raw foreground covers over ``fraction`` of the image, spread
+        over ``min_sector_share`` of the sectors: a light switch, sensor
+        noise, or a crowd (``is_crowd`` tells the last apart)."""
         if valid_count <= 0 or raw_count <= self.fraction * valid_count:
             return False
-        share, sectors = self.background_change(raw, valid, previous_foreground, kernel)
-        if share <= self.fraction:
-            return False
-        return bool(np.mean(sectors > 0.5 * self.fraction) >= self.min_sector_share)
+        share = np.mean(self.sector_fractions(raw, valid) > 0.5 * self.fraction)
+        return bool(share >= self.min_sector_share)
 
-    def background_change(self, raw: np.ndarray, valid: np.ndarray,
-                          previous_foreground: np.ndarray | None = None,
-                          kernel: np.ndarray | None = None) -> tuple[float, np.ndarray]:
-        """(share, per-sector shares) of raw foreground among the pixels the
-        last frame had as background, away (``kernel``) from its foreground:
-        what a light change moves and people do not.  Where that set is too
-        small to judge (less than MIN_KNOWN_SHARE of the valid pixels, or
-        fewer than half the sectors with MIN_SECTOR_SAMPLES grid samples of
-        it), and without a last foreground, the share of all valid pixels
-        (the sector shares: over the sectors with enough samples)."""
-        if previous_foreground is not None and cv2.countNonZero(previous_foreground):
-            near = cv2.dilate(previous_foreground, kernel) if kernel is not None else previous_foreground
-            known = cv2.subtract(valid, near)
-            known_count = cv2.countNonZero(known)
-            if known_count >= MIN_KNOWN_SHARE * cv2.countNonZero(valid):
-                frac, n = self._sector_fractions_counts(raw, known)
-                informative = n >= MIN_SECTOR_SAMPLES
-                if np.count_nonzero(informative) >= 0.5 * self.n_sectors:
-                    changed = cv2.countNonZero(cv2.bitwise_and(raw, known))
-                    return changed / known_count, frac[informative]
-        valid_count = cv2.countNonZero(valid)
-        return cv2.countNonZero(cv2.bitwise_and(raw, valid)) / max(valid_count, 1), self.sector_fractions(raw, valid)
+    def is_crowd(self, raw: np.ndarray, valid: np.ndarray, previous_foreground: np.ndarray, kernel: np.ndarray,
+                 crop: np.ndarray, mu: np.ndarray, image: np.ndarray | None = None) -> bool:
+        """Is a sudden change (``is_sudden_change``) people rather than light?
+        Yes when the model explains the pixels the last frame had as
+        background, away from its foreground (``previous_foreground`` dilated
+        by ``kernel``: how far a person moves in a frame).  People walking do
+        not change those pixels; light does:
+
+        - their light has not moved: the median over the sectors of their
+          luminance ratio frame / model (``sector_gains`` on those pixels) is
+          within STEADY_GAIN_TOL of 1 (a switch or a ramp moves it);
+        - and at most ``fraction`` of them are raw foreground (sensor noise,
+          the ``noise`` fault, leaves the gains at 1 but changes them
+          everywhere).
+
+        No when too few such pixels are left to judge (under MIN_KNOWN_SHARE
+        of the valid pixels, or fewer than half the sectors with
+        MIN_SECTOR_SAMPLES grid samples of them)."""
+        if not cv2.countNonZero(previous_foreground):
+            return False
+        known = cv2.subtract(valid, cv2.dilate(previous_foreground, kernel))
+        known_count = cv2.countNonZero(known)
+        if known_count < MIN_KNOWN_SHARE * cv2.countNonZero(valid):
+            return False
+        n = np.bincount(self._sector[known[self._ys, self._xs] > 0], minlength=self.n_sectors)
+        if np.count_nonzero(n >= MIN_SECTOR_SAMPLES) < 0.5 * self.n_sectors:
+            return False
+        gains = self.sector_gains(crop, mu, known, image)
+        if abs(float(np.median(gains)) - 1.0) > STEADY_GAIN_TOL:
+            return False
+        return cv2.countNonZero(cv2.bitwise_and(raw, known)) <= self.fraction * known_count
 
 
 def relight(mu: np.ndarray, crop: np.ndarray, known: np.ndarray, block: int = 16,

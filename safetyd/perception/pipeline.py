@@ -40,6 +40,7 @@ SETTLE_FRAMES = 6          # frames the camera reports "rebuilding" after a ligh
 SETTLE_RATE = 0.25         # learning rate while settling
 TOP_OCCLUSION_PAD_PX = 4   # a blob's top this near the arm's mask may be a head cut by the arm
 TOP_EDGE_RAD = 0.01         # ... or this near the region of interest's inner edge
+CROWD_QUIET_FRAMES = 30    # is_crowd is trusted once the model has been this long without a light change
 KNOWN_DILATE_PX = 11       # the previous foreground and the arm, dilated, are not trusted when rebuilding
 UPDATE_MARGIN_PX = 3       # the model learns only from pixels at least this far from foreground
 GHOST_STILL_FRAMES = 2     # frames without motion before a blob can be absorbed as a ghost
@@ -88,8 +89,9 @@ class CameraPerception:
         self._fg = np.zeros(shape, np.uint8)
         self._fg_box = (0, 0, 0, 0)                   # (x, y, w, h) outside which _fg is zero
         # what _fg says of the last frame, for the light-change test: "ok" (the last frame's foreground),
-        # "none" (the model was just built: no last frame to compare with), "blank" (dark or frozen)
+        # "none" (the model was just built: no last frame), "blank" (the last frame was dark or frozen)
         self._fg_state = "none"
+        self._quiet = CROWD_QUIET_FRAMES              # frames since the last light change (a new model: quiet)
         self._bg = np.zeros(shape, np.uint8)
         self._prev: np.ndarray | None = None
         self._settle = 0
@@ -169,14 +171,18 @@ class CameraPerception:
         raw = self.model.classify(crop, valid, self._raw)
         raw_count = cv2.countNonZero(raw)
         self.last_raw_fraction = raw_count / max(valid_count, 1)
-        # the sudden test judges the pixels the last frame had as background (a crowd is not a light
-        # switch); on the first frame of a new model there is no last frame to judge by, and the model
-        # was just built from these frames (the window restarts on a light change): the gain test alone
-        if self._fg_state == "none":
-            sudden = False
-        else:
-            sudden = self.illumination.is_sudden_change(raw, raw_count, valid, valid_count,
-                                                        self._fg if self._fg_state == "ok" else None, self._dilate)
+        # A crowd is not a light switch: judged on the last frame's background (is_crowd), once the
+        # model has been ready CROWD_QUIET_FRAMES since the last light change (right after one, and
+        # while settling, the model's own errors are large steady regions of foreground too: c4-0025's
+        # deep ramp). On the first frame of a new model there is no last frame: what this frame does not
+        # have as foreground stands in for it (a light change that began during the initial window has
+        # moved those pixels' light too; a crowd there since the start has not); after a dark or frozen
+        # frame, the image alone decides.
+        last = self._fg if self._fg_state == "ok" else raw if self._fg_state == "none" else None
+        sudden = self.illumination.is_sudden_change(raw, raw_count, valid, valid_count) and \
+            not (last is not None and self.phase == Phase.READY and self._quiet >= CROWD_QUIET_FRAMES and
+                 self.illumination.is_crowd(raw, valid, last, self._dilate, crop, self.model.mu, img))
+        self._quiet += 1
         light_changed = sudden or \
             self.illumination.is_gain_change(self.illumination.sector_gains(crop, self.model.mu, valid, img), GAIN_TOL)
         if light_changed:
@@ -186,11 +192,6 @@ class CameraPerception:
             raw = self.model.classify(crop, valid, self._raw)
             raw_count = cv2.countNonZero(raw)
         settling = self.phase == Phase.REBUILDING
-        # settled: the model explains the background again (judged as the sudden test judges, on what
-        # the last frame had as background: a crowd in view does not hold the camera in "rebuilding")
-        settled = settling and self._settle <= 1 and self.illumination.background_change(
-            raw, valid, self._fg if self._fg_state == "ok" else None, self._dilate)[0] \
-            < 0.5 * self.cfg.illumination_change_fraction
         # frame level
         fg = self._fg
         boxes = self.frame_level.refine(raw, fg, self._fg_box)
@@ -208,7 +209,9 @@ class CameraPerception:
         out = self._blobs(frame, crop, blobs)
         if settling:
             self._settle -= 1
-            if self._settle <= 0 and settled:
+            # settled: the raw foreground under half the change fraction of the whole image (a crowd in
+            # view keeps the camera rebuilding: is_crowd is not trusted so soon after a light change)
+            if self._settle <= 0 and raw_count < 0.5 * self.cfg.illumination_change_fraction * valid_count:
                 self.phase = Phase.READY
         return self._output(frame, out)
 
@@ -312,6 +315,7 @@ class CameraPerception:
         self._set_provisional(cv2.bitwise_or(self._provisional, arm_unsure))
         self.phase = Phase.REBUILDING
         self._settle = SETTLE_FRAMES
+        self._quiet = 0
         self.light_changes += 1
 
     def _azimuth(self, b: RawBlob) -> float:
