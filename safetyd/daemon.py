@@ -17,7 +17,9 @@ it sends HOLD and raises (an unlogged decision is not acted on).
 
 from __future__ import annotations
 
+import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 from safetyd.arm_model import ArmModel
@@ -52,6 +54,33 @@ class CycleResult:
     joints: JointState | None = None
     terms: dict = field(default_factory=dict)
     reset_requested: bool = False
+
+
+class LatencyHold:
+    """The pipeline latency that enters T_r: the largest measured in the last
+    ``window_s`` (one frame period and half a cycle).
+
+    The daemon cycles faster than the cameras deliver (30 Hz against 15 fps),
+    so the newest frame's age is a sawtooth: 0 or 33 ms of sampling delay on
+    top of the pipeline's own.  Fed to the SSM cycle by cycle, it made S_p and
+    the SLOW speed scale flicker at the frame rate (0.45 / 0.55 in the lab
+    scenario): a speed command chattering at 15 Hz.  The largest of the last
+    frame period is the sawtooth's peak, steady, and never less than the
+    latency measured now."""
+
+    def __init__(self, window_s: float):
+        self.window_s = float(window_s)
+        self._h: deque[tuple[float, float]] = deque()
+
+    def add(self, now: float, latency_s: float) -> float:
+        """Record this cycle's latency; returns the largest of the window (a
+        non-finite one as it is, for the supervisor to refuse)."""
+        if not math.isfinite(latency_s):
+            return latency_s
+        self._h.append((now, latency_s))
+        while self._h and self._h[0][0] < now - self.window_s:
+            self._h.popleft()
+        return max(v for _, v in self._h)
 
 
 class Daemon:
@@ -104,7 +133,8 @@ class Daemon:
         cameras_changed = old is None or [c.model_dump() for c in old.cameras] != [c.model_dump() for c in cfg.cameras] \
             or old.perception != cfg.perception
         new: dict = {"cfg": cfg, "arm": arm, "supervisor": Supervisor(cfg, arm), "_pose_check": None,
-                     "_reorient": None, "_joint_history": JointHistory()}
+                     "_reorient": None, "_joint_history": JointHistory(),
+                     "_latency_hold": LatencyHold(1.0 / cfg.perception.frame_rate_hz + 0.5 / cfg.service.cycle_hz)}
         if cameras_changed:
             new["cameras"] = cameras
             new["camera_by_name"] = {c.name: c for c in cameras}
@@ -187,7 +217,7 @@ class Daemon:
         tracks: tuple[Track, ...] = ()
         unseen: tuple[Track, ...] = ()
         pose_error = None
-        latency = 0.0
+        latency = latency_held = 0.0
         error: str | None = None
         try:
             frames = self.hw.read_frames()
@@ -229,16 +259,19 @@ class Daemon:
             pose_error = self._check_pose(frames)
             if frames and self.sup_state.state == State.REORIENT:
                 self._reorient_servo().see(frames, self._joint_history)      # the mark, for the turn
-            # pipeline latency (added to T_r): age of the oldest camera's newest frame at decision time
+            # pipeline latency: age of the oldest camera's newest frame at decision time; T_r gets the
+            # largest of the last frame period (LatencyHold), not this cycle's alone
             stamps = [s for s in self.camera_last_stamp.values() if s is not None]
             latency = max(0.0, self.clock.now() - min(stamps)) if stamps else 0.0
+            latency_held = self._latency_hold.add(now, latency)
         except Exception as e:     # the supervisor turns it into a latched FAULT (its detail is logged)
             error = f"{type(e).__name__}: {e}"
             links = ()
         if self._servo_error is not None:
             error, self._servo_error = error or self._servo_error, None
         reset, self._reset_requested = self._reset_requested, False
-        decision = self._decide(now, tracks, links, joints, pose_error, latency, error, reset, cycle_overrun, unseen)
+        decision = self._decide(now, tracks, links, joints, pose_error, latency_held, error, reset, cycle_overrun,
+                                unseen)
         events.extend(decision.events)
         command = decision.command
         if joints is not None:          # REORIENT: the joint-1 velocity from the mark's theta in the images
