@@ -39,9 +39,9 @@ from safetyd.perception.roi import FrameSamples
 
 
 # is_crowd: the pixels the last frame had as background must be at least this share of the image, with
-# this many grid samples in at least half the sectors ...
+# this many of the gain test's samples in at least half the sectors (the gain test's own minimum) ...
 MIN_KNOWN_SHARE = 0.15
-MIN_SECTOR_SAMPLES = 20
+MIN_SECTOR_SAMPLES = 8
 # ... and the median over the sectors of their luminance ratio frame / model within this of 1 (the gain
 # test's GAIN_TOL is 0.10: a ramp well under it already makes the raw foreground a crowd's size)
 STEADY_GAIN_TOL = 0.03
@@ -161,17 +161,21 @@ class IlluminationMonitor:
 
         No when too few such pixels are left to judge (under MIN_KNOWN_SHARE
         of the valid pixels, or fewer than half the sectors with
-        MIN_SECTOR_SAMPLES grid samples of them)."""
+        MIN_SECTOR_SAMPLES of the gain test's samples among them; the median
+        is over those sectors)."""
         if not cv2.countNonZero(previous_foreground):
             return False
         known = cv2.subtract(valid, cv2.dilate(previous_foreground, kernel))
         known_count = cv2.countNonZero(known)
         if known_count < MIN_KNOWN_SHARE * cv2.countNonZero(valid):
             return False
-        n = np.bincount(self._sector[known[self._ys, self._xs] > 0], minlength=self.n_sectors)
-        if np.count_nonzero(n >= MIN_SECTOR_SAMPLES) < 0.5 * self.n_sectors:
+        # the sectors with enough of the gain test's samples among those pixels vote (the others' gain
+        # would default to 1 and pull the median there)
+        k = np.bincount(self._gsector[np.take(known.reshape(-1), self._gflat) > 0], minlength=self.n_sectors)
+        informative = k >= MIN_SECTOR_SAMPLES
+        if np.count_nonzero(informative) < 0.5 * self.n_sectors:
             return False
-        gains = self.sector_gains(crop, mu, known, image)
+        gains = self.sector_gains(crop, mu, known, image)[informative]
         if abs(float(np.median(gains)) - 1.0) > STEADY_GAIN_TOL:
             return False
         return cv2.countNonZero(cv2.bitwise_and(raw, known)) <= self.fraction * known_count
