@@ -474,6 +474,28 @@ def test_a_light_switch_with_a_crowd_in_view_is_detected_and_the_camera_waits_fo
     assert out.health.ready and len(out.blobs) == 0 and np.count_nonzero(P.last_foreground) < 500
 
 
+def test_a_lamp_on_one_side_of_the_room_with_a_crowd_in_view_is_a_light_change():
+    # review finding: three sectors brighter by half, the crowd filling the rest; the median gain over
+    # the sectors stayed 1 and the camera stayed ready with the lit side as one 73,000 px blob standing
+    # in for seven people. Every sector but one must keep its light for a crowd.
+    cam = camera()
+    s = Synth(cam, seed=6)
+    P = CameraPerception(cam, CFG)
+    crowd_arrives(P, s)
+    for k in range(25, 60):
+        P.process(s.frame(crowd(k))[0], [])
+    assert P.light_changes == 0 and P.ready
+    yy, xx = np.mgrid[0:480, 0:640]
+    lit = (np.arctan2(yy - cam.cy, xx - cam.cx) % (2 * math.pi)) < 0.75 * math.pi
+    for k in range(60, 70):
+        f, _ = s.frame(crowd(k))
+        img = f.image.astype(np.float32)
+        img[lit] = 6.0 + (img[lit] - 6.0) * 1.5
+        out = P.process(Frame(f.camera, f.seq, f.stamp, np.clip(np.rint(img), 0, 255).astype(np.uint8)), [])
+        if k == 60:
+            assert P.light_changes == 1 and out.health.rebuilding
+
+
 def test_the_last_frames_background_decides_a_crowd_from_light_noise_or_too_little_to_judge():
     cam = camera()
     P = CameraPerception(cam, CFG)
@@ -493,6 +515,8 @@ def test_the_last_frames_background_decides_a_crowd_from_light_noise_or_too_litt
     darker = np.rint(0.8 * mu).astype(np.uint8)          # the light went down 20 %
     assert not steady(half, half, darker)
     assert not steady(roi, half, crop)                   # the rest changed with its light at 1: noise
+    speckle = (rng.random(roi.shape) < 0.3).astype(np.uint8) * 255
+    assert not steady(cv2.bitwise_or(half, cv2.bitwise_and(speckle, roi)), half, crop)   # 30 % of it: noise too
     # the whole-image test alone cannot tell: both are sudden changes
     assert mon.is_sudden_change(roi, cv2.countNonZero(roi), roi, cv2.countNonZero(roi))
 

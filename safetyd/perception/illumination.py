@@ -8,7 +8,9 @@ when the raw foreground covers more than ``illumination_change_fraction`` f
 of the usable ROI pixels *and* the change is spread around the image: at
 least ``min_sector_share`` of ``n_sectors`` azimuth sectors are each more than
 f/2 foreground (a person close to the lens can cover a large fraction of the
-image, but only on one side of it).
+image, but only on one side of it) -- unless it is a crowd (``is_crowd``):
+the pixels the last frame had as background are as they were, in every
+sector, which no light change leaves them.
 
 Rebuilding
 ----------
@@ -38,13 +40,18 @@ import numpy as np
 from safetyd.perception.roi import FrameSamples
 
 
-# is_crowd: the pixels the last frame had as background must be at least this share of the image, with
+# is_crowd: the pixels the last frame had as background must be at least this share of the valid ones, with
 # this many of the gain test's samples in at least half the sectors (the gain test's own minimum) ...
 MIN_KNOWN_SHARE = 0.15
 MIN_SECTOR_SAMPLES = 8
-# ... and the median over the sectors of their luminance ratio frame / model within this of 1 (the gain
-# test's GAIN_TOL is 0.10: a ramp well under it already makes the raw foreground a crowd's size)
+# ... at most this share of them raw foreground, as a share of illumination_change_fraction (a rendered
+# crowd of 20: up to 0.07 of them, people close to the lens moving farther than the dilation) ...
+CROWD_MAX_CHANGE = 0.5
+# ... and their luminance ratio frame / model within this of 1 in all sectors but CROWD_MOVED_SECTORS
+# (the gain test's GAIN_TOL is 0.10: a ramp well under it already makes the raw foreground a crowd's
+# size; a lamp on one side moves a few sectors; a person close to the lens, one)
 STEADY_GAIN_TOL = 0.03
+CROWD_MOVED_SECTORS = 1
 
 
 class IlluminationMonitor:
@@ -122,7 +129,7 @@ class IlluminationMonitor:
         rows = np.arange(self.n_sectors)
         lo, hi = R[rows, np.maximum((k - 1) // 2, 0)], R[rows, np.minimum(k // 2, R.shape[1] - 1)]
         med = np.where(k % 2 == 1, hi, (lo + hi) / np.float32(2.0))
-        return np.where(k >= 8, med.astype(np.float64), 1.0)
+        return np.where(k >= MIN_SECTOR_SAMPLES, med.astype(np.float64), 1.0)
 
     def is_gain_change(self, gains: np.ndarray, tol: float) -> bool:
         """Most sectors (min_sector_share) brighter, or most darker, than the
@@ -152,33 +159,36 @@ class IlluminationMonitor:
         by ``kernel``: how far a person moves in a frame).  People walking do
         not change those pixels; light does:
 
-        - their light has not moved: the median over the sectors of their
-          luminance ratio frame / model (``sector_gains`` on those pixels) is
-          within STEADY_GAIN_TOL of 1 (a switch or a ramp moves it);
-        - and at most ``fraction`` of them are raw foreground (sensor noise,
-          the ``noise`` fault, leaves the gains at 1 but changes them
-          everywhere).
+        - their light has not moved: their luminance ratio frame / model
+          (``sector_gains`` on those pixels) is within STEADY_GAIN_TOL of 1
+          in all sectors but CROWD_MOVED_SECTORS (a switch or a ramp moves
+          all sectors, a lamp on one side of the room several; a person
+          close to the lens, whose image moves farther than the dilation in
+          a frame, can cover most of one);
+        - and at most CROWD_MAX_CHANGE x ``fraction`` of them are raw
+          foreground (sensor noise, the ``noise`` fault, leaves the gains at
+          1 but changes them everywhere).
 
         No when too few such pixels are left to judge (under MIN_KNOWN_SHARE
         of the valid pixels, or fewer than half the sectors with
-        MIN_SECTOR_SAMPLES of the gain test's samples among them; the median
-        is over those sectors)."""
+        MIN_SECTOR_SAMPLES of the gain test's samples among them; the gains
+        are those sectors')."""
         if not cv2.countNonZero(previous_foreground):
             return False
         known = cv2.subtract(valid, cv2.dilate(previous_foreground, kernel))
         known_count = cv2.countNonZero(known)
         if known_count < MIN_KNOWN_SHARE * cv2.countNonZero(valid):
             return False
-        # the sectors with enough of the gain test's samples among those pixels vote (the others' gain
-        # would default to 1 and pull the median there)
+        # the sectors with enough of the gain test's samples among those pixels are judged (the others'
+        # gain defaults to 1)
         k = np.bincount(self._gsector[np.take(known.reshape(-1), self._gflat) > 0], minlength=self.n_sectors)
         informative = k >= MIN_SECTOR_SAMPLES
         if np.count_nonzero(informative) < 0.5 * self.n_sectors:
             return False
         gains = self.sector_gains(crop, mu, known, image)[informative]
-        if abs(float(np.median(gains)) - 1.0) > STEADY_GAIN_TOL:
+        if np.count_nonzero(np.abs(gains - 1.0) > STEADY_GAIN_TOL) > CROWD_MOVED_SECTORS:
             return False
-        return cv2.countNonZero(cv2.bitwise_and(raw, known)) <= self.fraction * known_count
+        return cv2.countNonZero(cv2.bitwise_and(raw, known)) <= CROWD_MAX_CHANGE * self.fraction * known_count
 
 
 def relight(mu: np.ndarray, crop: np.ndarray, known: np.ndarray, block: int = 16,

@@ -40,8 +40,9 @@ SETTLE_FRAMES = 6          # frames the camera reports "rebuilding" after a ligh
 SETTLE_RATE = 0.25         # learning rate while settling
 TOP_OCCLUSION_PAD_PX = 4   # a blob's top this near the arm's mask may be a head cut by the arm
 TOP_EDGE_RAD = 0.01         # ... or this near the region of interest's inner edge
-CROWD_QUIET_FRAMES = 30    # is_crowd is trusted once the model has been this long without a light change
+CROWD_QUIET_FRAMES = 30    # is_crowd is trusted after this many processed frames without a light change (2 s at 15 fps)
 KNOWN_DILATE_PX = 11       # the previous foreground and the arm, dilated, are not trusted when rebuilding
+CROWD_DILATE_PX = 41       # is_crowd: how far a person's image can move in a frame (close to the lens, fast)
 UPDATE_MARGIN_PX = 3       # the model learns only from pixels at least this far from foreground
 GHOST_STILL_FRAMES = 2     # frames without motion before a blob can be absorbed as a ghost
 MOTION_SUPPORT = 0.01      # share of a blob's pixels that must move for it to be moving
@@ -104,6 +105,7 @@ class CameraPerception:
         gy, gx = np.nonzero(self.roi.mask[::12, ::12])
         self._grid = (gy * 12, gx * 12)
         self._dilate = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (KNOWN_DILATE_PX, KNOWN_DILATE_PX))
+        self._crowd_kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (CROWD_DILATE_PX, CROWD_DILATE_PX))
         self._margin = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * UPDATE_MARGIN_PX + 1, 2 * UPDATE_MARGIN_PX + 1))
         self._full_shape = (camera.height, camera.width)
 
@@ -172,16 +174,17 @@ class CameraPerception:
         raw_count = cv2.countNonZero(raw)
         self.last_raw_fraction = raw_count / max(valid_count, 1)
         # A crowd is not a light switch: judged on the last frame's background (is_crowd), once the
-        # model has been ready CROWD_QUIET_FRAMES since the last light change (right after one, and
-        # while settling, the model's own errors are large steady regions of foreground too: c4-0025's
-        # deep ramp). On the first frame of a new model there is no last frame: what this frame does not
-        # have as foreground stands in for it (a light change that began during the initial window has
-        # moved those pixels' light too; a crowd there since the start has not); after a dark or frozen
-        # frame, the image alone decides.
+        # model has been ready CROWD_QUIET_FRAMES processed frames since the last light change (right
+        # after one, and while settling, the model's own errors are large steady regions of foreground
+        # too: c4-0025's deep ramp). On the first frame of a new model there is no last frame: what this
+        # frame does not have as foreground stands in for it, which only the gain part of the test can
+        # judge (a light change that began during the initial window has moved those pixels' light; a
+        # crowd there since the start has not; noise is caught on the next frame); after a dark or
+        # frozen frame, the image alone decides.
         last = self._fg if self._fg_state == "ok" else raw if self._fg_state == "none" else None
         sudden = self.illumination.is_sudden_change(raw, raw_count, valid, valid_count) and \
             not (last is not None and self.phase == Phase.READY and self._quiet >= CROWD_QUIET_FRAMES and
-                 self.illumination.is_crowd(raw, valid, last, self._dilate, crop, self.model.mu, img))
+                 self.illumination.is_crowd(raw, valid, last, self._crowd_kernel, crop, self.model.mu, img))
         self._quiet += 1
         light_changed = sudden or \
             self.illumination.is_gain_change(self.illumination.sector_gains(crop, self.model.mu, valid, img), GAIN_TOL)
