@@ -411,6 +411,18 @@ def crowd(k: int, n: int = 16):
             for i in range(n)]
 
 
+def crowd_in_view():
+    """(camera, scene, perception) with the crowd walked in and the camera ready, at frame 60."""
+    cam = camera()
+    s = Synth(cam, seed=6)
+    P = CameraPerception(cam, CFG)
+    crowd_arrives(P, s)
+    for k in range(25, 60):
+        P.process(s.frame(crowd(k))[0], [])
+    assert P.light_changes == 0 and P.ready
+    return cam, s, P
+
+
 def crowd_arrives(P: CameraPerception, s: Synth, frames: int = 25) -> None:
     """An empty room until the model is ready, then the crowd walks in."""
     warm(P, s, lambda k: ())
@@ -452,13 +464,7 @@ def test_a_light_switch_with_a_crowd_in_view_is_detected_and_the_camera_waits_fo
     # right after a light change the model's own errors are steady foreground too, so the crowd test is
     # not trusted then (campaign run c4-0025): the camera stays rebuilding, blind (the arm stopped), while
     # the crowd covers more than the settling share, and is ready soon after it thins
-    cam = camera()
-    s = Synth(cam, seed=6)
-    P = CameraPerception(cam, CFG)
-    crowd_arrives(P, s)
-    for k in range(25, 60):
-        P.process(s.frame(crowd(k))[0], [])
-    assert P.light_changes == 0 and P.ready
+    cam, s, P = crowd_in_view()
     out = P.process(s.frame(crowd(60), gain=gain)[0], [])
     assert P.light_changes >= 1 and out.health.rebuilding
     for k in range(15):
@@ -478,13 +484,7 @@ def test_a_lamp_on_one_side_of_the_room_with_a_crowd_in_view_is_a_light_change()
     # review finding: three sectors brighter by half, the crowd filling the rest; the median gain over
     # the sectors stayed 1 and the camera stayed ready with the lit side as one 73,000 px blob standing
     # in for seven people. Every sector but one must keep its light for a crowd.
-    cam = camera()
-    s = Synth(cam, seed=6)
-    P = CameraPerception(cam, CFG)
-    crowd_arrives(P, s)
-    for k in range(25, 60):
-        P.process(s.frame(crowd(k))[0], [])
-    assert P.light_changes == 0 and P.ready
+    cam, s, P = crowd_in_view()
     yy, xx = np.mgrid[0:480, 0:640]
     lit = (np.arctan2(yy - cam.cy, xx - cam.cx) % (2 * math.pi)) < 0.75 * math.pi
     for k in range(60, 70):
