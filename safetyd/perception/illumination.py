@@ -9,8 +9,8 @@ of the usable ROI pixels *and* the change is spread around the image: at
 least ``min_sector_share`` of ``n_sectors`` azimuth sectors are each more than
 f/2 foreground (a person close to the lens can cover a large fraction of the
 image, but only on one side of it) -- unless it is a crowd (``is_crowd``):
-the pixels the last frame had as background are as they were, in every
-sector, which no light change leaves them.
+the pixels the last frame had as background are as they were, in all
+sectors but one, which a light change does not leave them.
 
 Rebuilding
 ----------
