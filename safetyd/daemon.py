@@ -262,7 +262,10 @@ class Daemon:
             # pipeline latency: age of the oldest camera's newest frame at decision time; T_r gets the
             # largest of the last frame period (LatencyHold), not this cycle's alone
             stamps = [s for s in self.camera_last_stamp.values() if s is not None]
-            latency = max(0.0, self.clock.now() - min(stamps)) if stamps else 0.0
+            latency = self.clock.now() - min(stamps) if stamps else 0.0
+            # a frame stamped a hair ahead of the clock (health refuses more than 1 ms) is 0 old; a NaN
+            # stays NaN for the supervisor to refuse (max(0.0, nan) would have made it 0.0: the shortest T_r)
+            latency = max(0.0, latency) if math.isfinite(latency) else latency
             latency_held = self._latency_hold.add(now, latency)
         except Exception as e:     # the supervisor turns it into a latched FAULT (its detail is logged)
             error = f"{type(e).__name__}: {e}"

@@ -45,7 +45,7 @@ from safetyd.perception.roi import FrameSamples
 MIN_KNOWN_SHARE = 0.15
 MIN_SECTOR_SAMPLES = 8
 # ... at most this share of them raw foreground, as a share of illumination_change_fraction (a rendered
-# crowd of 20: up to 0.07 of them, people close to the lens moving farther than the dilation) ...
+# crowd of 20 changed up to 0.07 of them, people close to the lens moving farther than the dilation) ...
 CROWD_MAX_CHANGE = 0.5
 # ... and their luminance ratio frame / model within this of 1 in all sectors but CROWD_MOVED_SECTORS
 # (the gain test's GAIN_TOL is 0.10: a ramp well under it already makes the raw foreground a crowd's
