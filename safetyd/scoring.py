@@ -56,6 +56,14 @@ def _episodes(samples: list[TruthSample], pred) -> list[tuple[int, int]]:
     return out
 
 
+def owes_full_speed(s: TruthSample) -> bool:
+    """Is full speed owed at this sample (after STARTUP)?  Nobody truly within the warning distance,
+    nobody truly in a fixed zone (SPEC section 3 requires SLOW or STOP there), no fault or light
+    step injected in the last 2 s.  The one definition: result.json's ``full_speed_fraction`` and
+    the campaign's pooled figure and lost-time causes all use it."""
+    return s.min_separation_m > s.warning_distance_m and not s.recent_disturbance and not s.in_zone
+
+
 def _dt(samples: list[TruthSample], i: int) -> float:
     if len(samples) < 2:
         return 0.0
@@ -187,9 +195,7 @@ def score(samples: list[TruthSample], s_min_m: float) -> dict:
         started = started or s.state != "STARTUP"
         if not started or s.state == "STARTUP":
             continue
-        # owed: nobody within the warning distance, nobody in a fixed zone (SPEC section 3 requires SLOW
-        # or STOP there), no fault or light step in the last 2 s
-        if s.min_separation_m > s.warning_distance_m and not s.recent_disturbance and not s.in_zone:
+        if owes_full_speed(s):
             dt = _dt(samples, i)
             owed += dt
             run += dt if s.state == "RUN" else 0.0

@@ -113,6 +113,36 @@ def test_summary_sums_worst_cases_and_pools_full_speed():
     assert s["braking"] == {"episodes": 3, "max_s": 0.2, "true_entries_while_moving": 0}
 
 
+def test_a_run_owes_full_speed_exactly_as_result_json_does():
+    # the campaign pools each run's owed time and lost causes; they must follow result.json's
+    # full_speed_fraction (safetyd.scoring.owes_full_speed), zones included: a person truly in a
+    # fixed zone is owed no full speed (SPEC section 3 requires SLOW or STOP there)
+    from types import SimpleNamespace
+
+    from safetyd.campaign.run import record_of
+    from safetyd.config import load_zones
+    from safetyd.scoring import TruthSample, score
+
+    def sample(k, state, reason="clear", in_zone=False):
+        return TruthSample(t=k / 10, state=state, reason=reason, speed_scale=1.0, min_separation_m=3.0,
+                           arm_speed_mps=0.0, protective_distance_m=0.5, warning_distance_m=2.0,
+                           recent_disturbance=False, in_zone=in_zone)
+
+    samples = [sample(0, "STARTUP")] + [sample(k, "RUN") for k in range(1, 5)] + \
+        [sample(k, "SLOW", "warning_zone", in_zone=True) for k in range(5, 9)] + \
+        [sample(k, "SLOW", "warning_zone") for k in range(9, 11)] + [sample(k, "RUN") for k in range(11, 15)]
+    metrics = score(samples, 0.12)
+    res = SimpleNamespace(samples=samples, cycles=[], metrics=metrics, seed=1, passed=True, expectations=[],
+                          transitions=[])
+    loaded = SimpleNamespace(zones=load_zones(LAB), scenario=SimpleNamespace(name="r", duration_s=1.4, description=""))
+    rec = record_of(0, "r.yaml", loaded, res, 0.0)
+    # owed: the 8 RUN samples and the 2 SLOW ones nobody is truly in a zone for; not the 4 in the zone
+    assert rec.owed_full_speed_s == pytest.approx(1.0) and rec.run_s == pytest.approx(0.8)
+    assert rec.run_s / rec.owed_full_speed_s == pytest.approx(metrics["full_speed_fraction"])
+    assert rec.owed_lost_s == {"SLOW warning_zone": pytest.approx(0.2)}
+    assert [(e["t"], e["duration_s"]) for e in rec.lost_episodes] == [(0.9, 0.2)]
+
+
 # ----------------------------------------------------------------------
 # A small closed-loop campaign
 # ----------------------------------------------------------------------

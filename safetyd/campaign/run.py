@@ -157,14 +157,15 @@ def diagnose_false_stop(samples, cycles, a: int) -> dict:
 
 
 def diagnose_lost(samples, cycles, a: int, b: int) -> dict:
-    """Full speed owed (nobody truly within warning distance, no recent
-    fault or light step) but not in RUN over samples[a..b]: why."""
+    """Full speed owed (``safetyd.scoring.owes_full_speed``: nobody truly within the warning
+    distance or in a fixed zone, no recent fault or light step) but not in RUN over samples[a..b]: why."""
     s, c = samples[a], cycles[a] if cycles else None
     ghosts = _ghosts(s, c)
     if s.state == "FAULT":
         stage, why = "fault latch", f"FAULT ({s.reason}) still latched 2 s after the fault ended (reset refused or late)"
     elif s.reason == "warning_zone":
-        stage, why = "metric", "SLOW inside a warning zone (specified); the true warning distance ignores zones"
+        stage, why = "warning zone", ("SLOW for a warning zone nobody is truly in: a track's Z_d reaches into it, "
+                                      "or the zone's release hysteresis holds it")
     elif ghosts:
         stage, why = "tracking", f"{s.state} {s.reason} held by track(s) where nobody is: {ghosts}"
     elif c is not None and s.state in ("SLOW", "STOP"):
@@ -191,7 +192,7 @@ def _dt_of(samples) -> float:
 
 def record_of(index: int, file: str, loaded, res, wall_s: float) -> RunRecord:
     """Turn a ReplayResult (with samples and cycles) into a RunRecord."""
-    from safetyd.scoring import _dt, _episodes
+    from safetyd.scoring import _dt, _episodes, owes_full_speed
 
     samples, cycles = res.samples, res.cycles
     cfg = loaded.zones
@@ -204,7 +205,7 @@ def record_of(index: int, file: str, loaded, res, wall_s: float) -> RunRecord:
         started = started or s.state != "STARTUP"
         if not started or s.state == "STARTUP":
             continue
-        if s.min_separation_m > s.warning_distance_m and not s.recent_disturbance:
+        if owes_full_speed(s):
             dt = _dt(samples, i)
             owed += dt
             if s.state == "RUN":
@@ -213,8 +214,7 @@ def record_of(index: int, file: str, loaded, res, wall_s: float) -> RunRecord:
                 key = f"{s.state} {s.reason}"
                 lost[key] = lost.get(key, 0.0) + dt
     def owed_not_run(s) -> bool:
-        return (s.state not in ("RUN", "STARTUP") and s.min_separation_m > s.warning_distance_m
-                and not s.recent_disturbance)
+        return s.state not in ("RUN", "STARTUP") and owes_full_speed(s)
     first = next((i for i, s in enumerate(samples) if s.state != "STARTUP"), len(samples))
     lost_episodes = [diagnose_lost(samples, cycles, a + first, b + first)
                      for a, b in _episodes(samples[first:], owed_not_run)]
