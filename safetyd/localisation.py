@@ -521,10 +521,9 @@ def _top_measurement(b: Blob, sig_a: float) -> tuple[float, float]:
     it keeps its value (so the person's track keeps its detections; a value
     moved to the interval's middle starts a second track nearer the camera)
     with a spread whose 3 sigma reaches 0, so one frame's Z_d covers every
-    nearer range.  Open: the tracker takes each frame's value as independent
-    noise, so a bound repeated for many frames narrows the track's spread
-    around the far end; a consider term for the occlusion (as for the height,
-    ``B``) is the fix."""
+    nearer range.  Repeated over many frames it does not narrow the track's
+    spread around the far end: each frame carries less range than the
+    tracker's process noise adds (tests/test_occluded_head.py)."""
     if not b.top_occluded:
         return b.incidence_top, sig_a
     return b.incidence_top, math.hypot(sig_a, b.incidence_top / 3.0)
