@@ -21,6 +21,7 @@ from safetyd.perception.foreground import extract_blobs, union_box
 from safetyd.perception.illumination import relight
 from safetyd.perception.initial import MedianInitialiser, median_network
 from safetyd.perception.roi import Roi
+from safetyd.perception.pipeline import CROWD_QUIET_FRAMES
 from safetyd.types import Frame
 
 CFG = PerceptionConfig()
@@ -494,6 +495,52 @@ def test_a_lamp_on_one_side_of_the_room_with_a_crowd_in_view_is_a_light_change()
         out = P.process(Frame(f.camera, f.seq, f.stamp, np.clip(np.rint(img), 0, 255).astype(np.uint8)), [])
         if k == 60:
             assert P.light_changes == 1 and out.health.rebuilding
+
+
+@pytest.mark.parametrize("quiet", [0, CROWD_QUIET_FRAMES])
+def test_a_crowd_arriving_soon_after_a_light_change_is_taken_for_another_one(quiet):
+    # for CROWD_QUIET_FRAMES after a rebuild the model's own errors are large steady foreground too
+    # (c4-0025's deep ramp), so is_crowd is not trusted: a crowd walking in then rebuilds the model and
+    # the camera waits, blind, for it to thin; once the model has been quiet that long it does not
+    cam = camera()
+    s = Synth(cam, seed=6)
+    P = CameraPerception(cam, CFG)
+    warm(P, s, lambda k: ())
+    P.process(s.frame((), gain=0.5)[0], [])
+    assert P.light_changes == 1
+    k = 0
+    while not P.ready:
+        P.process(s.frame((), gain=0.5)[0], [])
+        k += 1
+        assert k < 20
+    for _ in range(max(quiet - k, 0)):
+        P.process(s.frame((), gain=0.5)[0], [])
+    for k in range(35):
+        out = P.process(s.frame(crowd(k), gain=0.5)[0], [])
+    if quiet:
+        assert P.light_changes == 1 and out.health.ready and len(out.blobs) == 16
+    else:
+        assert P.light_changes >= 2 and not out.health.ready        # (rebuilt again while the crowd stays)
+
+
+def test_a_crowd_that_arrived_at_the_end_of_the_initial_window_is_judged_on_the_first_ready_frame():
+    # the first frame of a new model has no last frame: its own raw foreground stands in for the last
+    # frame's (only the gains can judge then), so a crowd standing round the lens when the model becomes
+    # ready is not a light change
+    cam = camera()
+    s = Synth(cam, seed=6)
+    P = CameraPerception(cam, CFG)
+    k = 0
+    while not P.ready:
+        P.process(s.frame(crowd(k - 18) if k >= 18 else ())[0], [])     # arrives over the last 28 frames
+        k += 1
+        assert k < 200
+    raws = []
+    for j in range(10):
+        out = P.process(s.frame(crowd(k - 18 + j))[0], [])
+        raws.append(P.last_raw_fraction)
+    assert raws[0] > CFG.illumination_change_fraction           # the whole-image test fires on the first frame
+    assert P.light_changes == 0 and out.health.ready and len(out.blobs) == 16
 
 
 def test_the_last_frames_background_decides_a_crowd_from_light_noise_or_too_little_to_judge():
