@@ -4,25 +4,28 @@
 
 Issue 9 asks for a full-speed fraction >= 0.95 over random campaign runs.  SPEC section 6 owes full
 speed whenever every person is beyond the *true* warning distance (no track uncertainty, the
-configured reaction time), while SPEC section 3 makes the supervisor add the track uncertainty Z_d
-and the measured latency to S_p, hold SLOW for its hysteresis and release dwell, and slow in warning
-zones.  This benchmark runs the same generated campaign runs (``safetyd campaign``'s generator,
-detections fidelity) through the daemon four times:
+configured reaction time) and in no fixed zone, while SPEC section 3 makes the supervisor add the
+track uncertainty Z_d and the measured latency to S_p, hold SLOW for the zone file's release
+hysteresis and dwell, and slow in warning zones.  This benchmark runs the same generated campaign
+runs (``safetyd campaign``'s generator, detections fidelity) through the daemon five times:
 
 1. ``pipeline``: the daemon as it is (the campaign's figure);
 2. ``true tracks``: the tracker's output replaced by the simulator's ground truth, every person a
-   confirmed track at their true position and velocity with Z_d = 0, and no unseen-space stand-ins,
-   i.e. a perfect perception and tracking, with the pipeline's measured latency still in T_r;
-3. ``+ no latency``: also no measured latency in T_r (a pipeline that takes no time);
-4. ``+ no hysteresis or dwell``: also ``restart.hysteresis_m`` and ``restart.release_dwell_s`` at 0,
-   which SPEC section 3 does not allow (shown for what they cost).
+   confirmed track at their true position and velocity, with their true size, Z_d = 0, and no
+   unseen-space stand-ins; the pipeline's measured latency still in T_r;
+3. ``no latency``: also no measured latency in T_r: a perfect perception that takes no time, the
+   upper bound for any perception under the zone file's release rule;
+4. ``short dwell``: also ``restart.release_dwell_s`` 0.3 s instead of the zone file's value;
+5. ``no hysteresis``: also ``restart.hysteresis_m`` and ``release_dwell_s`` at 0 (SPEC section 3
+   asks for a hysteresis and a dwell; their values are the zone file's).
 
 Everything else (the supervisor, the SSM, zones, faults, light steps, resets, the arm, the metric)
-is the product's own code.  Rows 2 and 3 bound what any perception could give under the SPEC as
-written; row 4 shows what is left to the supervisor's SPEC-mandated release rules.  It is a
-measurement, not a product mode: the oracle exists only in this file.
+is the product's own code.  Besides the fraction it prints the time spent in RUN while full speed was
+*not* owed (someone truly within the warning distance or in a zone): the fraction alone would give a
+supervisor that never slows 1.000.  It is a measurement, not a product mode: the oracle exists only
+in this file.
 
-The last line is ``full-speed fraction: pipeline A, true tracks B, no latency C, no hysteresis D``.
+The last line is ``full-speed fraction: pipeline A, true tracks B, no latency C, short dwell D, no hysteresis E``.
 """
 
 from __future__ import annotations
@@ -40,7 +43,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-MODES = ("pipeline", "true tracks", "no latency", "no hysteresis")
+MODES = ("pipeline", "true tracks", "no latency", "short dwell", "no hysteresis")
+SHORT_DWELL_S = 0.3
 
 
 def _oracle_daemon(mode: str):
@@ -70,24 +74,27 @@ def _oracle_daemon(mode: str):
             self.tracker.tracks_at = truth_tracks
             if self.unseen_space is not None:
                 self.unseen_space.virtual_people = lambda links: ()
-            if mode in ("no latency", "no hysteresis"):
+            if mode in ("no latency", "short dwell", "no hysteresis"):
                 self._latency_hold.add = lambda now, latency: 0.0
 
     return OracleDaemon
 
 
-def run_one(mode: str, index: int, file: str) -> tuple[str, int, float, float, dict]:
-    """One scenario in one mode: (mode, index, owed s, run s, owed-but-lost s by 'STATE reason')."""
+def run_one(mode: str, index: int, file: str) -> tuple[str, int, float, float, dict, float]:
+    """One scenario in one mode: (mode, index, owed s, run s, owed-but-lost s by 'STATE reason',
+    s in RUN while full speed was not owed)."""
     from safetyd import simulator
     from safetyd.campaign.run import record_of
     from safetyd.scenario import load_scenario
+    from safetyd.scoring import _dt, owes_full_speed
 
     sim = simulator.load()
     loaded = load_scenario(file)
-    if mode == "no hysteresis":
+    release = {"short dwell": {"release_dwell_s": SHORT_DWELL_S},
+               "no hysteresis": {"hysteresis_m": 0.0, "release_dwell_s": 0.0}}.get(mode)
+    if release is not None:
         z = loaded.zones
-        loaded.zones = z.model_copy(update={"restart": z.restart.model_copy(
-            update={"hysteresis_m": 0.0, "release_dwell_s": 0.0})})
+        loaded.zones = z.model_copy(update={"restart": z.restart.model_copy(update=release)})
     import sim.replay as replay
     original = replay.Daemon
     if mode != "pipeline":
@@ -98,7 +105,12 @@ def run_one(mode: str, index: int, file: str) -> tuple[str, int, float, float, d
         rec = record_of(index, file, loaded, res, time.perf_counter() - t0)
     finally:
         replay.Daemon = original
-    return mode, index, rec.owed_full_speed_s, rec.run_s, rec.owed_lost_s
+    started, unowed_run = False, 0.0
+    for i, smp in enumerate(res.samples):
+        started = started or smp.state != "STARTUP"
+        if started and smp.state == "RUN" and not owes_full_speed(smp):
+            unowed_run += _dt(res.samples, i)
+    return mode, index, rec.owed_full_speed_s, rec.run_s, rec.owed_lost_s, unowed_run
 
 
 def main(argv=None) -> int:
@@ -120,19 +132,21 @@ def main(argv=None) -> int:
         owed = {m: 0.0 for m in MODES}
         run = {m: 0.0 for m in MODES}
         lost: dict[str, dict[str, float]] = {m: {} for m in MODES}
+        unowed = {m: 0.0 for m in MODES}
         rows: dict[str, list] = {m: [None] * len(files) for m in MODES}
         t0 = time.perf_counter()
         with Progress() as bar, ProcessPoolExecutor(max_workers=max(1, args.jobs),
                                                     mp_context=multiprocessing.get_context("spawn")) as pool:
             task = bar.add_task("runs", total=len(jobs))
             for fut in as_completed([pool.submit(run_one, *j) for j in jobs]):
-                m, i, o, r, l = fut.result()
-                rows[m][i] = (o, r, l)
+                m, i, o, r, l, u = fut.result()
+                rows[m][i] = (o, r, l, u)
                 bar.advance(task)
         for m in MODES:                         # pooled in run order: the same figures whatever the job count
-            for o, r, l in rows[m]:
+            for o, r, l, u in rows[m]:
                 owed[m] += o
                 run[m] += r
+                unowed[m] += u
                 for k, v in l.items():
                     lost[m][k] = lost[m].get(k, 0.0) + v
         wall = time.perf_counter() - t0
@@ -140,17 +154,17 @@ def main(argv=None) -> int:
     print(f"{args.n} runs x {args.duration:g} s, seed {args.seed}, {Path(args.zones).name}, detections fidelity; "
           f"{wall:.0f} s on {args.jobs} job(s)")
     print()
-    print("| mode | owed full speed (s) | in RUN (s) | full-speed fraction | lost, largest causes (s) |")
-    print("|---|---:|---:|---:|---|")
+    print("| mode | owed full speed (s) | in RUN (s) | full-speed fraction | lost, largest causes (s) "
+          "| in RUN while not owed (s) |")
+    print("|---|---:|---:|---:|---|---:|")
     frac = {}
     for m in MODES:
         frac[m] = run[m] / owed[m] if owed[m] > 0 else float("nan")
         top = sorted(lost[m].items(), key=lambda kv: -kv[1])[:4]
-        causes = "; ".join(f"{k} {v:.0f}" for k, v in top)
-        print(f"| {m} | {owed[m]:.0f} | {run[m]:.0f} | {frac[m]:.3f} | {causes} |")
+        causes = "; ".join(f"{k} {v:.1f}" for k, v in top) or "none"
+        print(f"| {m} | {owed[m]:.1f} | {run[m]:.1f} | {frac[m]:.4f} | {causes} | {unowed[m]:.2f} |")
     print()
-    print(f"full-speed fraction: pipeline {frac['pipeline']:.3f}, true tracks {frac['true tracks']:.3f}, "
-          f"no latency {frac['no latency']:.3f}, no hysteresis {frac['no hysteresis']:.3f}")
+    print("full-speed fraction: " + ", ".join(f"{m} {frac[m]:.3f}" for m in MODES))
     return 0
 
 

@@ -24,7 +24,7 @@ from safetyd.daemon import CycleResult, Daemon
 from safetyd.scenario import FinalStateExpect, LoadedScenario, MetricExpect, NeverStateExpect, ReasonSeenExpect, StateAtExpect
 from safetyd.scoring import RECENT_EVENT_S, TruthSample, capsule_distance, score
 from safetyd.types import Event
-from safetyd.zones import footprint_overlaps
+from safetyd.zones import footprint_overlaps, vertical_overlaps
 from sim.spec import FaultSpec, HumanSpec, LightEvent, WorldSpec
 
 FIDELITIES = ("pixels", "detections")
@@ -134,7 +134,10 @@ def truth_sample(world, cfg, res: CycleResult, windows) -> TruthSample:
         if not p.in_room:
             continue
         people_xy[p.id] = np.asarray(p.xy, float)
-        in_zone = in_zone or any(footprint_overlaps(z, p.xy, p.radius_m) for z in cfg.zones)
+        # truly in a zone: the person's body (footprint disc and height) meets it, as the supervisor's
+        # zone test meets a track's (safetyd.zones), without the track's uncertainty
+        in_zone = in_zone or any(footprint_overlaps(z, p.xy, p.radius_m) and vertical_overlaps(z, p.height_m)
+                                 for z in cfg.zones)
         if plan is None:
             plan = [(l, float(l.a[0]), float(l.a[1]), float(l.b[0]), float(l.b[1])) for l in links]
         d = _person_separation(p, plan, sep)

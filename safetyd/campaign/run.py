@@ -163,11 +163,11 @@ def diagnose_lost(samples, cycles, a: int, b: int) -> dict:
     ghosts = _ghosts(s, c)
     if s.state == "FAULT":
         stage, why = "fault latch", f"FAULT ({s.reason}) still latched 2 s after the fault ended (reset refused or late)"
-    elif s.reason == "warning_zone":
-        stage, why = "warning zone", ("SLOW for a warning zone nobody is truly in: a track's Z_d reaches into it, "
-                                      "or the zone's release hysteresis holds it")
-    elif ghosts:
+    elif ghosts:                 # first: a track where nobody is can also be what reaches a warning zone
         stage, why = "tracking", f"{s.state} {s.reason} held by track(s) where nobody is: {ghosts}"
+    elif s.reason == "warning_zone":
+        stage, why = "warning zone", ("SLOW for a warning zone nobody is truly in: a person's track reaches into it "
+                                      "(its Z_d or position error), or the zone's release hysteresis and dwell hold it")
     elif c is not None and s.state in ("SLOW", "STOP"):
         thr, what = (c.warning_distance_m, "warning distance") if s.state == "SLOW" else \
             (c.protective_distance_m, "protective distance")
