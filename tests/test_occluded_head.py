@@ -67,8 +67,13 @@ def test_a_head_hidden_for_10_s_stays_inside_the_tracks_3_sigma(front, xy, heigh
 
 def test_hidden_frames_do_not_narrow_the_spread_the_frames_in_view_left(front):
     # each hidden frame's bound reaches the camera's axis, so it carries little range: over 9 s of
-    # them the track's Z_d stays within 10 % of that of a track kept in view the whole time, and grows
-    _, _, _, zd_view = _run(front, (-1.5, 0.4), 1.75, 0.0, int(FPS * SECONDS), 0)       # never hidden
-    _, _, zd_hidden_min, zd_hidden_end = _run(front, (-1.5, 0.4), 1.75, 0.5, 15, 0)     # hidden after 1 s
+    # them the person keeps one track (a narrowed bound would pull it to the far end, and a second
+    # track would take the person over, the first coasting on), whose Z_d stays within 10 % of that
+    # of a track kept in view the whole time (it cannot be smaller, with less informative frames),
+    # and grows
+    _, most_view, _, zd_view = _run(front, (-1.5, 0.4), 1.75, 0.0, int(FPS * SECONDS), 0)       # never hidden
+    worst, most, zd_hidden_min, zd_hidden_end = _run(front, (-1.5, 0.4), 1.75, 0.9, 15, 0)     # hidden after 1 s
+    assert most_view == 1 and most == 1
+    assert worst < 1.0
     assert zd_hidden_min >= 0.9 * zd_view
-    assert zd_hidden_end > 2.0 * zd_view
+    assert 2.0 * zd_view < zd_hidden_end < 15.0 * zd_view

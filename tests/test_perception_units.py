@@ -501,7 +501,9 @@ def test_a_lamp_on_one_side_of_the_room_with_a_crowd_in_view_is_a_light_change()
 def test_a_crowd_arriving_soon_after_a_light_change_is_taken_for_another_one(quiet):
     # for CROWD_QUIET_FRAMES after a rebuild the model's own errors are large steady foreground too
     # (c4-0025's deep ramp), so is_crowd is not trusted: a crowd walking in then rebuilds the model and
-    # the camera waits, blind, for it to thin; once the model has been quiet that long it does not
+    # the camera waits, blind, for it to thin; once the model has been quiet that long it does not.
+    # This pins the guard's window and its cost (quiet=0: blind, the arm stopped; a documented limit,
+    # docs/perception.md), not its purpose: the ramp case is the pixel campaign's c4-0025
     cam = camera()
     s = Synth(cam, seed=6)
     P = CameraPerception(cam, CFG)
