@@ -353,26 +353,22 @@ class Tracker:
         # (a disc around where they were last seen, growing at coast_reach_speed_mps) has been in a ready
         # camera's clear view at every cycle, with nobody detected there, for coast_visible_s
         # (safetyd.line_of_sight).  One unseen place, once, and the track is kept: fail-safe.
-        # A person last seen away from the arm goes the same way once their reach was seen empty (a person
-        # who walked out through a door: their track no longer holds a SLOW in the door's warning zone
-        # for coast_max_s), and after coast_max_s at the latest.
-        seen_empty = (not tr.evidence_lost and t - tr.t_clear <= EVIDENCE_FRESH_S
-                      and unseen >= self.cfg.coast_after_s + self.cfg.coast_visible_s)
         if not self._near_arm(tr):
-            return seen_empty or unseen > self.cfg.coast_max_s
-        return seen_empty
+            return unseen > self.cfg.coast_max_s
+        return (not tr.evidence_lost and t - tr.t_clear <= EVIDENCE_FRESH_S
+                and unseen >= self.cfg.coast_after_s + self.cfg.coast_visible_s)
 
     def _near_arm(self, tr: _Track) -> bool:
         return math.hypot(*tr.last_xy) <= self.arm_reach_m + self.cfg.person_radius_m + self.cfg.coast_keep_near_m
 
     def _watch(self, tr: _Track, t: float) -> None:
-        """Negative evidence for a confirmed track unseen since t_last_hit: is
-        everything it could have reached since (Z_d at the last detection +
-        coast_reach_speed_mps x the time unseen) in a ready camera's clear view
-        now?  Once not, never again for this gap: the person may have stepped
-        into the unseen place."""
+        """Negative evidence for a confirmed track unseen since t_last_hit and
+        last seen near the arm: is everything it could have reached since
+        (Z_d at the last detection + coast_reach_speed_mps x the time unseen)
+        in a ready camera's clear view now?  Once not, never again for this
+        gap: the person may have stepped into the unseen place."""
         unseen = t - tr.t_last_hit
-        if not tr.confirmed or tr.evidence_lost or unseen <= 0.0:
+        if not tr.confirmed or tr.evidence_lost or unseen <= 0.0 or not self._near_arm(tr):
             return
         reach = self._reach(tr, t)
         if self._clear is not None and self._clear(tr.last_xy, reach):

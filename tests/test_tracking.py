@@ -327,33 +327,6 @@ def test_a_track_last_seen_far_from_the_arm_is_dropped_after_coast_max_s_whateve
     assert all(n == 0 for dt, n in alive if dt > CFG.coast_max_s + 0.1)
 
 
-@pytest.mark.parametrize("seen", ["all along", "once unseen"])
-def test_a_track_last_seen_far_from_the_arm_goes_once_all_it_could_reach_was_seen_empty(seen):
-    # a person who walked out through a door (no more detections, nobody in view where they could be):
-    # the track goes after coast_after_s + coast_visible_s, not coast_max_s; one unseen moment and the
-    # coast_max_s rule alone decides, as before
-    calls = [0]
-
-    def clear(xy, radius):
-        calls[0] += 1
-        return seen == "all along" or calls[0] != 3
-
-    trk = Tracker(CFG)
-    t_last = feed(trk, lambda t: (-3.5, 0.3 * t), 0.0, 1.0)          # 3.5 m out, then no more detections
-    trk.set_line_of_sight(clear)
-    alive = []
-    for k in range(1, 6 * 15):
-        t = t_last + k / 15
-        trk.update([], now=t)
-        alive.append(bool(trk.tracks_at(t)))
-    gone = (alive.index(False) + 1) / 15.0
-    if seen == "all along":
-        assert CFG.coast_after_s + CFG.coast_visible_s <= gone <= CFG.coast_after_s + CFG.coast_visible_s + 0.1
-    else:
-        assert CFG.coast_max_s < gone <= CFG.coast_max_s + 0.1
-    assert not any(alive[int(gone * 15):])
-
-
 # ----------------------------------------------------------------------
 # negative evidence near the arm (safetyd.line_of_sight)
 def _column(x, y, top=2.0, r=0.15):
