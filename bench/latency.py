@@ -21,8 +21,11 @@ fsync.  ``cv2.setNumThreads(1)`` and one BLAS thread: one core.  The first
 few) are not timed.  Stages are timed by thin wrappers around the daemon's
 stage objects (perception per camera, localisation, tracking update and
 prediction, arm model, pose check, proximity and SSM inside the supervisor,
-event log and command); "end to end" is the daemon's own ``compute_s`` of
-the cycle (``Daemon.step`` from reading the inputs to sending the command).
+event log and command); "end to end" is ``Daemon.step`` from reading the
+inputs to sending the command (wall clock; "end to end CPU" the same span's
+CPU time), the latency a person's approach waits for; "whole cycle" adds the
+work the daemon does after the command (the pose cross-check, whose result
+enters the next cycle's decision).
 Each configuration is run ``--runs`` times; the table shows the median over
 runs of each run's median and p99.
 
@@ -170,6 +173,7 @@ class Playback:
         return self.rec.joints[self.k]
 
     def send(self, command: Command) -> None:
+        self.sent_at = (time.perf_counter(), time.thread_time())      # the end of "end to end"
         self.sent.append(command)
 
 
@@ -184,7 +188,7 @@ class PlaybackClock:
 # ----------------------------------------------------------------------
 # timing
 STAGES = ("perception/camera", "localisation", "tracking", "arm model", "line of sight + unseen space",
-          "pose check", "proximity", "SSM + state machine", "event log + command", "end to end", "end to end CPU")
+          "pose check", "proximity", "SSM + state machine", "event log + command", "end to end", "end to end CPU", "whole cycle")
 
 
 class StageTimer:
@@ -273,7 +277,8 @@ def run_config(rec: Recording, n_cameras: int, workers: int = 1, stages: bool = 
             timer.cycle.clear()
             c0, t0 = time.thread_time(), time.perf_counter()
             res = daemon.step()
-            t_cycle, c_cycle = time.perf_counter() - t0, time.thread_time() - c0
+            t_whole = time.perf_counter() - t0
+            t_cycle, c_cycle = hw.sent_at[0] - t0, hw.sent_at[1] - c0
             decisions.append((res.now, res.state.name, res.reason, res.command, res.separation_m,
                               res.protective_distance_m, tuple((t.id, float(t.xy[0]), float(t.xy[1])) for t in res.tracks),
                               res.outputs))
@@ -292,6 +297,7 @@ def run_config(rec: Recording, n_cameras: int, workers: int = 1, stages: bool = 
             rows["SSM + state machine"].append(c.get("supervisor", 0.0) - c.get("proximity", 0.0))
             rows["end to end"].append(t_cycle)
             rows["end to end CPU"].append(c_cycle)
+            rows["whole cycle"].append(t_whole)
     finally:
         if patch is not None:
             patch.undo()
@@ -372,7 +378,7 @@ def plot(results, path: Path, pixels: list[tuple[int, float, float]]) -> None:
     ax[0].set(xlabel="cameras", ylabel="ms per cycle", title="end to end (solid: median, dotted: p99)")
     ax[0].axhline(5.0, color="k", lw=0.8, ls="--")
     ax[0].legend()
-    stages = [s for s in STAGES if s not in ("end to end", "end to end CPU")]
+    stages = [s for s in STAGES if s not in ("end to end", "end to end CPU", "whole cycle")]
     for nc in CAMERAS:
         xs = [npp for npp in PEOPLE if (nc, npp) in results]
         ax[1].plot(xs, [summarise(results[(nc, npp)], "end to end")[0] for npp in xs], "o-", label=f"{nc} cameras")
@@ -485,7 +491,9 @@ def main(argv=None) -> int:
              f"cv2.setNumThreads(1); machine load average {load0[0]:.1f} at the start, {load1[0]:.1f} at the end "
              f"({os.cpu_count()} cores); {wall:.0f} s in all ({render_s:.0f} s rendering).", "",
              "Per stage, ms, `median / p99` (median over runs of each run's median and p99); "
-             "perception is per camera, every other stage per cycle; `end to end CPU` is the cycle's CPU time:", ""]
+             "perception is per camera, every other stage per cycle; `end to end` is from reading the inputs to sending "
+             "the command, `end to end CPU` the same span's CPU time, `whole cycle` adds the pose check that runs after "
+             "the command:", ""]
     lines += stage_table(results)
     lines += ["", "Growth (end-to-end median, least squares over the table):", ""]
     for npp in PEOPLE:

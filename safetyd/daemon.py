@@ -54,6 +54,7 @@ class CycleResult:
     joints: JointState | None = None
     terms: dict = field(default_factory=dict)
     reset_requested: bool = False
+    command_s: float = 0.0                 # wall-clock time from reading the inputs to sending the command
 
 
 class LatencyHold:
@@ -133,7 +134,7 @@ class Daemon:
         cameras_changed = old is None or [c.model_dump() for c in old.cameras] != [c.model_dump() for c in cfg.cameras] \
             or old.perception != cfg.perception
         new: dict = {"cfg": cfg, "arm": arm, "supervisor": Supervisor(cfg, arm), "_pose_check": None,
-                     "_reorient": None, "_joint_history": JointHistory(),
+                     "_pose_error_next": None, "_reorient": None, "_joint_history": JointHistory(),
                      "_latency_hold": LatencyHold(1.0 / cfg.perception.frame_rate_hz + 0.5 / cfg.service.cycle_hz)}
         if cameras_changed:
             new["cameras"] = cameras
@@ -256,7 +257,9 @@ class Daemon:
                 if outputs:
                     self.unseen_space.update(now, links, self._seeing_cameras(now), self._seen_people, tracks)
                 unseen = self.unseen_space.virtual_people(links)
-            pose_error = self._check_pose(frames)
+            # the pose cross-check is a diagnostic, not on the path from a person to the stop: it runs
+            # after the command (below) and its result enters the next cycle's decision
+            pose_error, self._pose_error_next = self._pose_error_next, None
             if frames and self.sup_state.state == State.REORIENT:
                 self._reorient_servo().see(frames, self._joint_history)      # the mark, for the turn
             # pipeline latency: age of the oldest camera's newest frame at decision time; T_r gets the
@@ -291,13 +294,20 @@ class Daemon:
                 self.hw.send(Command.hold(now))
                 raise
         self.hw.send(command)
+        command_s = time.perf_counter() - t_wall
         self.sup_state = decision.state
+        if frames and error is None:
+            try:
+                self._pose_error_next = self._check_pose(frames)
+            except Exception as e:      # the next cycle's supervisor latches the FAULT
+                self._servo_error = self._servo_error or f"pose check: {type(e).__name__}: {e}"
         compute = time.perf_counter() - t_wall
         res = CycleResult(
             now=now, state=decision.state.state, reason=decision.reason.value if hasattr(decision.reason, "value") else str(decision.reason),
             command=command, tracks=tracks, separation_m=decision.separation_m,
             protective_distance_m=decision.protective_distance_m, warning_distance_m=decision.warning_distance_m,
             speed_scale=decision.speed_scale, latency_s=latency, pose_error_m=pose_error, compute_s=compute,
+            command_s=command_s,
             events=tuple(events), outputs=tuple(outputs), frames=tuple(frames) if self.keep_frames else (),
             joints=joints, terms=dict(decision.terms), reset_requested=reset)
         return res

@@ -228,3 +228,42 @@ def test_a_handed_over_track_with_no_unseen_space_to_take_it_faults_the_daemon()
     assert State.FAULT not in states[:3 * 30] and states[-1] == State.FAULT
     fault = [e for e in log.events if e.to_state == "FAULT"]
     assert fault and fault[0].reason == "internal_error" and "handed over" in fault[0].detail
+
+
+def test_the_pose_check_runs_after_the_command_and_its_mismatch_faults_the_next_cycle():
+    """The encoder/vision cross-check is a diagnostic, off the path from a person to the stop: it runs once
+    the cycle's command is sent, and a disagreement it finds latches FAULT in the next cycle's decision; a
+    pose check that raises does the same (internal_error), never a cycle that moves on unchecked."""
+    import numpy as np
+
+    from safetyd.types import Frame, State
+
+    for failure in ("mismatch", "raises"):
+        d, world, clock, log = _short_daemon()
+        sent, order = [], []
+        send = d.hw.send
+        d.hw.send = lambda c: (sent.append(c), order.append("send"), send(c))
+        d.hw.read_frames = lambda: [Frame("left", 0, clock.t, np.zeros((4, 4, 3), np.uint8))]
+        checks = []
+
+        def check(frames, k_fail=3 * 30):
+            order.append("check")
+            checks.append(len(sent))
+            if len(checks) == k_fail:
+                if failure == "raises":
+                    raise RuntimeError("mark estimator diverged")
+                return 0.5                                  # 0.5 m > health.max_pose_error_m
+            return 0.001
+        d._check_pose = check
+        states = [_advance(d, world, clock, k) for k in range(3 * 30 + 2)]
+        world.close()
+        # every cycle checks after its command, but the one whose decision latched the raised check's FAULT
+        assert order[:2] == ["send", "check"] and order.count("check") == 3 * 30 + (2 if failure == "mismatch" else 1)
+        assert checks[:3 * 30] == list(range(1, 3 * 30 + 1))  # check k came after command k
+        assert State.FAULT not in [r.state for r in states[:3 * 30]]
+        fault = states[3 * 30]                                # the cycle after the failing check
+        assert states[3 * 30 - 1].state != State.FAULT and fault.state == State.FAULT
+        reason = "pose_mismatch" if failure == "mismatch" else "internal_error"
+        assert [e.reason for e in log.events if e.to_state == "FAULT"][:1] == [reason]
+        if failure == "mismatch":
+            assert fault.pose_error_m == 0.5 and states[3 * 30 - 1].pose_error_m == 0.001
