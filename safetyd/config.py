@@ -222,9 +222,9 @@ class ZoneConfig(Strict):
         for i, c in enumerate(self.cameras):
             x, y, z = c.position_m
             if not (abs(x) < sx / 2 and abs(y) < sy / 2 and 0 <= z < sz):
-                raise ValueError(f"cameras[{i}] ({c.name}): position_m {c.position_m} is outside the room {self.room_size_m}")
+                raise ValueError(f"cameras[{i}].position_m ({c.name}): {c.position_m} is outside the room {self.room_size_m}")
         if self.health.min_cameras > len(self.cameras):
-            raise ValueError(f"health.min_cameras = {self.health.min_cameras} but only {len(self.cameras)} cameras are configured")
+            raise ValueError(f"health.min_cameras: {self.health.min_cameras} but only {len(self.cameras)} cameras are configured")
         return self
 
     def camera(self, name: str) -> CameraConfig:

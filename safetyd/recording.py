@@ -227,14 +227,24 @@ class _RecordedHardware:
 
 def regression_replay(path: str | Path) -> tuple[bool, str]:
     """Run the daemon on a recording's inputs; (True, summary) when every
-    decision is reproduced exactly, else (False, the first difference)."""
+    decision is reproduced exactly, else (False, the first difference).
+    Raises ConfigError for a file that is not a readable safetyd recording."""
     from safetyd.config import load_zones
     from safetyd.daemon import Daemon
     from safetyd.eventlog import EventLog
 
-    zones_text, meta, cycles = read_recording(path)
+    from safetyd.errors import ConfigError, ConfigIssue
+
+    try:
+        zones_text, meta, cycles = read_recording(path)
+    except OSError as e:
+        raise ConfigError([ConfigIssue(str(path), 1, 1, "(file)", f"cannot read: {e.strerror or e}")]) from None
+    except Exception as e:       # truncated or not MCAP: bad input, not a decision that differs
+        raise ConfigError([ConfigIssue(str(path), 1, 1, "(file)",
+                                       f"not a readable MCAP recording ({type(e).__name__}: {e})")]) from None
     if zones_text is None or not cycles:
-        return False, "not a safetyd recording (no zone file or no cycles)"
+        raise ConfigError([ConfigIssue(str(path), 1, 1, "(file)",
+                                       "not a safetyd recording (no zone file or no cycles)")])
     with tempfile.TemporaryDirectory(prefix="safetyd-regression-") as tmp:
         zp = Path(tmp) / "zones.yaml"
         zp.write_bytes(zones_text)

@@ -12,7 +12,7 @@ import operator
 from pathlib import Path
 from typing import Annotated, Literal, Union
 
-from pydantic import AfterValidator, Field, StrictInt, StrictStr, field_validator, model_validator
+from pydantic import AfterValidator, Discriminator, Field, StrictInt, StrictStr, Tag, field_validator, model_validator
 
 from safetyd.config import Number, NonNeg, Pos, Strict, Vec2, Vec3, ZoneConfig, load_zones
 from safetyd.errors import ConfigError, ConfigIssue
@@ -72,8 +72,22 @@ class JointWaypoint(Strict):
     joints_deg: Annotated[list[Number], Field(min_length=7, max_length=7)]
 
 
+def _task_kind(v) -> str | None:
+    """A named task or a list of joint waypoints: validated as that one only, so a typo'd name gives one
+    error, not one per kind of task."""
+    if isinstance(v, str):
+        return "named task"
+    if isinstance(v, list):
+        return "joint waypoints"
+    return None
+
+
 class Arm(Strict):
-    task: Union[Literal["sweep", "idle", "pick_place"], Annotated[list[JointWaypoint], Field(min_length=1)]] = "sweep"
+    task: Annotated[Union[Annotated[Literal["sweep", "idle", "pick_place"], Tag("named task")],
+                          Annotated[Annotated[list[JointWaypoint], Field(min_length=1)], Tag("joint waypoints")]],
+                    Discriminator(_task_kind, custom_error_type="task_kind",
+                                  custom_error_message="a task is sweep, idle, pick_place or a list of joint waypoints")
+                    ] = "sweep"
 
 
 class Room(Strict):
@@ -123,10 +137,15 @@ class MetricExpect(Strict):
     lt: Number | None = None
     eq: Number | None = None
 
+    @field_validator("metric")
+    @classmethod
+    def _known(cls, metric: str) -> str:
+        if metric not in METRICS:
+            raise ValueError(f"unknown metric {metric!r} (known: {', '.join(METRICS)})")
+        return metric
+
     @model_validator(mode="after")
     def _one_bound(self):
-        if self.metric not in METRICS:
-            raise ValueError(f"unknown metric {self.metric!r} (known: {', '.join(METRICS)})")
         if all(getattr(self, k) is None for k in ("ge", "gt", "le", "lt", "eq")):
             raise ValueError("give at least one of ge, gt, le, lt, eq")
         return self
@@ -173,7 +192,21 @@ class NeverStateExpect(Strict):
         return f"never in {self.never_state}"
 
 
-Expectation = Union[MetricExpect, StateAtExpect, FinalStateExpect, ReasonSeenExpect, NeverStateExpect]
+# an expectation is the kind its key names (the first of these it has), validated as that kind only, so a
+# typo gives one error; the tags are not document keys (the error's location is the document's)
+_EXPECT_KINDS = {"metric": MetricExpect, "state_at": StateAtExpect, "final_state": FinalStateExpect,
+                 "reason_seen": ReasonSeenExpect, "never_state": NeverStateExpect}
+
+
+def _expect_kind(v) -> str | None:
+    if isinstance(v, dict):
+        return next((f"{k} expectation" for k in _EXPECT_KINDS if k in v), None)
+    return next((f"{k} expectation" for k, cls in _EXPECT_KINDS.items() if isinstance(v, cls)), None)
+
+
+Expectation = Annotated[Union[tuple(Annotated[cls, Tag(f"{k} expectation")] for k, cls in _EXPECT_KINDS.items())],
+                        Discriminator(_expect_kind, custom_error_type="expectation_kind",
+                                      custom_error_message="each expectation needs one of " + ", ".join(sorted(_EXPECT_KINDS)))]
 
 
 class Scenario(Strict):
@@ -202,15 +235,19 @@ class Scenario(Strict):
             seen.add(h.id)
         return humans
 
-    @field_validator("expect", mode="before")
-    @classmethod
-    def _expect_kinds(cls, v):
-        kinds = {"metric", "state_at", "final_state", "reason_seen", "never_state"}
-        if isinstance(v, list):
-            for i, e in enumerate(v):
-                if isinstance(e, dict) and not (kinds & set(e)):
-                    raise ValueError(f"expect[{i}]: each expectation needs one of {', '.join(sorted(kinds))}")
-        return v
+    @model_validator(mode="after")
+    def _times_inside_the_run(self):
+        """What is timed must happen inside the run: a fault, light change, command or state expectation
+        after its end would never be applied or checked, and the run would still pass."""
+        end = self.duration_s
+        for key in ("lighting", "faults", "commands"):
+            for i, item in enumerate(getattr(self, key)):
+                if item.t > end:
+                    raise ValueError(f"{key}[{i}].t: {item.t:g} s is after the run's end (duration_s {end:g})")
+        for i, e in enumerate(self.expect):
+            if isinstance(e, StateAtExpect) and e.state_at > end:
+                raise ValueError(f"expect[{i}].state_at: {e.state_at:g} s is after the run's end (duration_s {end:g})")
+        return self
 
 
 class LoadedScenario:

@@ -115,10 +115,10 @@ def load_yaml(file: str | Path) -> LocatedDocument:
     return LocatedDocument(name, data, loc)
 
 
-def _document_path(data: Any, loc: Path_) -> Path_:
+def _document_path(data: Any, loc: Path_, missing: bool = False) -> Path_:
     """Drop the parts of a pydantic error location that are not in the
-    document (tagged-union tags such as ``cylinder``), keeping a final
-    missing or unknown key."""
+    document (tagged-union tags such as ``cylinder``, validator names),
+    keeping the key of a mapping that a ``missing`` error names."""
     out: list = []
     for i, p in enumerate(loc):
         if isinstance(data, dict) and p in data:
@@ -127,7 +127,7 @@ def _document_path(data: Any, loc: Path_) -> Path_:
         elif isinstance(data, list) and isinstance(p, int) and 0 <= p < len(data):
             data = data[p]
             out.append(p)
-        elif i == len(loc) - 1 or not isinstance(data, (dict, list)):
+        elif missing and i == len(loc) - 1 and isinstance(data, dict):
             out.append(p)
             data = None
     return tuple(out)
@@ -143,7 +143,7 @@ def validate(doc: LocatedDocument, model: type):
     except ValidationError as e:
         issues = []
         for err in e.errors(include_url=False):
-            path = _document_path(doc.data, tuple(err["loc"]))
+            path = _document_path(doc.data, tuple(err["loc"]), missing=err["type"] == "missing")
             msg = err["msg"]
             if err["type"] == "extra_forbidden":
                 msg = "unknown key"
@@ -151,11 +151,14 @@ def validate(doc: LocatedDocument, model: type):
                 msg = "required key is missing"
             if msg.startswith("Value error, "):
                 msg = msg[len("Value error, "):]
-            # validators may name a sub-path: "cameras[1]: message" or "cameras[1].name: message"
-            m = re.match(r"^([A-Za-z_]+)\[(\d+)\](?:\.([A-Za-z_]+))?(?: \([^)]*\))?: (.*)$", msg)
-            if m:
-                sub = (m.group(1), int(m.group(2))) + ((m.group(3),) if m.group(3) else ())
-                path = (path[:-1] if path and path[-1] == m.group(1) else path) + sub
-                msg = m.group(4)
+            # validators may name a sub-path: "cameras[1]: message", "cameras[1].name (left): message",
+            # "health.min_cameras: message" (an index or a dot: a plain "word: ..." stays the message)
+            m = re.match(r"^([A-Za-z_]+(?:\[\d+\])?(?:\.[A-Za-z_]+(?:\[\d+\])?)*)(?: \([^)]*\))?: (.*)$", msg)
+            if m and ("[" in m.group(1) or "." in m.group(1)):
+                sub: tuple = ()
+                for name, idx in re.findall(r"([A-Za-z_]+)(?:\[(\d+)\])?", m.group(1)):
+                    sub += (name,) + ((int(idx),) if idx else ())
+                path = (path[:-1] if path and path[-1] == sub[0] else path) + sub
+                msg = m.group(2)
             issues.append(doc.issue(path, msg))
         raise ConfigError(issues) from None

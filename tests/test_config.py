@@ -75,9 +75,14 @@ def test_camera_names_must_be_unique(tmp_path):
     assert any(":5:5: cameras[1].name: camera name 'left' is used twice" in i for i in issues), issues
 
 
-def test_camera_outside_the_room_is_refused(tmp_path):
+def test_camera_outside_the_room_is_refused_at_its_position(tmp_path):
     issues = _issues(tmp_path, GOOD.replace("[-0.35, 0.0, 0.45]", "[-7.0, 0.0, 0.45]"))
-    assert any("outside the room" in i for i in issues)
+    assert len(issues) == 1 and ":4:5: cameras[0].position_m: [-7.0, 0.0, 0.45] is outside the room" in issues[0], issues
+
+
+def test_more_required_cameras_than_cameras_is_refused_at_the_key(tmp_path):
+    issues = _issues(tmp_path, GOOD + "health:\n  min_cameras: 2\n")
+    assert issues == [f"{tmp_path / 'z.yaml'}:8:3: health.min_cameras: 2 but only 1 cameras are configured"], issues
 
 
 def test_check_command_exit_codes_and_one_line_per_error(tmp_path):

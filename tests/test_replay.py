@@ -98,6 +98,18 @@ def test_cli_records_and_replays_a_recording(tmp_path):
     r = _cli("replay", str(rec))
     assert r.returncode == 0, r.stdout + r.stderr
     assert "reproduced exactly" in r.stdout
+    # a truncated or foreign file is bad input (exit 2, named), not "decisions differ" (exit 1)
+    truncated, junk = tmp_path / "truncated.mcap", tmp_path / "junk.mcap"
+    truncated.write_bytes(rec.read_bytes()[:rec.stat().st_size // 2])
+    junk.write_text("hello\n")
+    for bad, why in ((truncated, "not a readable MCAP recording"), (junk, "no MCAP magic")):
+        r = _cli("replay", str(bad))
+        assert r.returncode == 2 and f"{bad}:1:1: (file): " in r.stderr and why in r.stderr, r.stdout + r.stderr
+    # options that apply to scenarios are refused with a recording alone, not silently ignored
+    for opt in (["--seed", "3"], ["--out", str(tmp_path / "r3")], ["--fidelity", "pixels"]):
+        r = _cli("replay", str(rec), *opt)
+        assert r.returncode == 2 and f"{opt[0]} applies to scenarios" in r.stderr, r.stderr
+    assert not (tmp_path / "r3").exists()
 
 
 def test_an_event_log_that_cannot_be_written_holds_the_arm_before_failing():

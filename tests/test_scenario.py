@@ -4,13 +4,16 @@ import glob
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 
 from safetyd.errors import ConfigError
 from safetyd.scenario import load_scenario
 
-LIBRARY = sorted(glob.glob("scenarios/*.yaml"))
+ROOT = Path(__file__).resolve().parent.parent
+LIBRARY = sorted(glob.glob(str(ROOT / "scenarios" / "*.yaml")))
+LAB = str(ROOT / "zones" / "lab.yaml")
 
 BASE = textwrap.dedent("""\
     version: 1
@@ -29,12 +32,6 @@ BASE = textwrap.dedent("""\
     """)
 
 
-def _write(tmp_path, text):
-    p = tmp_path / "s.yaml"
-    p.write_text(text.format(zones="/work/main/zones/lab.yaml") if "{zones}" in text else text)
-    return p
-
-
 def test_library_has_at_least_15_valid_scenarios():
     assert len(LIBRARY) >= 15
     for f in LIBRARY:
@@ -43,8 +40,7 @@ def test_library_has_at_least_15_valid_scenarios():
 
 
 def _issues(tmp_path, text):
-    import os
-    text = text.replace("{zones}", os.path.abspath("zones/lab.yaml"))
+    text = text.replace("{zones}", LAB)
     p = tmp_path / "s.yaml"
     p.write_text(text)
     with pytest.raises(ConfigError) as e:
@@ -53,9 +49,8 @@ def _issues(tmp_path, text):
 
 
 def test_valid_base(tmp_path):
-    import os
     p = tmp_path / "s.yaml"
-    p.write_text(BASE.replace("{zones}", os.path.abspath("zones/lab.yaml")).replace("{{", "{").replace("}}", "}"))
+    p.write_text(BASE.replace("{zones}", LAB).replace("{{", "{").replace("}}", "}"))
     assert load_scenario(p).scenario.humans[0].id == "h1"
 
 
@@ -74,8 +69,34 @@ def test_bad_scenarios_are_refused_at_their_line(tmp_path, edit, where):
     assert issues and any(where in i for i in issues), issues
 
 
+@pytest.mark.parametrize("edit, issue", [
+    (("metric: false_stops", "metric: false_stop"), ":13:6: expect[0].metric: unknown metric 'false_stop'"),
+    (("metric: false_stops, eq: 0", "state_at: 1.0, in: [SLOW, STPO]"), ":13:32: expect[0].in[1]: unknown state 'STPO'"),
+    (("metric: false_stops, eq: 0", "state_at: 1.0"), ":13:5: expect[0].in: required key is missing"),
+    (("metric: false_stops, eq: 0", "fals_stops: 0"), ":13:5: expect[0]: each expectation needs one of"),
+    (("duration_s: 5", "duration_s: 5\narm: {task: swep}"), ":5:7: arm.task: Input should be 'sweep', 'idle' or"),
+])
+def test_one_mistake_is_one_line_naming_its_field(tmp_path, edit, issue):
+    """An expectation (or a task) is validated as the kind its key names, so a typo is one line that
+    names the field, not one line per kind it is not."""
+    issues = _issues(tmp_path, BASE.replace("{{", "{").replace("}}", "}").replace(*edit))
+    assert len(issues) == 1 and issue in issues[0], issues
+
+
+@pytest.mark.parametrize("edit, issue", [
+    (("t: 1.0, camera: left", "t: 6.0, camera: left"), ":11:6: faults[0].t: 6 s is after the run's end (duration_s 5)"),
+    (("metric: false_stops, eq: 0", "state_at: 5.5, in: [RUN]"), ":13:6: expect[0].state_at: 5.5 s is after the run's end"),
+    (("expect:", "commands:\n  - {t: 7, command: reset}\nexpect:"), ":13:6: commands[0].t: 7 s is after the run's end"),
+])
+def test_what_is_timed_after_the_run_ends_is_refused(tmp_path, edit, issue):
+    """A fault, light change, command or state expectation after the end would never be applied or
+    checked, and the run would pass without it."""
+    issues = _issues(tmp_path, BASE.replace("{{", "{").replace("}}", "}").replace(*edit))
+    assert len(issues) == 1 and issue in issues[0], issues
+
+
 def test_check_command_validates_scenarios_and_zones_together():
-    r = subprocess.run([sys.executable, "-m", "safetyd.cli", "check", *LIBRARY, "zones/lab.yaml"],
-                       capture_output=True, text=True)
+    r = subprocess.run([sys.executable, "-m", "safetyd.cli", "check", *LIBRARY, LAB],
+                       capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 0, r.stderr
     assert r.stdout.count(": ok") == len(LIBRARY) + 1

@@ -184,7 +184,7 @@ def summary_lines(s: dict) -> list[str]:
     if s.get("full_speed_lost_s"):
         lines.append("  full speed owed but not given (s), by cause:")
         lines += [f"    {v:7.1f}  {k}" for k, v in s["full_speed_lost_s"].items()]
-    lines.append("  goals (issue 9):")
+    lines.append("  goals (docs/campaign.md):")
     for g in s["goals"]:
         op = {"eq": "==", "le": "<=", "ge": ">="}[g["op"]]
         lines.append(f"    {'ok  ' if g['holds'] else 'MISS'} {g['metric']} {op} {g['bound']:g}: {_fmt(g['value'])}")

@@ -4,7 +4,7 @@ Generates N random scenarios from one seed, runs them in parallel over the
 machine's cores, and writes OUT/summary.json, OUT/report.md (with figures),
 the generated scenarios and the failing and worst cases as scenario files
 that ``safetyd replay`` reruns exactly (docs/campaign.md).  Exit 0 when every
-run meets its expectations and the campaign meets the goals of issue 9, 1
+run meets its expectations and the campaign meets its goals (docs/campaign.md), 1
 otherwise, 2 for bad input.
 """
 

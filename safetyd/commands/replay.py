@@ -4,8 +4,10 @@ Runs scenarios in the simulator, closed loop, faster than real time, and
 writes ``OUT/result.json`` (one scenario) or ``OUT/<name>/result.json``.
 A ``.mcap`` recording instead of a scenario is a regression replay: the
 daemon runs on the recorded inputs and must reproduce the recorded
-decisions exactly.  Exit 0 when every expectation holds, 1 when some fail,
-2 for bad input.
+decisions exactly (``--zones``, ``--out``, ``--fidelity`` and ``--seed``
+apply to scenarios only: with recordings alone they are refused).  Exit 0
+when every expectation holds and every recording is reproduced, 1 when some
+fail, 2 for bad input (a truncated or foreign ``.mcap`` included).
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ def add_parser(sub):
     p = sub.add_parser("replay", help="run scenarios in the simulator and check their expectations (exit 0/1/2)")
     p.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario YAML files, or .mcap recordings")
     p.add_argument("--zones", help="zone file to use instead of the one each scenario names")
-    p.add_argument("--out", default="safetyd-out", help="output folder (default: ./safetyd-out)")
+    p.add_argument("--out", help="output folder (default: ./safetyd-out)")
     p.add_argument("--fidelity", choices=["pixels", "detections"], help="override the scenarios' fidelity")
     p.add_argument("--seed", type=int, help="override the scenarios' seed")
     p.add_argument("--record", metavar="FILE.mcap", help="record inputs and decisions (one scenario only)")
@@ -39,12 +41,22 @@ def run(args) -> int:
         raise ConfigError([ConfigIssue("(command line)", 1, 1, "--record", "record needs exactly one scenario")])
     if args.seed is not None and args.seed < 0:
         raise ConfigError([ConfigIssue("(command line)", 1, 1, "--seed", "seed must be >= 0")])
+    if not files:          # a regression replay runs the recorded inputs as they are and writes no folder
+        given = [o for o, v in (("--zones", args.zones), ("--out", args.out), ("--fidelity", args.fidelity),
+                                ("--seed", args.seed)) if v is not None]
+        if given:
+            raise ConfigError([ConfigIssue("(command line)", 1, 1, given[0],
+                                           f"{given[0]} applies to scenarios; a recording replays its own inputs, "
+                                           "zone file and fidelity, and prints whether its decisions are reproduced")])
     loaded = [load_scenario(f, args.zones) for f in files]      # all inputs validated before anything runs
     for r in recordings:
         if not Path(r).is_file():
             raise ConfigError([ConfigIssue(r, 1, 1, "(file)", "cannot read: no such file")])
+        with open(r, "rb") as fh:
+            if fh.read(8) != b"\x89MCAP0\r\n":       # a truncated file fails later, when it is read
+                raise ConfigError([ConfigIssue(r, 1, 1, "(file)", "not an MCAP recording (no MCAP magic)")])
     sim = simulator.load()
-    out_root = Path(args.out)
+    out_root = Path(args.out or "safetyd-out")
     failed = 0
     for ls in loaded:
         out = out_root if len(loaded) + len(recordings) == 1 else out_root / ls.scenario.name
