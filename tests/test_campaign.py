@@ -201,6 +201,30 @@ def test_campaign_command_refuses_bad_input(tmp_path, capsys):
     assert "--n" in capsys.readouterr().err
 
 
+def test_the_integrator_sets_the_availability_goals_not_the_safety_one(tmp_path, capsys):
+    """--full-speed-goal and --false-stops-goal move the availability bounds the exit code checks (the
+    figures are the campaign's own); no protective violation stays a goal; bad bounds are bad input."""
+    from safetyd.cli import main
+
+    args = ["campaign", "--n", "2", "--seed", "4", "--duration", "10", "--jobs", "2", "--quiet"]
+    rc_default = main(args + ["--out", str(tmp_path / "a")])
+    rc_set = main(args + ["--out", str(tmp_path / "b"), "--full-speed-goal", "0.2", "--false-stops-goal", "5000"])
+    a, b = (json.loads((tmp_path / d / "summary.json").read_text()) for d in "ab")
+    assert a["metrics"] == b["metrics"] and not a["failed_runs"]
+    fsf, fsph = a["metrics"]["full_speed_fraction"], a["false_stops_per_hour"]
+    assert 0.2 <= fsf < 0.95                                   # the seed's runs, so that the bound decides
+    bounds = lambda s: {g["metric"]: (g["op"], g["bound"]) for g in s["goals"]}   # noqa: E731
+    assert bounds(a) == {"protective_violations": ("eq", 0), "false_stops_per_hour": ("le", 1.0),
+                         "full_speed_fraction": ("ge", 0.95)}
+    assert bounds(b) == {"protective_violations": ("eq", 0), "false_stops_per_hour": ("le", 5000.0),
+                         "full_speed_fraction": ("ge", 0.2)}
+    assert rc_default == 1 and rc_set == (0 if fsph <= 5000 else 1)
+    assert "--full-speed-goal 0.2 --false-stops-goal 5000" in (tmp_path / "b" / "report.md").read_text()
+    for bad in (["--full-speed-goal", "1.5"], ["--full-speed-goal", "nan"], ["--false-stops-goal", "-1"]):
+        assert main(args + ["--out", str(tmp_path / "c"), *bad]) == 2
+    assert "--false-stops-goal" in capsys.readouterr().err and not (tmp_path / "c").exists()
+
+
 @pytest.mark.slow
 def test_campaign_200_runs_meets_the_goals(tmp_path):
     summary, _ = execute(200, 1, LAB, tmp_path, duration_s=20.0)

@@ -93,7 +93,7 @@ def sp_full_speed(zones_path) -> tuple[float, float]:
 
 def execute(n: int, seed: int, zones_path: str | Path, out: str | Path, *, duration_s: float = 20.0,
             fidelity: str = "detections", jobs: int | None = None, progress=None, command: str = "",
-            report: bool = True) -> tuple[dict, list]:
+            report: bool = True, goals: tuple | None = None) -> tuple[dict, list]:
     """Generate, run, summarise, save cases and write the report; returns
     (summary, records)."""
     import time
@@ -111,7 +111,8 @@ def execute(n: int, seed: int, zones_path: str | Path, out: str | Path, *, durat
     t0 = time.perf_counter()
     records = run_campaign(files, jobs=jobs, events_dir=str(out / "events"), progress=done)
     wall = time.perf_counter() - t0
-    summary = summarise(records, seed=seed, fidelity=fidelity, zones=Path(zones_path).name, duration_s=duration_s)
+    summary = summarise(records, seed=seed, fidelity=fidelity, zones=Path(zones_path).name, duration_s=duration_s,
+                        **({} if goals is None else {"goals": goals}))
     (out / "runs.json").write_text(json.dumps([r.to_json() | {"timing": None} for r in records], indent=1) + "\n")
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     (out / "timing.json").write_text(json.dumps({"wall_s": round(wall, 2), "jobs": jobs, "code": code_version(),

@@ -27,8 +27,20 @@ SUMMED = ("protective_violations", "false_stops", "blind_stops", "blind_stop_tim
           "slow_time_s", "reorient_episodes", "id_switches")
 SMALLEST = ("min_separation_m", "min_separation_while_moving_m", "track_recall")
 LARGEST = ("max_time_to_stop_s", "reorient_error_deg", "position_rmse_m")
-# issue 9: (metric, comparison, bound)
+# (metric, comparison, bound): the default goals (docs/campaign.md). The availability bounds are the
+# integrator's to set (``goals(...)``, ``safetyd campaign --full-speed-goal/--false-stops-goal``); no
+# protective violation is not negotiable.
 GOALS = (("protective_violations", "eq", 0), ("false_stops_per_hour", "le", 1.0), ("full_speed_fraction", "ge", 0.95))
+
+
+def goals(full_speed_fraction: float = 0.95, false_stops_per_hour: float = 1.0) -> tuple:
+    """The campaign's goals with these availability bounds (always no protective violation)."""
+    if not 0.0 <= full_speed_fraction <= 1.0:
+        raise ValueError(f"a full-speed goal is a fraction in [0, 1], got {full_speed_fraction}")
+    if not false_stops_per_hour >= 0.0:
+        raise ValueError(f"a false-stop goal is a rate >= 0 per hour, got {false_stops_per_hour}")
+    return (("protective_violations", "eq", 0), ("false_stops_per_hour", "le", float(false_stops_per_hour)),
+            ("full_speed_fraction", "ge", float(full_speed_fraction)))
 
 
 def _holds(v, op: str, bound: float) -> bool:
@@ -56,7 +68,7 @@ def _round(v):
 
 
 def summarise(records, *, seed: int | None = None, fidelity: str | None = None, zones: str | None = None,
-              duration_s: float | None = None) -> dict:
+              duration_s: float | None = None, goals: tuple = GOALS) -> dict:
     """The campaign's summary (plain JSON-able dict) from its records, in
     index order.  Depends on nothing but the records' deterministic fields."""
     records = sorted(records, key=lambda r: r.index)
@@ -78,7 +90,7 @@ def summarise(records, *, seed: int | None = None, fidelity: str | None = None, 
            "owed_full_speed_s": _round(owed), "metrics": m}
     flat = dict(m, false_stops_per_hour=fsph)
     out["goals"] = [{"metric": k, "op": op, "bound": b, "value": _round(flat.get(k)), "holds": _holds(flat.get(k), op, b)}
-                    for k, op, b in GOALS]
+                    for k, op, b in goals]
     out["goals_hold"] = all(g["holds"] for g in out["goals"])
     out["failed_runs"] = [{"run": r.index, "name": r.name, "failed": r.failed_expectations,
                            "violations": r.violations, "false_stops": r.false_stops} for r in records if not r.passed]

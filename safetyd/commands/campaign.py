@@ -1,11 +1,13 @@
-"""``safetyd campaign --n N --seed S [--fidelity F] [--zones Z] [--out DIR] [--jobs J] [--duration SECONDS]``
+"""``safetyd campaign --n N --seed S [--fidelity F] [--zones Z] [--out DIR] [--jobs J] [--duration SECONDS]
+[--full-speed-goal F] [--false-stops-goal R]``
 
 Generates N random scenarios from one seed, runs them in parallel over the
 machine's cores, and writes OUT/summary.json, OUT/report.md (with figures),
 the generated scenarios and the failing and worst cases as scenario files
 that ``safetyd replay`` reruns exactly (docs/campaign.md).  Exit 0 when every
-run meets its expectations and the campaign meets its goals (docs/campaign.md), 1
-otherwise, 2 for bad input.
+run meets its expectations and the campaign meets its goals (no protective
+violation, and the availability bounds ``--full-speed-goal`` and
+``--false-stops-goal``: docs/campaign.md), 1 otherwise, 2 for bad input.
 """
 
 from __future__ import annotations
@@ -27,6 +29,10 @@ def add_parser(sub):
     p.add_argument("--out", default="safetyd-campaign", help="output folder (default: ./safetyd-campaign)")
     p.add_argument("--jobs", type=int, default=None, help="worker processes (default: the machine's cores)")
     p.add_argument("--duration", type=float, default=20.0, help="simulated seconds per run (default: 20)")
+    p.add_argument("--full-speed-goal", type=float, default=0.95, metavar="F",
+                   help="pooled full-speed fraction the campaign must reach (default: 0.95)")
+    p.add_argument("--false-stops-goal", type=float, default=1.0, metavar="R",
+                   help="false stops per simulated hour the campaign may have (default: 1)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
@@ -53,14 +59,21 @@ def run(args) -> int:
         raise _bad("--jobs", "need at least one job")
     if not 3.0 <= args.duration <= 3600:
         raise _bad("--duration", "duration must be between 3 and 3600 s")
+    from safetyd.campaign.summary import goals
+    try:
+        campaign_goals = goals(args.full_speed_goal, args.false_stops_goal)
+    except ValueError as e:
+        raise _bad("--full-speed-goal" if "full-speed" in str(e) else "--false-stops-goal", str(e)) from None
     zones = args.zones or _default_zones()
     load_zones(zones)                                  # bad zone file: exit 2 before anything runs
     jobs = args.jobs or os.cpu_count() or 1
     cmd = (f"safetyd campaign --n {args.n} --seed {args.seed} --fidelity {args.fidelity} --duration {args.duration:g}"
-           + (f" --zones {args.zones}" if args.zones else ""))
+           + (f" --zones {args.zones}" if args.zones else "")
+           + (f" --full-speed-goal {args.full_speed_goal:g}" if args.full_speed_goal != 0.95 else "")
+           + (f" --false-stops-goal {args.false_stops_goal:g}" if args.false_stops_goal != 1.0 else ""))
     with _Progress(args.n, disable=args.quiet) as progress:
         summary, _ = execute(args.n, args.seed, zones, args.out, duration_s=args.duration, fidelity=args.fidelity,
-                             jobs=jobs, progress=progress, command=cmd)
+                             jobs=jobs, progress=progress, command=cmd, goals=campaign_goals)
     for line in summary_lines(summary):
         print(line)
     print(f"-> {Path(args.out) / 'summary.json'}, {Path(args.out) / 'report.md'}")
