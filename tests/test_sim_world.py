@@ -202,3 +202,13 @@ def test_ground_truth_links_match_the_daemon_arm_model(lab):
     # the idle arm reaches 0.85 m forward at ~0.96 m height: a person at 1.2 m is ~0.1 m away
     assert 0.0 < min_separation(gt) < 0.25
     w.close()
+
+
+def test_importing_the_simulator_prints_nothing_and_keeps_stderr():
+    """pybullet's banner is kept off the user's terminal, and stderr still works after the import."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-c", "import sim, sys; print('after', file=sys.stderr)"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0 and r.stdout == "" and r.stderr == "after\n", r.stderr
