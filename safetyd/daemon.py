@@ -355,7 +355,13 @@ class Daemon:
         """Protective stop, logged and flushed, then the command (SIGTERM path)."""
         now = self.clock.now()
         st = self.sup_state.state.name
-        self.log.write(Event(now, "transition", st, State.STOP.name, reason.value))
+        try:
+            self.log.write(Event(now, "transition", st, State.STOP.name, reason.value))
+        except Exception:
+            # an unloggable stop is still a stop: hold the arm, then fail loudly (as in step)
+            self.hw.send(Command.hold(now))
+            self.close()
+            raise
         self.hw.send(Command.hold(now))
         self.close()
 

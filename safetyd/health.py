@@ -45,9 +45,10 @@ JOINT_SPEED_TOLERANCE = 1.5         # |qdot| above this times the URDF velocity 
 # faults in the order they are reported (the first one is the reason)
 FAULT_ORDER = (Reason.INTERNAL_ERROR, Reason.INVALID_INPUT, Reason.CYCLE_OVERRUN, Reason.STALE_ENCODER,
                Reason.POSE_MISMATCH, Reason.STALE_CAMERA, Reason.FROZEN_CAMERA, Reason.DARK_CAMERA)
-# faults that only hold STARTUP (the system is still coming up) rather than latching FAULT
-STARTUP_TOLERATED = frozenset({Reason.CYCLE_OVERRUN, Reason.STALE_ENCODER, Reason.POSE_MISMATCH,
-                               Reason.STALE_CAMERA, Reason.FROZEN_CAMERA, Reason.DARK_CAMERA})
+# faults that only hold STARTUP (inputs not fresh yet: the system is still coming up) rather than latching
+# FAULT; a frozen or dark camera and a pose mismatch are faults of the hardware whenever they are seen (a
+# model built from a frozen image would take a person standing in it for background), so they latch
+STARTUP_TOLERATED = frozenset({Reason.CYCLE_OVERRUN, Reason.STALE_ENCODER, Reason.STALE_CAMERA})
 
 
 @dataclass(frozen=True)
@@ -59,7 +60,12 @@ class CameraMemory:
 
 @dataclass(frozen=True)
 class HealthMemory:
+    """cameras: each camera's last sequence number.  pose: the newest visual pose check
+    (disagreement in m, supervisor time), kept because most cycles carry none: a mismatch stands
+    until a newer check agrees, so no cycle without an estimate reads as "the pose is fine"."""
+
     cameras: tuple[tuple[str, CameraMemory], ...] = ()
+    pose: tuple[float, float] | None = None
 
     def get(self, name: str) -> CameraMemory | None:
         for n, m in self.cameras:
@@ -126,12 +132,15 @@ def assess(cfg: ZoneConfig, inp: "SupervisorInputs", memory: HealthMemory, last_
     if not _finite(inp.latency_s) or inp.latency_s < 0.0:
         fault(Reason.INVALID_INPUT, f"latency_s = {inp.latency_s!r}")
     _check_joints(cfg, inp.joints, now, arm, fault)
+    pose = memory.pose
     if inp.pose_error_m is not None:
         if not _finite(inp.pose_error_m) or inp.pose_error_m < 0.0:
             fault(Reason.INVALID_INPUT, f"pose_error_m = {inp.pose_error_m!r}")
-        elif inp.pose_error_m > hc.max_pose_error_m:
-            fault(Reason.POSE_MISMATCH,
-                  f"encoder and visual pose differ by {inp.pose_error_m:.3f} m > {hc.max_pose_error_m} m")
+        else:
+            pose = (float(inp.pose_error_m), float(now))
+    if pose is not None and pose[0] > hc.max_pose_error_m:
+        fault(Reason.POSE_MISMATCH, f"encoder and visual pose differ by {pose[0]:.3f} m > {hc.max_pose_error_m} m"
+              + ("" if pose[1] == now else f" (newest check, at t = {pose[1]:.3f} s)"))
     _check_tracks(inp.tracks, fault)
     _check_links(inp.links, fault)
 
@@ -174,7 +183,7 @@ def assess(cfg: ZoneConfig, inp: "SupervisorInputs", memory: HealthMemory, last_
     order = {r: i for i, r in enumerate(FAULT_ORDER)}
     found.sort(key=lambda f: order.get(f.reason, len(order)))
     blind = len(ready) < hc.min_cameras
-    return HealthVerdict(tuple(found), blind, tuple(ready), all_ready and not blind, HealthMemory(tuple(mem_out)))
+    return HealthVerdict(tuple(found), blind, tuple(ready), all_ready and not blind, HealthMemory(tuple(mem_out), pose))
 
 
 def _check_seq(name: str, report: CameraHealth, mem: CameraMemory | None, now: float,

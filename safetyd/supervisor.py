@@ -84,6 +84,10 @@ class SupervisorState:
     needs_reset: a STOP was caused by a person (not by blind perception) under
         ``after_stop: manual``: leaving it needs a reset.
     fault, fault_detail: the latched fault.
+    clear_since: time since which the held level has been RUN (nobody within
+        warning distance + hysteresis), None while it is not: full speed comes
+        back only once that has lasted the dwell, whichever state it is left from.
+    fault_logged: the other fault reasons already logged while this fault is latched.
     """
 
     state: State
@@ -95,6 +99,8 @@ class SupervisorState:
     fault: Reason | None = None
     fault_detail: str = ""
     health: HealthMemory = HealthMemory()
+    clear_since: float | None = None
+    fault_logged: tuple[Reason, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -190,7 +196,8 @@ class Supervisor:
         cur = st.state
         nxt, reason, detail = cur, st.reason, ""
         release_since, needs_reset = st.release_since, st.needs_reset
-        fault, fault_detail = st.fault, st.fault_detail
+        fault, fault_detail, fault_logged = st.fault, st.fault_detail, st.fault_logged
+        clear_since = (st.clear_since if st.clear_since is not None else now) if world.held.state == State.RUN else None
         manual = cfg.restart.after_stop == "manual"
         dwell = cfg.restart.release_dwell_s
         first = verdict.first
@@ -211,15 +218,16 @@ class Supervisor:
         elif first is not None:
             # ---- FAULT: latch ----
             if cur != State.FAULT:
-                nxt, reason, fault, fault_detail = State.FAULT, first.reason, first.reason, first.detail
+                nxt, reason, fault, fault_detail, fault_logged = State.FAULT, first.reason, first.reason, first.detail, ()
                 ev("fault", nxt, reason, text="; ".join(f.detail for f in verdict.faults))
             else:
-                # another fault while latched is logged once per reason, not once per cycle
+                # every other fault while latched is logged once per reason, not once per cycle
                 # (its detail, e.g. how long a camera has been frozen, changes every cycle)
-                new = [f for f in verdict.faults if f.reason != st.fault]
-                if new and not st.fault_detail.startswith(new[0].reason.value + ": "):
-                    ev("fault", cur, new[0].reason, text=new[0].detail)
-                    fault_detail = f"{new[0].reason.value}: {new[0].detail}"
+                for f in verdict.faults:
+                    if f.reason != st.fault and f.reason not in fault_logged:
+                        ev("fault", cur, f.reason, text=f.detail)
+                        fault_detail = f"{f.reason.value}: {f.detail}"
+                        fault_logged += (f.reason,)
                 if inp.reset_requested:
                     ev("reset", cur, Reason.RESET_REFUSED, text="inputs unhealthy: " + first.detail)
             release_since, needs_reset = None, False
@@ -230,7 +238,7 @@ class Supervisor:
                 if world.held.state < State.STOP:
                     nxt = State.RUN if world.held.state == State.RUN else State.SLOW
                     reason = Reason.RESET
-                    fault, fault_detail = None, ""
+                    fault, fault_detail, fault_logged = None, "", ()
                     ev("reset", nxt, Reason.RESET, world.held, f"fault {st.fault.value if st.fault else ''} reset")
                 else:
                     ev("reset", cur, Reason.RESET_REFUSED, world.held,
@@ -276,9 +284,18 @@ class Supervisor:
                     ev("reset", cur, Reason.RESET_REFUSED, held, "inside the release hysteresis band")
             else:
                 release_since = st.release_since if st.release_since is not None else now
-                # the dwell guards leaving SLOW and STOP; REORIENT is left as soon as its target is
-                # out of range + hysteresis (its SSM limits hold in whatever comes next)
-                dwelt = cur == State.REORIENT or now - release_since >= dwell - _TIME_EPS_S
+                # the dwell guards every release: STOP is left once the held level has been below STOP
+                # for the dwell, and full speed comes back only once the held level has been RUN for the
+                # dwell (clear_since), whether from SLOW, REORIENT or STOP (which go to SLOW until then);
+                # REORIENT gives way to SLOW as soon as its target is out of range + hysteresis
+                run_dwelt = clear_since is not None and now - clear_since >= dwell - _TIME_EPS_S
+                target = held.state
+                if target == State.RUN and not run_dwelt:
+                    target = State.SLOW
+                if cur == State.STOP:
+                    dwelt = now - release_since >= dwell - _TIME_EPS_S
+                else:       # SLOW -> RUN once run_dwelt; REORIENT -> SLOW (or RUN) at once
+                    dwelt = target < cur
                 if not dwelt:
                     detail = f"releasing: {now - release_since:.2f} of {dwell} s"
                     if inp.reset_requested:
@@ -291,7 +308,7 @@ class Supervisor:
                     else:
                         detail = "waiting for reset (restart.after_stop: manual)"
                 else:
-                    nxt, reason = held.state, held.reason
+                    nxt, reason = target, held.reason if target == held.state else Reason.RELEASING
                     ev("transition", nxt, reason, held)
                     if inp.reset_requested:
                         ev("reset", nxt, Reason.RESET_REFUSED, held, "after_stop: auto, nothing to reset")
@@ -302,7 +319,7 @@ class Supervisor:
 
         since = st.since if nxt == cur else now
         new_st = SupervisorState(nxt, since, reason, now, release_since, needs_reset, fault, fault_detail,
-                                 verdict.memory)
+                                 verdict.memory, clear_since, fault_logged)
         return self._decide(new_st, world, tuple(events), detail)
 
     # ------------------------------------------------------------------
@@ -418,7 +435,7 @@ class Supervisor:
             az = math.atan2(float(world.target.xy[1]), float(world.target.xy[0]))
             cmd = Command(now, CommandMode.REORIENT, s, reorient_azimuth=az, max_joint_speed=w_max)
             res = world.worst
-        elif st.state in _MOVING:
+        elif st.state in (State.RUN, State.SLOW):     # (REORIENT with no target to turn to: task paused, held)
             s = world.s_task
             cmd = Command(now, CommandMode.MOVE, s)
             res = world.task

@@ -279,3 +279,27 @@ def test_the_pose_check_runs_after_the_command_and_its_mismatch_faults_the_next_
         assert [e.reason for e in log.events if e.to_state == "FAULT"][:1] == [reason]
         if failure == "mismatch":
             assert fault.pose_error_m == 0.5 and states[3 * 30 - 1].pose_error_m == 0.001
+
+
+def test_a_shutdown_whose_event_cannot_be_logged_still_holds_the_arm():
+    """SIGTERM's protective stop is logged before the HOLD, like every transition; a log that cannot be
+    written must not leave the arm on its last MOVE (review finding: shutdown raised before the HOLD)."""
+    from safetyd.types import CommandMode
+
+    d, world, clock, log = _short_daemon()
+    sent = []
+    send = d.hw.send
+    d.hw.send = lambda c: (sent.append(c), send(c))
+    k = 0
+    while not (sent and sent[-1].mode == CommandMode.MOVE and sent[-1].speed_scale > 0):
+        _advance(d, world, clock, k)
+        k += 1
+        assert k < 30 * 30, "the arm never moved"
+
+    def full(event):
+        raise OSError(28, "No space left on device")
+    log.write = full
+    with pytest.raises(OSError):
+        d.shutdown()
+    world.close()
+    assert sent[-1].mode == CommandMode.HOLD and sent[-1].speed_scale == 0.0

@@ -76,7 +76,7 @@ def test_startup_is_left_only_after_the_inputs_settle_for_startup_settle_s():
     r = Driver(health={"startup_settle_s": 0.5})
     for _ in range(6):
         r.step(dt=0.05)
-    d = r.step(cams={"left": CameraHealth("left", 0.35, 7, False, rebuilding=True)})  # a camera drops back
+    d = r.step(cams={"left": CameraHealth("left", 0.35, 350, False, rebuilding=True)})  # a camera drops back
     assert d.state.state == State.STARTUP
     assert [r.step(dt=0.05).state.state for _ in range(9)] == [State.STARTUP] * 9     # the settle restarts
 
@@ -272,6 +272,69 @@ def test_frozen_and_dark_cameras_fault():
     r = started()
     d = r.step(cams={"right": CameraHealth("right", r.t + 0.05, 99999, False, dark=True)})
     assert d.reason == Reason.DARK_CAMERA
+
+
+def test_a_pose_mismatch_stands_until_a_newer_check_agrees():
+    """Most cycles carry no pose check: a cycle without one is not "the pose is fine". A reset after a
+    pose-mismatch FAULT is refused until a newer check agrees (review finding: it was accepted on the
+    next cycle without an estimate, and the arm ran at full speed on the biased encoder)."""
+    r = started()
+    d = r.step(pose_error_m=0.10)
+    assert d.state.state == State.FAULT and d.reason == Reason.POSE_MISMATCH
+    for _ in range(3):
+        d = r.step(reset=True)                                   # no estimate this cycle
+        assert d.state.state == State.FAULT and d.command.mode == CommandMode.HOLD
+        assert d.events[-1].reason == "reset_refused" and "pose differ by 0.100 m" in d.events[-1].detail
+    d = r.step(pose_error_m=0.004, reset=True)                   # a newer check agrees: the reset is taken
+    assert d.state.state == State.RUN and d.state.fault is None
+    assert r.step().state.state == State.RUN                     # and no estimate is fine again
+
+
+def test_a_frozen_or_dark_camera_or_a_pose_mismatch_seen_while_starting_latches_fault():
+    """Only inputs that are not fresh yet (stale or absent camera or encoder, an overrun) hold STARTUP;
+    a frozen or dark camera and a pose mismatch are faults however early they are seen: after they
+    clear, the arm does not start without an operator's reset (review finding: it started by itself)."""
+    for kw in ({"cams": {"left": CameraHealth("left", 0.05, 50, True, frozen=True)}},
+               {"cams": {"right": CameraHealth("right", 0.05, 50, False, dark=True)}},
+               {"pose_error_m": 0.5}):
+        r = Driver(health={"startup_settle_s": 0.5})
+        d = r.step(**kw)
+        assert d.state.state == State.FAULT and [e.to_state for e in d.events] == ["FAULT"], kw
+        d = r.hold(2.0, pose_error_m=0.003)                      # every input healthy again
+        assert d.state.state == State.FAULT and d.command.speed_scale == 0.0
+        assert r.step(reset=True).state.state == State.RUN
+    r = Driver(health={"startup_settle_s": 0.5})
+    d = r.step(stamps={"right": None}, overrun=True)             # not fresh yet: STARTUP holds, no latch
+    assert d.state.state == State.STARTUP
+
+
+def test_every_other_fault_while_latched_is_logged_once():
+    r = started()
+    r.step(overrun=True)
+    d = r.step(joints=None, pose_error_m=0.2)                    # two new kinds in one cycle
+    assert sorted(e.reason for e in d.events if e.kind == "fault") == ["pose_mismatch", "stale_encoder"]
+    d = r.step(joints=None, pose_error_m=0.2)
+    assert not [e for e in d.events if e.kind == "fault"]        # once per latch, not once per cycle
+
+
+def test_full_speed_comes_back_only_after_the_dwell_clear_of_the_warning_distance_even_from_stop():
+    """STOP is left after the dwell below STOP; if the person has been beyond warning distance +
+    hysteresis for less than the dwell by then, the arm goes to SLOW (reason releasing) and to RUN only
+    once that has lasted the dwell (review finding: STOP went straight to RUN 0.1 s after the person
+    left the warning distance)."""
+    r = started()
+    dwell = r.cfg.restart.release_dwell_s
+    d = r.step(S=0.2)
+    assert d.state.state == State.STOP
+    r.hold(dwell - 0.1, S=1.0)                                   # out of S_p + h, inside warning distance
+    d = r.hold(0.2, S=3.0)                                       # clear of W + h: STOP's dwell is up
+    assert d.state.state == State.SLOW and d.reason == Reason.RELEASING and 0 < d.speed_scale <= 1
+    d = r.hold(dwell - 0.3, S=3.0)
+    assert d.state.state == State.SLOW
+    d = r.hold(0.15, S=3.0)                                      # clear for the dwell: full speed
+    assert d.state.state == State.RUN
+    releases = [(e.from_state, e.to_state, e.reason) for e in r.events if e.kind == "transition"]
+    assert releases[-2:] == [("STOP", "SLOW", "releasing"), ("SLOW", "RUN", "clear")]
 
 
 def test_step_never_raises_and_holds_on_garbage():

@@ -426,8 +426,14 @@ class Runner:
         d = self.daemon
         before = d.sup_state.state.name
         t_stop = d.clock.now()
-        d.shutdown()
-        self._count_event(Event(t_stop, "transition", before, State.STOP.name, Reason.SHUTDOWN.value))
+        try:
+            d.shutdown()              # logged, then HOLD; HOLD even when the log cannot be written
+        except Exception as e:        # noqa: BLE001 - the arm is held below all the same
+            self.log.error(f"{why}: the shutdown stop could not be logged ({type(e).__name__}: {e}); "
+                           "the arm is held all the same")
+            code = code or 1
+        else:
+            self._count_event(Event(t_stop, "transition", before, State.STOP.name, Reason.SHUTDOWN.value))
         self.log.info(f"{why}: protective stop ({before} -> STOP, reason shutdown)")
         self._notify("stopping", "stopping: protective stop")
         cfg = self.zones.config
