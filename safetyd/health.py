@@ -78,6 +78,16 @@ class HealthMemory:
 class Fault:
     reason: Reason
     detail: str
+    camera: str | None = None           # the camera it is about, if any
+
+
+def tolerated_while_starting(fault: Fault, faults: Sequence[Fault]) -> bool:
+    """A fault that only holds STARTUP: an input that is not fresh yet, including a camera "frozen" only
+    in that its sequence number has not advanced because no new frame has come (it is stale as well)."""
+    if fault.reason in STARTUP_TOLERATED:
+        return True
+    return fault.reason == Reason.FROZEN_CAMERA and fault.camera is not None and \
+        any(f.reason == Reason.STALE_CAMERA and f.camera == fault.camera for f in faults)
 
 
 @dataclass(frozen=True)
@@ -179,7 +189,7 @@ def assess(cfg: ZoneConfig, inp: "SupervisorInputs", memory: HealthMemory, last_
         elif cam.required:
             all_ready = False
         if cam.required:
-            found.extend(problems)
+            found.extend(Fault(f.reason, f.detail, cam.name) for f in problems)
     order = {r: i for i, r in enumerate(FAULT_ORDER)}
     found.sort(key=lambda f: order.get(f.reason, len(order)))
     blind = len(ready) < hc.min_cameras

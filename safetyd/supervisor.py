@@ -208,7 +208,7 @@ class Supervisor:
                                 lv.person if lvl is not None else None, lv.link if lvl is not None else None,
                                 text or (lv.detail if lvl is not None else "")))
 
-        if cur == State.STARTUP and first is not None and all(f.reason in health.STARTUP_TOLERATED
+        if cur == State.STARTUP and first is not None and all(health.tolerated_while_starting(f, verdict.faults)
                                                              for f in verdict.faults):
             # still coming up: stale/absent cameras or encoder only hold the arm (and restart the settle)
             detail = "; ".join(f.detail for f in verdict.faults)

@@ -306,6 +306,15 @@ def test_a_frozen_or_dark_camera_or_a_pose_mismatch_seen_while_starting_latches_
     r = Driver(health={"startup_settle_s": 0.5})
     d = r.step(stamps={"right": None}, overrun=True)             # not fresh yet: STARTUP holds, no latch
     assert d.state.state == State.STARTUP
+    # a camera that delivered one frame and then nothing for longer than freeze_s is stale, and "frozen"
+    # only in that its sequence number has not advanced: still starting, not a fault
+    r = Driver(health={"startup_settle_s": 0.5})
+    r.step()
+    for _ in range(14):                                          # 0.7 s > freeze_s 0.5 s, > frame_timeout_s
+        d = r.step(cams={"left": CameraHealth("left", 0.05, 50, True)}, stamps={"left": 0.05})
+    assert {f for f in d.detail.split("; ")} >= {"camera left: sequence 50 not advancing for 0.700 s"}
+    assert d.state.state == State.STARTUP
+    assert r.hold(0.6).state.state == State.RUN                  # frames again: started after the settle
 
 
 def test_every_other_fault_while_latched_is_logged_once():
