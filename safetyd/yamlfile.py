@@ -100,7 +100,7 @@ def load_yaml(file: str | Path) -> LocatedDocument:
     except DuplicateKeyError as e:
         mark = e.problem_mark
         key = str(e.problem).split('"')[1] if '"' in str(e.problem) else "(key)"
-        raise ConfigError([ConfigIssue(name, mark.line + 1, mark.column + 1, key,
+        raise ConfigError([ConfigIssue(name, mark.line + 1, mark.column + 1, _duplicate_path(text, key, mark),
                                        "duplicate key (each key may appear once)")]) from None
     except MarkedYAMLError as e:
         mark = e.problem_mark or e.context_mark
@@ -113,6 +113,22 @@ def load_yaml(file: str | Path) -> LocatedDocument:
     if data is None:
         raise ConfigError([ConfigIssue(name, 1, 1, "(document)", "file is empty")])
     return LocatedDocument(name, data, loc)
+
+
+def _duplicate_path(text: str, key: str, mark) -> str:
+    """The dotted path of a duplicated key (``ssm.human_speed_mps``): the document read again with
+    duplicates allowed, the nearest same key at or before the duplicate (at its column, if one is)."""
+    try:
+        yaml = YAML(typ="rt")
+        yaml.allow_duplicate_keys = True
+        loc: dict = {}
+        _plain(yaml.load(text), (), loc)
+        at = [((line, col), path) for path, (line, col) in loc.items()
+              if path and path[-1] == key and (line, col) <= (mark.line + 1, mark.column + 1)]
+        same_column = [a for a in at if a[0][1] == mark.column + 1]      # a block mapping's keys align
+        return dotted(max(same_column or at)[1]) if at else key
+    except Exception:      # noqa: BLE001 - the key alone still names it
+        return key
 
 
 def _document_path(data: Any, loc: Path_, missing: bool = False) -> Path_:

@@ -48,7 +48,9 @@ def test_lab_is_the_papers_two_camera_setup():
 def test_duplicate_key_is_an_error_with_its_line(tmp_path):
     text = GOOD.replace("radius_m: 0.5}", "radius_m: 0.5, radius_m: 5.0}")
     issues = _issues(tmp_path, text)
-    assert len(issues) == 1 and ":6:" in issues[0] and "duplicate key" in issues[0]
+    assert len(issues) == 1 and ":6:" in issues[0] and "zones[0].radius_m: duplicate key" in issues[0]
+    issues = _issues(tmp_path, GOOD + "ssm:\n  human_speed_mps: 1.6\n  human_speed_mps: 2.0\n")
+    assert issues == [f"{tmp_path / 'z.yaml'}:9:3: ssm.human_speed_mps: duplicate key (each key may appear once)"]
 
 
 def test_unknown_key_wrong_type_and_negative_radius_are_located(tmp_path):
