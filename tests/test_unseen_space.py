@@ -151,7 +151,9 @@ def test_check_coverage_refuses_a_pose_of_the_wrong_length(tmp_path, capsys):
     from safetyd.cli import main
 
     assert main(["check", "zones/lab.yaml", "--coverage", str(tmp_path), "--pose-deg", "0,60"]) == 2
-    assert "--pose-deg: expected 7 joint angles for pa10, got 2" in capsys.readouterr().err
+    out = capsys.readouterr()
+    assert "--pose-deg: expected 7 joint angles for pa10, got 2" in out.err
+    assert "ok" not in out.out                       # not "ok" and then an error for the same file
 
 
 def test_blind_the_unseen_floor_closes_in_at_walking_speed_and_after_a_long_gap_is_everywhere():

@@ -46,29 +46,31 @@ def run(args) -> int:
     for f in args.files:
         try:
             cfg = check_file(f)
-            print(f"{f}: ok")
         except ConfigError as e:
             bad += 1
             for issue in e.issues:
                 print(str(issue), file=sys.stderr)
             continue
+        cases = None
         if args.coverage is not None and cfg is not None:
-            if not _coverage(f, cfg, q, Path(args.coverage)):
+            from safetyd import coverage
+            try:
+                cases = coverage.coverage_cases(cfg, q)
+            except ValueError as e:          # a pose of the wrong length or beyond the joint limits
+                print(f"{f}: --pose-deg: {e}", file=sys.stderr)
                 bad += 1
+                continue
+        print(f"{f}: ok")
+        if cases is not None:
+            _coverage(f, cfg, q, cases, Path(args.coverage))
     return 2 if bad else 0
 
 
-def _coverage(path: str, cfg, q, out: Path) -> bool:
+def _coverage(path: str, cfg, q, cases, out: Path) -> None:
     from safetyd import coverage
 
     n = len(cfg.cameras)
-    try:
-        cases = coverage.coverage_cases(cfg, q)
-    except ValueError as e:          # a pose of the wrong length or beyond the joint limits
-        print(f"{path}: --pose-deg: {e}", file=sys.stderr)
-        return False
     for case in cases:
         print("  " + coverage.describe(case, cfg.coverage.watch_radius_m))
     png = coverage.plot(cases, cfg, out / f"{Path(path).stem}-coverage.png")
     print(f"  coverage map: {png}  ({n} cameras; the arm at {'zero' if q is None else q} deg)")
-    return True
