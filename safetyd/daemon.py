@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from safetyd.arm_model import ArmModel
 from safetyd.camera import FisheyeCamera
@@ -115,6 +115,7 @@ class Daemon:
         self._reset_requested = False
         self._frame_sets = 0
         self._servo_error: str | None = None
+        self._pose_error_next: float | None = None    # the pose check run after the last command
         self._configure(cfg)
         self.sup_state = self.supervisor.initial_state(clock.now())
 
@@ -133,9 +134,10 @@ class Daemon:
         cameras = [FisheyeCamera.from_config(c) for c in cfg.cameras]
         cameras_changed = old is None or [c.model_dump() for c in old.cameras] != [c.model_dump() for c in cfg.cameras] \
             or old.perception != cfg.perception
-        new: dict = {"cfg": cfg, "arm": arm, "supervisor": Supervisor(cfg, arm), "_pose_check": None,
-                     "_pose_error_next": None, "_reorient": None, "_joint_history": JointHistory(),
+        new: dict = {"cfg": cfg, "arm": arm, "supervisor": Supervisor(cfg, arm), "_reorient": None, "_joint_history": JointHistory(),
                      "_latency_hold": LatencyHold(1.0 / cfg.perception.frame_rate_hz + 0.5 / cfg.service.cycle_hz)}
+        if cameras_changed or old.robot.model != cfg.robot.model:
+            new["_pose_check"] = None              # (a pending check's result is kept: _pose_error_next)
         if cameras_changed:
             new["cameras"] = cameras
             new["camera_by_name"] = {c.name: c for c in cameras}
@@ -206,7 +208,10 @@ class Daemon:
                     # arm held, not a stale camera to latch a FAULT on; a latched FAULT, and a STOP that
                     # waits for an operator's reset, stay as they are
                     prev = self.sup_state.state.name
+                    # (a pose mismatch already seen still stands: the encoder did not change with the cameras)
+                    pose = self.sup_state.health.pose
                     self.sup_state = self.supervisor.initial_state(now)
+                    self.sup_state = replace(self.sup_state, health=replace(self.sup_state.health, pose=pose))
                     events.append(Event(now, "transition", prev, State.STARTUP.name, Reason.CONFIG_RELOADED.value,
                                         detail="cameras reconfigured: their background models start again"))
             except Exception as e:  # a reload that cannot be applied keeps the old wiring

@@ -45,10 +45,11 @@ JOINT_SPEED_TOLERANCE = 1.5         # |qdot| above this times the URDF velocity 
 # faults in the order they are reported (the first one is the reason)
 FAULT_ORDER = (Reason.INTERNAL_ERROR, Reason.INVALID_INPUT, Reason.CYCLE_OVERRUN, Reason.STALE_ENCODER,
                Reason.POSE_MISMATCH, Reason.STALE_CAMERA, Reason.FROZEN_CAMERA, Reason.DARK_CAMERA)
-# faults that only hold STARTUP (inputs not fresh yet: the system is still coming up) rather than latching
-# FAULT; a frozen or dark camera and a pose mismatch are faults of the hardware whenever they are seen (a
-# model built from a frozen image would take a person standing in it for background), so they latch
-STARTUP_TOLERATED = frozenset({Reason.CYCLE_OVERRUN, Reason.STALE_ENCODER, Reason.STALE_CAMERA})
+# faults that only hold STARTUP (the system is still coming up: inputs not fresh yet, the room's lights
+# not on yet; a dark or frozen frame never enters the initial model) rather than latching FAULT; a pose
+# mismatch is the hardware disagreeing with itself whenever it is seen, and latches
+STARTUP_TOLERATED = frozenset({Reason.CYCLE_OVERRUN, Reason.STALE_ENCODER, Reason.STALE_CAMERA,
+                               Reason.FROZEN_CAMERA, Reason.DARK_CAMERA})
 
 
 @dataclass(frozen=True)
@@ -78,16 +79,6 @@ class HealthMemory:
 class Fault:
     reason: Reason
     detail: str
-    camera: str | None = None           # the camera it is about, if any
-
-
-def tolerated_while_starting(fault: Fault, faults: Sequence[Fault]) -> bool:
-    """A fault that only holds STARTUP: an input that is not fresh yet, including a camera "frozen" only
-    in that its sequence number has not advanced because no new frame has come (it is stale as well)."""
-    if fault.reason in STARTUP_TOLERATED:
-        return True
-    return fault.reason == Reason.FROZEN_CAMERA and fault.camera is not None and \
-        any(f.reason == Reason.STALE_CAMERA and f.camera == fault.camera for f in faults)
 
 
 @dataclass(frozen=True)
@@ -189,7 +180,7 @@ def assess(cfg: ZoneConfig, inp: "SupervisorInputs", memory: HealthMemory, last_
         elif cam.required:
             all_ready = False
         if cam.required:
-            found.extend(Fault(f.reason, f.detail, cam.name) for f in problems)
+            found.extend(problems)
     order = {r: i for i, r in enumerate(FAULT_ORDER)}
     found.sort(key=lambda f: order.get(f.reason, len(order)))
     blind = len(ready) < hc.min_cameras

@@ -84,10 +84,7 @@ class SupervisorState:
     needs_reset: a STOP was caused by a person (not by blind perception) under
         ``after_stop: manual``: leaving it needs a reset.
     fault, fault_detail: the latched fault.
-    clear_since: time since which the held level has been RUN (nobody within
-        warning distance + hysteresis), None while it is not: full speed comes
-        back only once that has lasted the dwell, whichever state it is left from.
-    fault_logged: the other fault reasons already logged while this fault is latched.
+    fault_logged: the fault reasons already logged while this fault is latched.
     """
 
     state: State
@@ -99,7 +96,6 @@ class SupervisorState:
     fault: Reason | None = None
     fault_detail: str = ""
     health: HealthMemory = HealthMemory()
-    clear_since: float | None = None
     fault_logged: tuple[Reason, ...] = ()
 
 
@@ -197,7 +193,6 @@ class Supervisor:
         nxt, reason, detail = cur, st.reason, ""
         release_since, needs_reset = st.release_since, st.needs_reset
         fault, fault_detail, fault_logged = st.fault, st.fault_detail, st.fault_logged
-        clear_since = (st.clear_since if st.clear_since is not None else now) if world.held.state == State.RUN else None
         manual = cfg.restart.after_stop == "manual"
         dwell = cfg.restart.release_dwell_s
         first = verdict.first
@@ -208,8 +203,8 @@ class Supervisor:
                                 lv.person if lvl is not None else None, lv.link if lvl is not None else None,
                                 text or (lv.detail if lvl is not None else "")))
 
-        if cur == State.STARTUP and first is not None and all(health.tolerated_while_starting(f, verdict.faults)
-                                                             for f in verdict.faults):
+        latching = [f for f in verdict.faults if cur != State.STARTUP or f.reason not in health.STARTUP_TOLERATED]
+        if cur == State.STARTUP and first is not None and not latching:
             # still coming up: stale/absent cameras or encoder only hold the arm (and restart the settle)
             detail = "; ".join(f.detail for f in verdict.faults)
             release_since = None
@@ -218,7 +213,11 @@ class Supervisor:
         elif first is not None:
             # ---- FAULT: latch ----
             if cur != State.FAULT:
-                nxt, reason, fault, fault_detail, fault_logged = State.FAULT, first.reason, first.reason, first.detail, ()
+                # the reason is the first fault that latches here (in STARTUP a stale camera that sorts
+                # before it does not); the event's text lists them all, so all count as logged
+                cause = latching[0]
+                nxt, reason, fault, fault_detail = State.FAULT, cause.reason, cause.reason, cause.detail
+                fault_logged = tuple(dict.fromkeys(f.reason for f in verdict.faults))
                 ev("fault", nxt, reason, text="; ".join(f.detail for f in verdict.faults))
             else:
                 # every other fault while latched is logged once per reason, not once per cycle
@@ -284,18 +283,9 @@ class Supervisor:
                     ev("reset", cur, Reason.RESET_REFUSED, held, "inside the release hysteresis band")
             else:
                 release_since = st.release_since if st.release_since is not None else now
-                # the dwell guards every release: STOP is left once the held level has been below STOP
-                # for the dwell, and full speed comes back only once the held level has been RUN for the
-                # dwell (clear_since), whether from SLOW, REORIENT or STOP (which go to SLOW until then);
-                # REORIENT gives way to SLOW as soon as its target is out of range + hysteresis
-                run_dwelt = clear_since is not None and now - clear_since >= dwell - _TIME_EPS_S
-                target = held.state
-                if target == State.RUN and not run_dwelt:
-                    target = State.SLOW
-                if cur == State.STOP:
-                    dwelt = now - release_since >= dwell - _TIME_EPS_S
-                else:       # SLOW -> RUN once run_dwelt; REORIENT -> SLOW (or RUN) at once
-                    dwelt = target < cur
+                # the dwell guards leaving SLOW and STOP; REORIENT is left as soon as its target is
+                # out of range + hysteresis (its SSM limits hold in whatever comes next)
+                dwelt = cur == State.REORIENT or now - release_since >= dwell - _TIME_EPS_S
                 if not dwelt:
                     detail = f"releasing: {now - release_since:.2f} of {dwell} s"
                     if inp.reset_requested:
@@ -308,7 +298,7 @@ class Supervisor:
                     else:
                         detail = "waiting for reset (restart.after_stop: manual)"
                 else:
-                    nxt, reason = target, held.reason if target == held.state else Reason.RELEASING
+                    nxt, reason = held.state, held.reason
                     ev("transition", nxt, reason, held)
                     if inp.reset_requested:
                         ev("reset", nxt, Reason.RESET_REFUSED, held, "after_stop: auto, nothing to reset")
@@ -319,7 +309,7 @@ class Supervisor:
 
         since = st.since if nxt == cur else now
         new_st = SupervisorState(nxt, since, reason, now, release_since, needs_reset, fault, fault_detail,
-                                 verdict.memory, clear_since, fault_logged)
+                                 verdict.memory, fault_logged)
         return self._decide(new_st, world, tuple(events), detail)
 
     # ------------------------------------------------------------------
@@ -443,6 +433,8 @@ class Supervisor:
             s = 0.0
             cmd = Command.hold(now)
             res = world.task
+            if st.state == State.REORIENT:
+                detail = detail or "target lost inside the stop hysteresis band: task paused, held"
         k = self._binding(res)
         if k is None:
             T_r = world.T_r

@@ -55,7 +55,6 @@ class Reason(str, enum.Enum):
     NO_SAFE_SPEED = "no_safe_speed"
     BLIND = "blind_perception"
     UNSEEN_SPACE = "unseen_space"
-    RELEASING = "releasing"          # SLOW on the way out of STOP: clear, but not yet for the release dwell
     RESET = "reset"
     RESET_REFUSED = "reset_refused"
     SHUTDOWN = "shutdown"

@@ -303,3 +303,34 @@ def test_a_shutdown_whose_event_cannot_be_logged_still_holds_the_arm():
         d.shutdown()
     world.close()
     assert sent[-1].mode == CommandMode.HOLD and sent[-1].speed_scale == 0.0
+
+
+@pytest.mark.parametrize("reload", ["same file", "cameras changed"])
+def test_a_reload_keeps_a_pose_mismatch_already_found(reload):
+    """The pose check of cycle k runs after k's command; a SIGHUP reload at the start of k+1 must not
+    drop what it found (review finding: the pending result was reset with the stages), nor may a
+    reload that restarts the cameras in STARTUP forget a mismatch the supervisor already knows."""
+    import numpy as np
+
+    from safetyd.types import Frame, State
+
+    d, world, clock, log = _short_daemon()
+    d.hw.read_frames = lambda: [Frame("left", 0, clock.t, np.zeros((4, 4, 3), np.uint8))]
+    n = [0]
+
+    def check(frames):
+        n[0] += 1
+        return 0.5 if n[0] == 60 else None                  # one mismatch, then no estimate at all
+    d._check_pose = check
+    cfg = d.cfg
+    if reload == "cameras changed":
+        cfg = cfg.model_copy(update={"perception": cfg.perception.model_copy(
+            update={"k_sigma": cfg.perception.k_sigma + 0.5})})
+    states = []
+    for k in range(75):
+        if k == 60:
+            d.request_reload(cfg)
+        states.append(_advance(d, world, clock, k).state)
+    world.close()
+    assert State.FAULT not in states[:60] and states[60:] == [State.FAULT] * 15
+    assert [e.reason for e in log.events if e.to_state == "FAULT"][:1] == ["pose_mismatch"]

@@ -290,31 +290,25 @@ def test_a_pose_mismatch_stands_until_a_newer_check_agrees():
     assert r.step().state.state == State.RUN                     # and no estimate is fine again
 
 
-def test_a_frozen_or_dark_camera_or_a_pose_mismatch_seen_while_starting_latches_fault():
-    """Only inputs that are not fresh yet (stale or absent camera or encoder, an overrun) hold STARTUP;
-    a frozen or dark camera and a pose mismatch are faults however early they are seen: after they
-    clear, the arm does not start without an operator's reset (review finding: it started by itself)."""
+def test_a_pose_mismatch_seen_while_starting_latches_fault_with_its_own_reason():
+    """Inputs that are not fresh yet, and dark or frozen cameras (whose frames never enter the initial
+    model), only hold STARTUP; a pose mismatch is the hardware disagreeing with itself and latches
+    FAULT however early it is seen: once it clears, the arm does not start without a reset (review
+    finding: it started by itself). The reason is the mismatch, not the stale camera that sorts first."""
+    r = Driver(health={"startup_settle_s": 0.5})
+    d = r.step(pose_error_m=0.5, stamps={"right": None})
+    assert d.state.state == State.FAULT and d.reason == Reason.POSE_MISMATCH
+    assert [(e.kind, e.to_state, e.reason) for e in d.events] == [("fault", "FAULT", "pose_mismatch")]
+    d = r.hold(2.0, pose_error_m=0.003)                           # every input healthy again
+    assert d.state.state == State.FAULT and d.command.speed_scale == 0.0
+    assert not [e for e in r.events if e.kind == "fault" and e.reason == "stale_camera"]   # in the latch's text
+    assert r.step(reset=True).state.state == State.RUN
     for kw in ({"cams": {"left": CameraHealth("left", 0.05, 50, True, frozen=True)}},
                {"cams": {"right": CameraHealth("right", 0.05, 50, False, dark=True)}},
-               {"pose_error_m": 0.5}):
+               {"stamps": {"right": None}, "overrun": True}):
         r = Driver(health={"startup_settle_s": 0.5})
-        d = r.step(**kw)
-        assert d.state.state == State.FAULT and [e.to_state for e in d.events] == ["FAULT"], kw
-        d = r.hold(2.0, pose_error_m=0.003)                      # every input healthy again
-        assert d.state.state == State.FAULT and d.command.speed_scale == 0.0
-        assert r.step(reset=True).state.state == State.RUN
-    r = Driver(health={"startup_settle_s": 0.5})
-    d = r.step(stamps={"right": None}, overrun=True)             # not fresh yet: STARTUP holds, no latch
-    assert d.state.state == State.STARTUP
-    # a camera that delivered one frame and then nothing for longer than freeze_s is stale, and "frozen"
-    # only in that its sequence number has not advanced: still starting, not a fault
-    r = Driver(health={"startup_settle_s": 0.5})
-    r.step()
-    for _ in range(14):                                          # 0.7 s > freeze_s 0.5 s, > frame_timeout_s
-        d = r.step(cams={"left": CameraHealth("left", 0.05, 50, True)}, stamps={"left": 0.05})
-    assert {f for f in d.detail.split("; ")} >= {"camera left: sequence 50 not advancing for 0.700 s"}
-    assert d.state.state == State.STARTUP
-    assert r.hold(0.6).state.state == State.RUN                  # frames again: started after the settle
+        assert r.step(**kw).state.state == State.STARTUP, kw
+        assert r.hold(0.6).state.state == State.RUN, kw            # cleared: started after the settle
 
 
 def test_every_other_fault_while_latched_is_logged_once():
@@ -324,26 +318,6 @@ def test_every_other_fault_while_latched_is_logged_once():
     assert sorted(e.reason for e in d.events if e.kind == "fault") == ["pose_mismatch", "stale_encoder"]
     d = r.step(joints=None, pose_error_m=0.2)
     assert not [e for e in d.events if e.kind == "fault"]        # once per latch, not once per cycle
-
-
-def test_full_speed_comes_back_only_after_the_dwell_clear_of_the_warning_distance_even_from_stop():
-    """STOP is left after the dwell below STOP; if the person has been beyond warning distance +
-    hysteresis for less than the dwell by then, the arm goes to SLOW (reason releasing) and to RUN only
-    once that has lasted the dwell (review finding: STOP went straight to RUN 0.1 s after the person
-    left the warning distance)."""
-    r = started()
-    dwell = r.cfg.restart.release_dwell_s
-    d = r.step(S=0.2)
-    assert d.state.state == State.STOP
-    r.hold(dwell - 0.1, S=1.0)                                   # out of S_p + h, inside warning distance
-    d = r.hold(0.2, S=3.0)                                       # clear of W + h: STOP's dwell is up
-    assert d.state.state == State.SLOW and d.reason == Reason.RELEASING and 0 < d.speed_scale <= 1
-    d = r.hold(dwell - 0.3, S=3.0)
-    assert d.state.state == State.SLOW
-    d = r.hold(0.15, S=3.0)                                      # clear for the dwell: full speed
-    assert d.state.state == State.RUN
-    releases = [(e.from_state, e.to_state, e.reason) for e in r.events if e.kind == "transition"]
-    assert releases[-2:] == [("STOP", "SLOW", "releasing"), ("SLOW", "RUN", "clear")]
 
 
 def test_step_never_raises_and_holds_on_garbage():

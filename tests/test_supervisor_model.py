@@ -92,21 +92,19 @@ def explore(interaction: bool, after_stop: str):
     band_tracks = {b: () if S is None else (person(S + LINK_R + PERSON_R, z_d=Z_D),) for b, S in band_S.items()}
 
     def key(node):
-        st, now, seqs, clear_since, run_since = node
+        st, now, seqs, clear_since = node
         rel = None if st.release_since is None else (now - st.release_since >= dwell)
-        clr = None if st.clear_since is None else (now - st.clear_since >= dwell)
         mon = None if clear_since is None else (now - clear_since >= dwell)
-        run = None if run_since is None else (now - run_since >= dwell)
         mem = tuple(now - m.seq_changed_at > cfg.health.freeze_s for _, m in st.health.cameras)
-        return (st.state, st.reason, st.needs_reset, st.fault, rel, clr, mon, run, mem, st.fault_logged)
+        return (st.state, st.reason, st.needs_reset, st.fault, rel, mon, mem, st.fault_logged)
 
-    start = (sup.initial_state(0.0), 0.0, (0, 0), None, None)
+    start = (sup.initial_state(0.0), 0.0, (0, 0), None)
     seen = {key(start)}
     queue = deque([start])
     transitions = 0
     while queue:
         node = queue.popleft()
-        st0, now0, seqs, clear_since, run_since = node
+        st0, now0, seqs, clear_since = node
         for band, c_left, c_right, reset, elapsed in symbols:
             now = now0 + (dwell + 0.01 if elapsed else 0.01)
             ch, stamps, nseq = {}, {}, []
@@ -123,12 +121,10 @@ def explore(interaction: bool, after_stop: str):
             blind = all(s != "healthy" for s in (c_left, c_right))
             release_ok = not unhealthy and not blind and (S is None or S > K + h)
             new_clear = (clear_since if clear_since is not None else now) if release_ok else None
-            run_ok = not unhealthy and not blind and (S is None or S > W + h)
-            new_run = (run_since if run_since is not None else now) if run_ok else None
             check_invariants(cfg, st0.state, d, S, K, W, unhealthy or blind, reset, clear_since, now, interaction,
                              v_r1_task=0.0, v_h=1.6, T_r=cfg.robot.reaction_time_s, Z_d=Z_D,
-                             context=(band, c_left, c_right, reset, elapsed), run_since=run_since)
-            nxt = (d.state, now, tuple(nseq), new_clear, new_run)
+                             context=(band, c_left, c_right, reset, elapsed))
+            nxt = (d.state, now, tuple(nseq), new_clear)
             k = key(nxt)
             if k not in seen:
                 seen.add(k)
@@ -137,7 +133,7 @@ def explore(interaction: bool, after_stop: str):
 
 
 def check_invariants(cfg, prev: State, d, S, K, W, unhealthy: bool, reset: bool, clear_since, now, interaction,
-                     *, v_r1_task, v_h, T_r, Z_d, context=(), run_since=False):
+                     *, v_r1_task, v_h, T_r, Z_d, context=()):
     nxt = d.state.state
     dwell = cfg.restart.release_dwell_s
     msg = f"{prev.name} -> {nxt.name} on {context}"
@@ -169,10 +165,6 @@ def check_invariants(cfg, prev: State, d, S, K, W, unhealthy: bool, reset: bool,
         assert S > K, msg
     if nxt == State.RUN:
         assert S is None or S > W, msg
-    # I7: full speed comes back (not by an operator's reset, not out of STARTUP's settle) only after
-    # nobody was within warning distance + hysteresis for the dwell, from SLOW, REORIENT or STOP alike
-    if run_since is not False and nxt == State.RUN and prev not in (State.RUN, State.STARTUP) and not reset:
-        assert run_since is not None and now - run_since >= dwell - 1e-9, msg
 
 
 def test_exhaustive_exploration_of_the_abstraction_keeps_every_invariant():
