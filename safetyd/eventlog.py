@@ -75,8 +75,13 @@ class EventLog:
     def __init__(self, path: str | Path, fsync: Callable[[int], None] = os.fsync):
         self.path = str(path)
         self._fsync = fsync
+        self.repaired_bytes = 0         # a torn last line cut off when the file was opened
+        self._fd = -1
+        self._open()
+
+    def _open(self) -> None:
         created = not os.path.exists(self.path)
-        self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
+        self._fd = os.open(self.path, os.O_RDWR | os.O_APPEND | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
         if created:
             # make the new directory entry itself durable
             dfd = os.open(os.path.dirname(os.path.abspath(self.path)), os.O_RDONLY)
@@ -84,21 +89,62 @@ class EventLog:
                 self._fsync(dfd)
             finally:
                 os.close(dfd)
+        else:
+            self._cut_torn_tail()
+
+    def _cut_torn_tail(self) -> None:
+        """A write cut short by a crash or a full disk leaves a last line with no newline; the next
+        event appended after it would merge into it and make the file unreadable.  Cut it off."""
+        size = os.fstat(self._fd).st_size
+        if size == 0 or os.pread(self._fd, 1, size - 1) == b"\n":
+            return
+        start = max(0, size - (1 << 16))
+        tail = os.pread(self._fd, size - start, start)
+        keep = start + tail.rfind(b"\n") + 1 if b"\n" in tail else 0
+        if keep == 0 and start > 0:      # one line longer than 64 KiB: look from the beginning
+            whole = os.pread(self._fd, size, 0)
+            keep = whole.rfind(b"\n") + 1
+        os.ftruncate(self._fd, keep)
+        self._fsync(self._fd)
+        self.repaired_bytes = size - keep
+
+    def _still_at_path(self) -> bool:
+        """False once the file was deleted or renamed away (logrotate): its events would be lost."""
+        try:
+            st = os.stat(self.path)
+        except FileNotFoundError:
+            return False
+        own = os.fstat(self._fd)
+        return (st.st_dev, st.st_ino) == (own.st_dev, own.st_ino)
 
     def write(self, event: Event | dict) -> None:
         """Append one event; on return it is on disk."""
         self.write_all((event,))
 
     def write_all(self, events: Iterable[Event | dict]) -> int:
-        """Append several events with one fsync; on return all are on disk.  Returns the count."""
+        """Append several events with one fsync; on return all are on disk.  Returns the count.
+        A batch that cannot be written whole is taken back off the file before the error is raised
+        (its events never took effect: the caller holds the arm instead); a file deleted or renamed
+        away is created again at the path first."""
         data = b"".join(encode(e) for e in events)
         if not data:
             return 0
-        view = memoryview(data)
-        while view:
-            n = os.write(self._fd, view)
-            view = view[n:]
-        self._fsync(self._fd)
+        if not self._still_at_path():
+            os.close(self._fd)
+            self._open()
+        size = os.fstat(self._fd).st_size
+        try:
+            view = memoryview(data)
+            while view:
+                n = os.write(self._fd, view)
+                view = view[n:]
+            self._fsync(self._fd)
+        except BaseException:
+            try:
+                os.ftruncate(self._fd, size)
+            except OSError:
+                pass                    # what is left is cut off when the log is next opened
+            raise
         return data.count(b"\n")
 
     def close(self) -> None:

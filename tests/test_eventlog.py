@@ -86,6 +86,62 @@ def test_reader_drops_a_torn_last_line(tmp_path):
     assert [e["terms"]["seq"] for e in r.events] == [1, 2] and r.torn_tail
 
 
+def test_a_torn_last_line_is_cut_off_when_the_log_is_opened_again(tmp_path):
+    """A restart after a crash mid-write appends after the torn line's start, not onto it (review
+    finding: the next event merged into it and the whole file became unreadable)."""
+    path = tmp_path / "events.jsonl"
+    with EventLog(path) as log:
+        log.write(ev(1))
+        log.write(ev(2))
+    torn = encode(ev(3))[:25]
+    with open(path, "ab") as f:
+        f.write(torn)
+    with EventLog(path) as log:
+        assert log.repaired_bytes == len(torn)
+        log.write(ev(4))
+    r = read_log(path)
+    assert [e["terms"]["seq"] for e in r.events] == [1, 2, 4] and not r.torn_tail
+
+
+def test_a_batch_that_cannot_be_written_whole_is_taken_back(tmp_path):
+    """A full disk mid-batch: the events of a batch whose command was never sent (the caller holds the
+    arm instead) are not left half on disk, and the next write appends to a clean file."""
+    path = tmp_path / "events.jsonl"
+    with EventLog(path) as log:
+        log.write(ev(1))
+        real_write, calls = os.write, []
+
+        def short_then_full(fd, data):
+            calls.append(len(data))
+            if len(calls) == 1:
+                return real_write(fd, bytes(data[:40]))      # part of the batch reaches the file
+            raise OSError(28, "No space left on device")
+        os.write = short_then_full
+        try:
+            with pytest.raises(OSError):
+                log.write_all([ev(2), ev(3)])
+        finally:
+            os.write = real_write
+        assert path.read_bytes() == encode(ev(1))
+        log.write(ev(4))
+    assert [e["terms"]["seq"] for e in read_log(path).events] == [1, 4]
+
+
+@pytest.mark.parametrize("how", ["deleted", "renamed (logrotate)"])
+def test_a_log_deleted_or_renamed_away_is_created_again_at_its_path(tmp_path, how):
+    path = tmp_path / "events.jsonl"
+    with EventLog(path) as log:
+        log.write(ev(1))
+        if how == "deleted":
+            path.unlink()
+        else:
+            path.rename(tmp_path / "events.jsonl.1")
+        log.write(ev(2))
+    assert [e["terms"]["seq"] for e in read_log(path).events] == [2]
+    if how != "deleted":
+        assert [e["terms"]["seq"] for e in read_log(tmp_path / "events.jsonl.1").events] == [1]
+
+
 def test_reader_refuses_damage_before_the_last_line(tmp_path):
     path = tmp_path / "events.jsonl"
     path.write_bytes(encode(ev(1)) + b"{not json\n" + encode(ev(3)))
