@@ -228,12 +228,24 @@ class RemoteHardware:
                 time.sleep(0.05)
         raise HardwareError(f"cannot connect to the simulator at {self.path} within {timeout_s:g} s: {last}")
 
+    def _broken(self, e: BaseException) -> HardwareError:
+        """The link is closed on the first error that leaves it out of step (a reply that came late
+        would answer the next poll, a reply cut off mid-message garbles every later one): every read
+        from then on fails, the supervisor holds the arm in FAULT, and the simulator, seeing the
+        connection close, holds it too."""
+        self.last_error = f"{type(e).__name__}: {e}"
+        self._joints, self._perception = None, []       # nothing read before the error is handed out after it
+        self.close()
+        return HardwareError(f"simulator link: {self.last_error} (link closed)")
+
     def _recv(self) -> tuple[dict, list[bytes]]:
         try:
-            return recv_msg(self._sock)
-        except (OSError, EOFError, ValueError) as e:
-            self.last_error = f"{type(e).__name__}: {e}"
-            raise HardwareError(f"simulator link: {self.last_error}") from None
+            head, parts = recv_msg(self._sock)
+        except (OSError, EOFError, ValueError) as e:      # (a timeout is an OSError)
+            raise self._broken(e) from None
+        if not isinstance(head, dict):
+            raise self._broken(ValueError(f"a message header that is not an object: {type(head).__name__}"))
+        return head, parts
 
     # Hardware -------------------------------------------------------------
     def read_frames(self) -> list[Frame]:
@@ -245,11 +257,14 @@ class RemoteHardware:
             raise HardwareError(f"simulator link: {self.last_error}") from None
         head, parts = self._recv()
         if head.get("op") != "poll":
-            raise HardwareError(f"simulator answered {head.get('op')!r} to poll")
-        self._joints = decode_joints(head["joints"])
-        per = head.get("perception")
-        self._perception = decode_perception(per) if per is not None else []
-        return decode_frames(head["frames"], parts)
+            raise self._broken(ValueError(f"simulator answered {head.get('op')!r} to poll"))
+        try:
+            self._joints = decode_joints(head["joints"])
+            per = head.get("perception")
+            self._perception = decode_perception(per) if per is not None else []
+            return decode_frames(head["frames"], parts)
+        except Exception as e:          # a malformed reply is the link's fault, not an internal error
+            raise self._broken(e) from None
 
     def read_joints(self) -> JointState:
         if self._joints is None:

@@ -110,3 +110,22 @@ def test_a_port_in_use_is_an_oserror_at_construction():
             StatusServer("127.0.0.1", a.address[1], m, dict, time.monotonic)
     finally:
         a.close()
+
+
+def test_a_client_that_sends_nothing_is_dropped_after_the_handler_timeout(monkeypatch):
+    import socket
+
+    from safetyd.service import http as service_http
+
+    monkeypatch.setattr(service_http._Handler, "timeout", 0.3)
+    srv = StatusServer("127.0.0.1", 0, _observed(), lambda: {}, time.monotonic)
+    srv.start()
+    try:
+        s = socket.create_connection(srv.address, timeout=5)
+        t0 = time.monotonic()
+        assert s.recv(100) == b""                             # closed by the server, not by us
+        assert 0.2 < time.monotonic() - t0 < 3.0
+        s.close()
+        assert _get(f"http://127.0.0.1:{srv.address[1]}/healthz")[0] == 200     # and it still serves
+    finally:
+        srv.close()

@@ -58,6 +58,7 @@ class FakeSim:
         self.commands: list[Command] = []
         self.poll_ts: list[float] = []
         self.conn = None
+        self.bad_reply: dict | None = None       # answered to every poll after the first
         self.thread = threading.Thread(target=self._serve, daemon=True)
         self.thread.start()
 
@@ -72,6 +73,9 @@ class FakeSim:
                 send_msg(self.conn, {"op": "hello", "version": PROTOCOL_VERSION, "cameras": ["left"],
                                      "t0_monotonic": self.t0, "dead_man_s": 0.25, "fidelity": "detections",
                                      "scenario": "fake"})
+            elif head["op"] == "poll" and self.bad_reply is not None and len(self.poll_ts) >= 1:
+                self.poll_ts.append(head["t"])
+                send_msg(self.conn, self.bad_reply)
             elif head["op"] == "poll":
                 self.poll_ts.append(head["t"])
                 j = JointState(head["t"], np.zeros(7), np.ones(7))
@@ -126,6 +130,27 @@ def test_a_lost_link_raises_on_read_and_never_on_send(tmp_path):
         hw.send(Command.hold(1.0))                        # must not raise: the dead-man holds the arm
     assert hw.send_errors >= 1 and hw.last_error
     hw.close()
+
+
+@pytest.mark.parametrize("bad", [{"op": "poll", "t": 0.0, "frames": []},          # no joints
+                                 {"op": "status"}])                                 # not an answer to poll
+def test_a_malformed_reply_is_a_link_error_and_closes_the_link(tmp_path, bad):
+    """Decoding errors are HardwareError (a held arm, FAULT), never another exception that escapes the
+    stop sequence; and the link is closed, so that no later reply can be taken for another poll's."""
+    path = str(tmp_path / "s.sock")
+    sim = FakeSim(path, t0=time.monotonic())
+    sim.bad_reply = bad
+    hw = RemoteHardware(path, connect_timeout_s=5)
+    hw.clock.now()
+    hw.read_frames()
+    with pytest.raises(HardwareError, match=r"simulator link: .*\(link closed\)"):
+        hw.read_frames()
+    with pytest.raises(HardwareError, match="simulator link"):
+        hw.read_joints()                                  # closed: every read from now on fails
+    hw.send(Command.hold(1.0))                            # and a send still never raises
+    assert hw.send_errors >= 1
+    hw.close()
+    sim.close()
 
 
 def test_connecting_gives_up_when_the_simulator_process_died(tmp_path):

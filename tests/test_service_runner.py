@@ -261,3 +261,29 @@ def test_a_cycle_slower_than_max_cycle_s_is_an_overrun_input_of_the_next_cycle(t
     h.runner.run()
     assert h.daemon.overrun_inputs[:5] == [False, False, False, True, False]
     assert "cycle overrun: 500 ms" in h.out.getvalue()
+
+
+def test_a_cycle_that_raises_ends_in_the_stop_sequence_not_a_crash(tmp_path):
+    """Daemon.step raises only when its event log cannot be written (it has held the arm first); the
+    runner then runs its stop sequence (HOLD until at rest, STOPPING) and exits 1 (review finding: the
+    exception left the process with no stop sequence)."""
+    def full():
+        raise OSError(28, "No space left on device")
+    h = _runner(tmp_path, stop_after_s=30.0, script={5: full})
+    assert h.runner.run() == 1
+    assert h.daemon.steps == 5 and h.daemon.shutdowns == 1
+    assert h.notifier.times("stopping") and h.closed == [1]
+    text = h.out.getvalue()
+    assert "the cycle failed (OSError: [Errno 28] No space left on device)" in text and "arm at rest" in text
+
+
+def test_time_lost_outside_the_cycle_is_an_overrun_too(tmp_path):
+    """A stall between cycles (the process stopped or preempted, a slow reload) delays the next decision
+    as a slow cycle does: the next step gets cycle_overrun (review finding: only step() was timed)."""
+    h = _runner(tmp_path, stop_after_s=2.0)
+    stall = lambda: setattr(h.time, "t", h.time.t + 0.35)      # noqa: E731 - 0.35 s > max_cycle_s 0.1
+    h.daemon.script = {10: stall}
+    h.runner.run()
+    assert h.daemon.overrun_inputs[10] is True and not any(h.daemon.overrun_inputs[:10])
+    assert not any(h.daemon.overrun_inputs[11:])
+    assert "loop late: the next cycle starts" in h.out.getvalue()

@@ -115,6 +115,7 @@ class ServiceMetrics:
 class _Handler(BaseHTTPRequestHandler):
     server: "StatusServer._Server"
     protocol_version = "HTTP/1.0"
+    timeout = 5.0          # a client that connects and sends nothing does not keep its thread for ever
 
     def do_GET(self):  # noqa: N802 (http.server's name)
         srv = self.server.owner

@@ -35,7 +35,7 @@ from typing import Callable, TextIO
 import numpy as np
 
 from safetyd.config import LoadedZones, load_zones_with_hash
-from safetyd.errors import ConfigError, HardwareError
+from safetyd.errors import ConfigError
 from safetyd.service.http import ServiceMetrics, finite_or_none
 from safetyd.service.notify import Notifier, NotifyError
 from safetyd.types import Command, Event, Reason, State
@@ -245,8 +245,13 @@ class Runner:
                               "are healthy and nobody is within protective distance)")
                 self.daemon.request_reset()
             # a cycle that took longer than health.max_cycle_s is an input of the next one (FAULT)
-            res = self.daemon.step(cycle_overrun=self._overran)
-            self._overran = res.compute_s > self.zones.config.health.max_cycle_s
+            try:
+                res = self.daemon.step(cycle_overrun=self._overran)
+            except Exception as e:      # noqa: BLE001 - only an event log that cannot be written gets here
+                self.log.error(f"the cycle failed ({type(e).__name__}: {e}); the arm was held: stopping")
+                return self._shutdown("cycle failure", 1)
+            max_cycle = self.zones.config.health.max_cycle_s
+            self._overran = res.compute_s > max_cycle
             if self._overran:
                 self.log.warning(f"cycle overrun: {res.compute_s * 1e3:.0f} ms > health.max_cycle_s")
             self._publish(res)
@@ -257,6 +262,12 @@ class Runner:
             period = 1.0 / self.zones.config.service.cycle_hz
             next_t += period
             now = self.mono()
+            if now - next_t > max_cycle and not self._overran:
+                # time lost outside the cycle (the process stopped or preempted, a slow reload or
+                # notification) delays the next decision as much as a slow cycle does
+                self._overran = True
+                self.log.warning(f"loop late: the next cycle starts {(now - next_t) * 1e3:.0f} ms after its time "
+                                 "> health.max_cycle_s")
             if now > next_t + period:          # more than a whole period late: count it, re-anchor
                 self.metrics.overruns.inc()
                 next_t = now
@@ -446,8 +457,9 @@ class Runner:
                 links = d.arm.link_states(j.positions, j.velocities)
                 speed = max((max(float(np.linalg.norm(l.va)), float(np.linalg.norm(l.vb))) for l in links),
                             default=0.0)
-            except (HardwareError, OSError, ValueError) as e:
-                self.log.warning(f"cannot read the arm while stopping ({e}); its dead-man timeout holds it")
+            except Exception as e:      # noqa: BLE001 - whatever it is, the stop sequence goes on
+                self.log.warning(f"cannot read the arm while stopping ({type(e).__name__}: {e}); "
+                                 "its dead-man timeout holds it")
                 break
             if speed < AT_REST_MPS or self.mono() > deadline:
                 break
