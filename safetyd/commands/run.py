@@ -53,6 +53,8 @@ def run(args) -> int:
     from safetyd.service.notify import Notifier, NotifyError
     from safetyd.service.runner import LineLog, Runner, SignalFlags, HangTestHook
 
+    hooks = HangTestHook.from_environ()
+    signals = SignalFlags().install(hooks)      # first: a SIGTERM while starting is honoured at the first cycle
     zones = load_zones_with_hash(args.config)   # ConfigError -> file:line:col lines, exit 2 (safetyd.cli)
     cfg = zones.config
     if not args.sim:
@@ -62,8 +64,6 @@ def run(args) -> int:
     from safetyd.scenario import load_scenario
     scenario = load_scenario(args.sim, zones_override=args.config)     # validated before anything starts
     log = LineLog()
-    hooks = HangTestHook.from_environ()
-    signals = SignalFlags().install(hooks)      # a SIGTERM during start-up is honoured at the first cycle
     fidelity = args.fidelity or scenario.scenario.fidelity
     try:
         notifier = Notifier.from_environ()
