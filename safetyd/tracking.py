@@ -130,7 +130,7 @@ class Tracker:
         self._t_latest = -math.inf
         self._clear = None                                 # this cycle's line of sight: (xy, radius) -> bool
         self.stats = {"updates": 0, "births": 0, "deleted": 0, "out_of_sequence": 0, "gated_out": 0,
-                      "handed_over": 0}
+                      "handed_over": 0, "handed_over_on_pickup": 0}
         self.hand_over_to_unseen = False                   # see the module doc's Lifecycle
         self._handed_over: list[tuple[tuple[float, float], float]] = []
 
@@ -266,6 +266,16 @@ class Tracker:
 
     def _apply(self, tr: _Track, t: float, m: tuple[FloatArray, FloatArray, FloatArray]) -> None:
         z, H, R = m
+        if (self.hand_over_to_unseen and tr.confirmed and t - tr.t_last_hit > self.cfg.coast_after_s
+                and self._near_arm(tr)
+                and math.hypot(z[0] - tr.last_xy[0], z[1] - tr.last_xy[1])
+                > tr.z_last + 2.0 * self.cfg.person_radius_m):
+            # a coasting track's gate has grown to take in anyone: picked up far from where its person
+            # was last seen near the arm, it may be someone else, so where that person could be is
+            # handed to the unseen space before the track moves away (a review found the hidden person
+            # then tracked by nobody); if it was them, the cameras clear it as they see it empty
+            self._handed_over.append((tr.last_xy, self._reach(tr, t)))
+            self.stats["handed_over_on_pickup"] += 1
         dt = t - tr.t
         tr.kf.predict(F=self.F(dt), Q=self.Q(dt))
         _schmidt_update(tr.kf, z, H, R)

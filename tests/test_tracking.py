@@ -494,3 +494,42 @@ def test_sees_disc_answers_as_sees_and_inside_arm_asked_of_each_sample():
         assert los.sees_disc(c, radius) == reference
         answers.append(reference)
     assert 0.2 < np.mean(answers) < 0.8           # both answers are exercised
+
+
+@pytest.mark.parametrize("hand_over", [False, True])
+def test_a_coasting_track_picked_up_far_from_the_arm_hands_its_person_over(hand_over):
+    """A person hidden next to the arm: their coasting track's gate grows to take in anyone, and someone
+    walking in 3.5 m away is assigned to it. Where the hidden person could be is handed to the unseen
+    space before the track moves away (a review found them then tracked by nobody); without an unseen
+    space (hand_over off) nothing changes."""
+    trk = Tracker(TrackingConfig())
+    trk.hand_over_to_unseen = hand_over
+    t = feed(trk, lambda t: (1.2, 0.0), 0.0, 2.0)
+    trk.set_line_of_sight(lambda xy, r: False)                # now hidden behind the column
+    for k in range(1, 31):
+        trk.update([], now=t + k / 15)
+    t += 2.0
+    assert [tr.status for tr in trk.tracks_at(t)] == [TrackStatus.COASTING]
+    for k in range(1, 16):                                     # someone else, seen, 3.5 m from the hidden one
+        tk = t + k / 15
+        trk.update([det(tk, (-2.5, 2.5))], now=tk)
+    handed = trk.pop_handed_over()
+    if not hand_over:
+        assert handed == [] and trk.stats["handed_over_on_pickup"] == 0
+        return
+    assert len(handed) == 1 and trk.stats["handed_over_on_pickup"] == 1
+    (x, y), reach = handed[0]
+    assert (x, y) == pytest.approx((1.2, 0.0), abs=0.05)
+    assert reach == pytest.approx(trk.cfg.coast_reach_speed_mps * (2.0 + 1 / 15), abs=0.3)   # + Z_d at the last hit
+
+
+def test_a_person_seen_again_where_they_were_hidden_is_not_handed_over():
+    trk = Tracker(TrackingConfig())
+    trk.hand_over_to_unseen = True
+    t = feed(trk, lambda t: (1.2, 0.0), 0.0, 2.0)
+    trk.set_line_of_sight(lambda xy, r: False)
+    for k in range(1, 16):
+        trk.update([], now=t + k / 15)
+    t += 1.0
+    feed(trk, lambda t: (1.25, 0.1), t + 1 / 15, t + 1.0)      # out from behind the column, a step away
+    assert trk.pop_handed_over() == [] and len(trk.tracks_at(t + 1.0)) == 1
