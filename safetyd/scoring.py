@@ -40,6 +40,11 @@ class TruthSample:
     tracks_xy: dict = field(default_factory=dict)    # track id -> (2,) confirmed tracks
     nearest_person_azimuth: float | None = None      # true azimuth of the nearest person from the base axis
     arm_azimuth: float | None = None                 # azimuth the arm's tool points to
+    # between the previous sample and this one, at the simulator's own steps, wherever the true
+    # separation could have come within S_min (inf: it could not, or nobody): the smallest separation,
+    # and the smallest while the arm moved faster than MOVING_MPS
+    between_min_separation_m: float = math.inf
+    between_min_moving_separation_m: float = math.inf
 
 
 def _episodes(samples: list[TruthSample], pred) -> list[tuple[int, int]]:
@@ -165,10 +170,13 @@ def score(samples: list[TruthSample], s_min_m: float) -> dict:
         return {}
     moving = [s for s in samples if s.arm_speed_mps > MOVING_MPS]
     m: dict = {}
-    m["min_separation_m"] = min(s.min_separation_m for s in samples)
-    m["min_separation_while_moving_m"] = min((s.min_separation_m for s in moving), default=math.inf)
-    # protective violations: moving while closer than S_min
-    m["protective_violations"] = len(_episodes(samples, lambda s: s.arm_speed_mps > MOVING_MPS and s.min_separation_m < s_min_m))
+    # the cycle's samples, and between them the simulator's steps wherever S_min was within reach
+    m["min_separation_m"] = min(min(s.min_separation_m, s.between_min_separation_m) for s in samples)
+    m["min_separation_while_moving_m"] = min(min((s.min_separation_m for s in moving), default=math.inf),
+                                             min(s.between_min_moving_separation_m for s in samples))
+    # protective violations: moving while closer than S_min, at a sample or between two
+    m["protective_violations"] = len(_episodes(samples, lambda s: (s.arm_speed_mps > MOVING_MPS and s.min_separation_m < s_min_m)
+                                               or s.between_min_moving_separation_m < s_min_m))
     # time to stop from each true protective-distance entry
     worst = 0.0
     entries = _episodes(samples, lambda s: s.min_separation_m <= s.protective_distance_m)

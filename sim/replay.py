@@ -15,15 +15,15 @@ from __future__ import annotations
 import json
 import math
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from safetyd.daemon import CycleResult, Daemon
 from safetyd.scenario import FinalStateExpect, LoadedScenario, MetricExpect, NeverStateExpect, ReasonSeenExpect, StateAtExpect
-from safetyd.scoring import RECENT_EVENT_S, TruthSample, capsule_distance, score
-from safetyd.types import Event
+from safetyd.scoring import MOVING_MPS, RECENT_EVENT_S, TruthSample, capsule_distance, score
+from safetyd.types import CommandMode, Event
 from safetyd.zones import footprint_overlaps, vertical_overlaps
 from sim.spec import FaultSpec, HumanSpec, LightEvent, WorldSpec
 
@@ -156,6 +156,48 @@ def truth_sample(world, cfg, res: CycleResult, windows) -> TruthSample:
 
 
 _BOUND_SLACK_M = 1e-9      # far above the rounding of the bound and of the closed form (~1e-15 m)
+PERSON_SPEED_BOUND_MPS = 3.0   # faster than any scenario's or campaign's person (running is 2 m/s)
+
+
+class BetweenCycles:
+    """The true separation at the simulator's own steps (240 Hz) between two cycles, wherever it could
+    have come within S_min: a person at 2 m/s closes 7 cm in a 30 Hz cycle, and the end of a braking
+    falls between two samples (a review found violations that once-a-cycle sampling missed).  From
+    the last separation known (a cycle's sample or a step computed here), it cannot have fallen faster
+    than ``bound_mps`` (a person's speed bound plus twice the arm's TCP speed limit), so a step is
+    computed only when S_min is within that reach; elsewhere nothing is computed, and the minima
+    above S_min + bound x cycle (~0.29 m) are the cycles' samples (at most bound x cycle / 2, ~8 cm,
+    above the truth between them).  Computing every step where a new minimum could lie took the
+    detections replay from 14x to 8.5x real time."""
+
+    def __init__(self, world, s_min_m: float, bound_mps: float):
+        self.world, self.s_min, self.bound = world, s_min_m, bound_mps
+        self.last_t, self.last_sep, self.may_move = 0.0, math.inf, True
+        self.reset()
+
+    def reset(self) -> None:
+        self.min_sep = self.min_moving = math.inf
+
+    def note(self, t: float, sep: float, may_move: bool) -> None:
+        """A cycle's sample: the separation known at t; whether the arm may move before the next (it
+        moves, or it was sent anything but HOLD: an arm at rest and held stays at rest)."""
+        self.last_t, self.last_sep, self.may_move = t, sep, may_move
+
+    def __call__(self) -> None:
+        w = self.world
+        if not self.may_move or not self.last_sep - self.bound * (w.t - self.last_t) < self.s_min:
+            return
+        w.people.update(w.t)
+        gt = w.ground_truth()
+        plan = [(l, float(l.a[0]), float(l.a[1]), float(l.b[0]), float(l.b[1])) for l in gt.links]
+        sep = math.inf
+        for p in gt.people:
+            if p.in_room:
+                sep = min(sep, _person_separation(p, plan, sep))
+        self.last_t, self.last_sep = w.t, sep
+        self.min_sep = min(self.min_sep, sep)
+        if gt.max_link_speed > MOVING_MPS:
+            self.min_moving = min(self.min_moving, sep)
 
 
 def _person_separation(p, plan, sep: float) -> float:
@@ -243,6 +285,9 @@ def run_scenario(loaded: LoadedScenario, *, fidelity: str | None = None, seed: i
     log = EventLog(events_path, fsync=_no_fsync)     # simulated time, no arm: nothing to make durable first
     daemon = Daemon(cfg, hw, clock, log, use_detections=(fid == "detections"), keep_frames=bool(snapshot_times) or recorder is not None)
     windows = _disturbance_windows(spec)
+    s_min = cfg.ssm.intrusion_distance_m + cfg.robot.position_uncertainty_m
+    between = BetweenCycles(world, s_min, PERSON_SPEED_BOUND_MPS + 2.0 * cfg.robot.max_tcp_speed_mps)
+    world.add_step_listener(between)
     dt = 1.0 / cfg.service.cycle_hz
     n = int(round(sc.duration_s / dt)) + 1
     commands = sorted(sc.commands, key=lambda c: c.t)
@@ -261,7 +306,14 @@ def run_scenario(loaded: LoadedScenario, *, fidelity: str | None = None, seed: i
             ci += 1
         res = daemon.step()
         events.extend(res.events)
-        samples.append(truth_sample(world, cfg, res, windows))
+        sample = truth_sample(world, cfg, res, windows)
+        if between.min_sep < math.inf:
+            sample = replace(sample, between_min_separation_m=between.min_sep,
+                             between_min_moving_separation_m=between.min_moving)
+        between.note(sample.t, sample.min_separation_m,
+                     sample.arm_speed_mps > MOVING_MPS or res.command.mode != CommandMode.HOLD)
+        between.reset()
+        samples.append(sample)
         if recorder is not None:
             recorder.cycle(res)
         if snaps_due and t >= snaps_due[0] and res.frames:
@@ -273,7 +325,6 @@ def run_scenario(loaded: LoadedScenario, *, fidelity: str | None = None, seed: i
             progress((k + 1) / n)
     daemon.shutdown()
     log.close()
-    s_min = cfg.ssm.intrusion_distance_m + cfg.robot.position_uncertainty_m
     metrics = score(samples, s_min)
     transitions = [{"t": round(ev.t, 6), "from": ev.from_state, "to": ev.to_state, "reason": ev.reason}
                    for ev in events if ev.from_state != ev.to_state]

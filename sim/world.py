@@ -134,6 +134,7 @@ class World:
         self._frames_enabled = False
         self._captures: list[CapturedFrame] = []
         self._frame_listeners: list = []
+        self._step_listeners: list = []
         self._last_delivered: dict[str, CapturedFrame] = {}
         self._cache: dict = {}
         self.people.update(0.0)
@@ -209,6 +210,8 @@ class World:
             self.t = self.step_count * dt
             self._cache.clear()
             self._capture_due()
+            for fn in self._step_listeners:
+                fn()
         self.people.update(self.t)
 
     def _capture_due(self) -> None:
@@ -238,6 +241,11 @@ class World:
         cf = CapturedFrame(Frame(name, k, stamp, img), ids > 0, ids)
         self._last_delivered[name] = cf
         return cf
+
+    def add_step_listener(self, fn) -> None:
+        """Call ``fn()`` after every fixed step (the world is at that step's time; people are moved
+        there only when asked: ``self.people.update(self.t)``)."""
+        self._step_listeners.append(fn)
 
     def add_frame_listener(self, fn) -> None:
         """Call ``fn(k, stamp)`` at every frame time (the world is at that

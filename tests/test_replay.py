@@ -334,3 +334,35 @@ def test_a_reload_keeps_a_pose_mismatch_already_found(reload):
     world.close()
     assert State.FAULT not in states[:60] and states[60:] == [State.FAULT] * 15
     assert [e.reason for e in log.events if e.to_state == "FAULT"][:1] == ["pose_mismatch"]
+
+
+def test_between_cycles_computes_the_true_separation_at_each_step_only_where_s_min_is_within_reach():
+    """sim.replay.BetweenCycles at the world's own steps: the same separation truth_sample gives, at
+    every step when S_min is within reach of the last one known, and nothing computed otherwise."""
+    import math
+
+    from sim.replay import BetweenCycles, truth_sample, world_spec
+    from sim.world import World
+
+    ls = load_scenario(DATA / "short.yaml")
+    d, world, clock, _ = _short_daemon()
+    res = _advance(d, world, clock, 0)
+    probe = World(world_spec(ls))                      # a twin stepped alone, for the reference values
+    always = BetweenCycles(world, s_min_m=1e9, bound_mps=5.0)
+    always.note(0.0, 1.0, may_move=True)
+    never = BetweenCycles(world, s_min_m=-1.0, bound_mps=5.0)
+    never.note(0.0, 100.0, may_move=True)             # 101 m out of reach at 5 m/s for 20 s
+    held = BetweenCycles(world, s_min_m=1e9, bound_mps=5.0)
+    held.note(0.0, 1.0, may_move=False)               # at rest and sent HOLD: stays at rest, not computed
+    for b in (always, never, held):
+        world.add_step_listener(b)
+    ref = math.inf
+    for k in range(1, 31):
+        world.step_to(k / 30)
+        for j in range(1, 9):                          # the twin at every one of the world's 240 Hz steps
+            probe.step_to((k - 1) / 30 + j / 240)
+            ref = min(ref, truth_sample(probe, ls.zones, res, []).min_separation_m)
+    assert math.isfinite(always.min_sep) and always.min_sep == pytest.approx(ref, abs=1e-12)
+    assert never.min_sep == math.inf and held.min_sep == math.inf
+    world.close()
+    probe.close()

@@ -25,6 +25,21 @@ def test_protective_violation_counts_episodes_of_motion_below_s_min():
     assert m["min_separation_while_moving_m"] == pytest.approx(0.05)
 
 
+def test_a_violation_between_two_samples_counts():
+    """The samples bracket a braking that ends at 0.058 m: at the earlier one the arm moved 0.125 m
+    away, at the later one it is at rest; between them, at the simulator's own steps, it was still
+    moving inside S_min (a review's case, which once-a-cycle scoring counted as no violation)."""
+    from dataclasses import replace
+
+    s = tl(["RUN", "STOP", "STOP"], [0.5, 0.125, 0.058], [0.5, 0.06, 0.0])
+    assert score(s, S_MIN)["protective_violations"] == 0
+    s[2] = replace(s[2], between_min_separation_m=0.09, between_min_moving_separation_m=0.09)
+    m = score(s, S_MIN)
+    assert m["protective_violations"] == 1
+    assert m["min_separation_while_moving_m"] == pytest.approx(0.09)
+    assert m["min_separation_m"] == pytest.approx(0.058)
+
+
 def test_close_person_with_arm_at_rest_is_not_a_violation():
     s = tl(["STOP"] * 4, [0.05] * 4, [0.0] * 4)
     m = score(s, S_MIN)
