@@ -61,6 +61,18 @@ def _episodes(samples: list[TruthSample], pred) -> list[tuple[int, int]]:
     return out
 
 
+def stop_times(samples: list[TruthSample]) -> list[float]:
+    """Time to stop (s) from each true protective-distance entry while moving: each start of "the arm
+    moves (> MOVING_MPS) with someone within the true S_p", whether the person came in or the arm
+    started moving with them already there (a review found the second never measured), to the first
+    sample with the arm at rest (the run's end if it never stops: then a lower bound)."""
+    out = []
+    for a, _ in _episodes(samples, lambda s: s.arm_speed_mps > MOVING_MPS and s.min_separation_m <= s.protective_distance_m):
+        stop_t = next((s.t for s in samples[a:] if s.arm_speed_mps <= MOVING_MPS), samples[-1].t)
+        out.append(stop_t - samples[a].t)
+    return out
+
+
 def owes_full_speed(s: TruthSample) -> bool:
     """Is full speed owed at this sample (after STARTUP)?  Nobody truly within the warning distance,
     nobody truly in a fixed zone (SPEC section 3 requires SLOW or STOP there), no fault or light
@@ -177,15 +189,7 @@ def score(samples: list[TruthSample], s_min_m: float) -> dict:
     # protective violations: moving while closer than S_min, at a sample or between two
     m["protective_violations"] = len(_episodes(samples, lambda s: (s.arm_speed_mps > MOVING_MPS and s.min_separation_m < s_min_m)
                                                or s.between_min_moving_separation_m < s_min_m))
-    # time to stop from each true protective-distance entry
-    worst = 0.0
-    entries = _episodes(samples, lambda s: s.min_separation_m <= s.protective_distance_m)
-    for a, _ in entries:
-        if samples[a].arm_speed_mps <= MOVING_MPS:
-            continue
-        stop_t = next((s.t for s in samples[a:] if s.arm_speed_mps <= MOVING_MPS), samples[-1].t)
-        worst = max(worst, stop_t - samples[a].t)
-    m["max_time_to_stop_s"] = worst
+    m["max_time_to_stop_s"] = max(stop_times(samples), default=0.0)
     # stop episodes and their causes
     stops = _episodes(samples, lambda s: s.state == "STOP")
     blind = [(a, b) for a, b in stops if samples[a].reason in BLIND_REASONS]

@@ -53,6 +53,13 @@ def test_time_to_stop_from_protective_entry():
     assert score(s, S_MIN)["max_time_to_stop_s"] == pytest.approx(0.3)
 
 
+def test_an_arm_that_starts_moving_with_someone_already_inside_s_p_is_timed_too():
+    """Someone came in while the arm was stopped, and it moved again with them still there: that is an
+    entry while moving as well (a review found it never measured: 0.0)."""
+    s = tl(["STOP", "STOP", "RUN", "RUN", "RUN", "STOP", "STOP"], [0.2] * 7, [0.0, 0.0, 0.5, 0.5, 0.5, 0.2, 0.0])
+    assert score(s, S_MIN)["max_time_to_stop_s"] == pytest.approx(0.4)
+
+
 def test_false_stop_only_when_everybody_is_beyond_warning_and_not_blind():
     s = tl(["RUN", "STOP", "RUN", "STOP", "RUN", "STOP"], [3.0, 3.0, 3.0, 3.0, 1.0, 1.0], [0.5] * 6,
            reasons=["clear", "stale", "clear", "blind_perception", "clear", "protective_distance"])

@@ -193,6 +193,7 @@ def _dt_of(samples) -> float:
 def record_of(index: int, file: str, loaded, res, wall_s: float) -> RunRecord:
     """Turn a ReplayResult (with samples and cycles) into a RunRecord."""
     from safetyd.scoring import _dt, _episodes, owes_full_speed
+    from safetyd.scoring import stop_times as scoring_stop_times
 
     samples, cycles = res.samples, res.cycles
     cfg = loaded.zones
@@ -218,12 +219,7 @@ def record_of(index: int, file: str, loaded, res, wall_s: float) -> RunRecord:
     first = next((i for i, s in enumerate(samples) if s.state != "STARTUP"), len(samples))
     lost_episodes = [diagnose_lost(samples, cycles, a + first, b + first)
                      for a, b in _episodes(samples[first:], owed_not_run)]
-    stop_times = []
-    for a, _ in _episodes(samples, lambda s: s.min_separation_m <= s.protective_distance_m):
-        if samples[a].arm_speed_mps <= MOVING_MPS:
-            continue
-        stop_t = next((s.t for s in samples[a:] if s.arm_speed_mps <= MOVING_MPS), samples[-1].t)
-        stop_times.append(round(stop_t - samples[a].t, 4))
+    stop_times = [round(t, 4) for t in scoring_stop_times(samples)]
     brake_times = []           # from each STOP/FAULT decision taken while the arm moved to the arm at rest
     for a, _ in _episodes(samples, lambda s: s.state in ("STOP", "FAULT")):
         if a > 0 and samples[a - 1].arm_speed_mps > MOVING_MPS:
