@@ -156,7 +156,16 @@ def truth_sample(world, cfg, res: CycleResult, windows) -> TruthSample:
 
 
 _BOUND_SLACK_M = 1e-9      # far above the rounding of the bound and of the closed form (~1e-15 m)
-PERSON_SPEED_BOUND_MPS = 3.0   # faster than any scenario's or campaign's person (running is 2 m/s)
+PERSON_SPEED_BOUND_MPS = 3.0   # at least this; a scenario with a faster person uses its speed
+
+
+def fastest_person_mps(spec: WorldSpec) -> float:
+    """The largest speed on any person's piecewise-linear path."""
+    v = 0.0
+    for h in spec.humans:
+        for (t0, x0, y0), (t1, x1, y1) in zip(h.path, h.path[1:]):
+            v = max(v, math.hypot(x1 - x0, y1 - y0) / (t1 - t0))
+    return v
 
 
 class BetweenCycles:
@@ -164,24 +173,28 @@ class BetweenCycles:
     have come within S_min: a person at 2 m/s closes 7 cm in a 30 Hz cycle, and the end of a braking
     falls between two samples (a review found violations that once-a-cycle sampling missed).  From
     the last separation known (a cycle's sample or a step computed here), it cannot have fallen faster
-    than ``bound_mps`` (a person's speed bound plus twice the arm's TCP speed limit), so a step is
-    computed only when S_min is within that reach; elsewhere nothing is computed, and the minima
+    than ``bound_mps`` (the fastest person's speed, at least 3 m/s, plus twice the arm's TCP speed
+    limit), so a step is computed only when S_min is within that reach; elsewhere nothing is
+    computed, and the minima
     above S_min + bound x cycle (~0.29 m) are the cycles' samples (at most bound x cycle / 2, ~8 cm,
     above the truth between them).  Computing every step where a new minimum could lie took the
     detections replay from 14x to 8.5x real time."""
 
-    def __init__(self, world, s_min_m: float, bound_mps: float):
-        self.world, self.s_min, self.bound = world, s_min_m, bound_mps
+    def __init__(self, world, s_min_m: float, person_mps: float, arm_mps: float):
+        self.world, self.s_min, self.person_mps = world, s_min_m, person_mps
+        self.bound = person_mps + 2.0 * arm_mps
         self.last_t, self.last_sep, self.may_move = 0.0, math.inf, True
         self.reset()
 
     def reset(self) -> None:
         self.min_sep = self.min_moving = math.inf
 
-    def note(self, t: float, sep: float, may_move: bool) -> None:
+    def note(self, t: float, sep: float, may_move: bool, arm_mps: float = 0.0) -> None:
         """A cycle's sample: the separation known at t; whether the arm may move before the next (it
-        moves, or it was sent anything but HOLD: an arm at rest and held stays at rest)."""
+        moves, or it was sent anything but HOLD: an arm at rest and held stays at rest); the arm's
+        speed then (an arm seen faster than the TCP limit widens the bound to twice that)."""
         self.last_t, self.last_sep, self.may_move = t, sep, may_move
+        self.bound = max(self.bound, self.person_mps + 2.0 * arm_mps)
 
     def __call__(self) -> None:
         w = self.world
@@ -286,7 +299,8 @@ def run_scenario(loaded: LoadedScenario, *, fidelity: str | None = None, seed: i
     daemon = Daemon(cfg, hw, clock, log, use_detections=(fid == "detections"), keep_frames=bool(snapshot_times) or recorder is not None)
     windows = _disturbance_windows(spec)
     s_min = cfg.ssm.intrusion_distance_m + cfg.robot.position_uncertainty_m
-    between = BetweenCycles(world, s_min, PERSON_SPEED_BOUND_MPS + 2.0 * cfg.robot.max_tcp_speed_mps)
+    between = BetweenCycles(world, s_min, max(PERSON_SPEED_BOUND_MPS, fastest_person_mps(spec)),
+                            cfg.robot.max_tcp_speed_mps)
     world.add_step_listener(between)
     dt = 1.0 / cfg.service.cycle_hz
     n = int(round(sc.duration_s / dt)) + 1
@@ -311,7 +325,7 @@ def run_scenario(loaded: LoadedScenario, *, fidelity: str | None = None, seed: i
             sample = replace(sample, between_min_separation_m=between.min_sep,
                              between_min_moving_separation_m=between.min_moving)
         between.note(sample.t, sample.min_separation_m,
-                     sample.arm_speed_mps > MOVING_MPS or res.command.mode != CommandMode.HOLD)
+                     sample.arm_speed_mps > MOVING_MPS or res.command.mode != CommandMode.HOLD, sample.arm_speed_mps)
         between.reset()
         samples.append(sample)
         if recorder is not None:

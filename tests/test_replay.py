@@ -348,11 +348,11 @@ def test_between_cycles_computes_the_true_separation_at_each_step_only_where_s_m
     d, world, clock, _ = _short_daemon()
     res = _advance(d, world, clock, 0)
     probe = World(world_spec(ls))                      # a twin stepped alone, for the reference values
-    always = BetweenCycles(world, s_min_m=1e9, bound_mps=5.0)
+    always = BetweenCycles(world, s_min_m=1e9, person_mps=3.0, arm_mps=1.0)
     always.note(0.0, 1.0, may_move=True)
-    never = BetweenCycles(world, s_min_m=-1.0, bound_mps=5.0)
+    never = BetweenCycles(world, s_min_m=-1.0, person_mps=3.0, arm_mps=1.0)
     never.note(0.0, 100.0, may_move=True)             # 101 m out of reach at 5 m/s for 20 s
-    held = BetweenCycles(world, s_min_m=1e9, bound_mps=5.0)
+    held = BetweenCycles(world, s_min_m=1e9, person_mps=3.0, arm_mps=1.0)
     held.note(0.0, 1.0, may_move=False)               # at rest and sent HOLD: stays at rest, not computed
     for b in (always, never, held):
         world.add_step_listener(b)
