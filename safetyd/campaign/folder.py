@@ -21,7 +21,7 @@ from pathlib import Path
 from safetyd.campaign.generate import GeneratorConfig, generate_scenario, scenario_yaml
 from safetyd.campaign.report import write_report
 from safetyd.campaign.run import run_campaign
-from safetyd.campaign.summary import save_cases, summarise
+from safetyd.campaign.summary import GOALS, save_cases, summarise
 
 
 def generator_config(zones_path: str | Path, duration_s: float, fidelity: str) -> GeneratorConfig:
@@ -93,7 +93,7 @@ def sp_full_speed(zones_path) -> tuple[float, float]:
 
 def execute(n: int, seed: int, zones_path: str | Path, out: str | Path, *, duration_s: float = 20.0,
             fidelity: str = "detections", jobs: int | None = None, progress=None, command: str = "",
-            report: bool = True, goals: tuple | None = None) -> tuple[dict, list]:
+            report: bool = True, goals: tuple = GOALS) -> tuple[dict, list]:
     """Generate, run, summarise, save cases and write the report; returns
     (summary, records)."""
     import time
@@ -112,7 +112,7 @@ def execute(n: int, seed: int, zones_path: str | Path, out: str | Path, *, durat
     records = run_campaign(files, jobs=jobs, events_dir=str(out / "events"), progress=done)
     wall = time.perf_counter() - t0
     summary = summarise(records, seed=seed, fidelity=fidelity, zones=Path(zones_path).name, duration_s=duration_s,
-                        **({} if goals is None else {"goals": goals}))
+                        goals=goals)
     (out / "runs.json").write_text(json.dumps([r.to_json() | {"timing": None} for r in records], indent=1) + "\n")
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     (out / "timing.json").write_text(json.dumps({"wall_s": round(wall, 2), "jobs": jobs, "code": code_version(),

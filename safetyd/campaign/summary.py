@@ -27,20 +27,21 @@ SUMMED = ("protective_violations", "false_stops", "blind_stops", "blind_stop_tim
           "slow_time_s", "reorient_episodes", "id_switches")
 SMALLEST = ("min_separation_m", "min_separation_while_moving_m", "track_recall")
 LARGEST = ("max_time_to_stop_s", "reorient_error_deg", "position_rmse_m")
-# (metric, comparison, bound): the default goals (docs/campaign.md). The availability bounds are the
-# integrator's to set (``goals(...)``, ``safetyd campaign --full-speed-goal/--false-stops-goal``); no
-# protective violation is not negotiable.
-GOALS = (("protective_violations", "eq", 0), ("false_stops_per_hour", "le", 1.0), ("full_speed_fraction", "ge", 0.95))
 
 
 def goals(full_speed_fraction: float = 0.95, false_stops_per_hour: float = 1.0) -> tuple:
-    """The campaign's goals with these availability bounds (always no protective violation)."""
+    """The campaign's goals, (metric, comparison, bound) each (docs/campaign.md): the availability
+    bounds are the integrator's to set (``safetyd campaign --full-speed-goal/--false-stops-goal``);
+    no protective violation is not negotiable."""
     if not 0.0 <= full_speed_fraction <= 1.0:
         raise ValueError(f"a full-speed goal is a fraction in [0, 1], got {full_speed_fraction}")
     if not false_stops_per_hour >= 0.0:
         raise ValueError(f"a false-stop goal is a rate >= 0 per hour, got {false_stops_per_hour}")
     return (("protective_violations", "eq", 0), ("false_stops_per_hour", "le", float(false_stops_per_hour)),
             ("full_speed_fraction", "ge", float(full_speed_fraction)))
+
+
+GOALS = goals()            # the defaults
 
 
 def _holds(v, op: str, bound: float) -> bool:
