@@ -52,6 +52,9 @@ coasting --a detection--> confirmed.  Deletion:
 - a coasting track only when its covariance is meaningless (Z_d > coast_max_zd_m)
   AND its 3-sigma region cannot reach the arm: |p| - Z_d > arm_reach + person_radius.
   A coasting track that could still be close is kept, its covariance growing.
+  With ``hand_over_to_unseen`` this rule is not applied to a track last seen
+  near the arm: the two rules below decide it (a person who walked away fast
+  could have turned back into a place no camera sees).
 - a coasting track last seen away from the arm after coast_max_s; one last seen
   near the arm when the cameras have kept everything it could have reached in
   clear view for coast_visible_s (negative evidence, below);
@@ -108,6 +111,7 @@ class _Track:
     t_clear: float = -math.inf                  # coasting: when that whole reach was last seen, empty
     version: int = 0                            # bumped whenever kf.x, kf.P change (prediction memo)
     memo: tuple | None = None                   # (version, t, x, P) of the last _predicted
+    applied: tuple | None = None                # _detection_key of the last detection applied
 
 
 EVIDENCE_FRESH_S = 0.25       # the last clear view of a coasting person's reach must be this recent
@@ -130,7 +134,7 @@ class Tracker:
         self._t_latest = -math.inf
         self._clear = None                                 # this cycle's line of sight: (xy, radius) -> bool
         self.stats = {"updates": 0, "births": 0, "deleted": 0, "out_of_sequence": 0, "gated_out": 0,
-                      "handed_over": 0, "handed_over_on_pickup": 0}
+                      "handed_over": 0, "handed_over_on_pickup": 0, "redelivered": 0}
         self.hand_over_to_unseen = False                   # see the module doc's Lifecycle
         self._handed_over: list[tuple[tuple[float, float], float]] = []
 
@@ -227,6 +231,15 @@ class Tracker:
             self._lifecycle(self._t_latest, evidence=True)
 
     def _update_at(self, t: float, group: list[Detection]) -> None:
+        if self._tracks:
+            # a detection delivered again (the same stamp, cameras and position as the one a track last
+            # took) is the same measurement: applying it twice would shrink Z_d on no new evidence
+            taken = {tr.applied for tr in self._tracks}
+            fresh = [d for d in group if _detection_key(d) not in taken]
+            self.stats["redelivered"] += len(group) - len(fresh)
+            group = fresh
+            if not group:
+                return
         meas = [self._measurement(d) for d in group]
         n_t, n_d = len(self._tracks), len(group)
         d2 = np.full((n_t, n_d), np.inf)
@@ -251,6 +264,7 @@ class Tracker:
             for i, j in zip(rows, cols):
                 if allowed[i, j]:
                     self._apply(self._tracks[i], t, meas[j])
+                    self._tracks[i].applied = _detection_key(group[j])
                     assigned.add(j)
         for j, det in enumerate(group):
             if j in assigned:
@@ -304,7 +318,8 @@ class Tracker:
         _schmidt_update(kf, z, H, R)
         self._tracks.append(_Track(id=self._next_id, kf=kf, t=t, t_first=t, t_last_hit=t, hits=1,
                                    h0=h0, confirmed=self.cfg.confirm_hits <= 1,
-                                   last_xy=(float(kf.x[0, 0]), float(kf.x[1, 0]))))
+                                   last_xy=(float(kf.x[0, 0]), float(kf.x[1, 0])),
+                                   applied=_detection_key(det)))
         self._next_id += 1
         self.stats["births"] += 1
 
@@ -350,11 +365,16 @@ class Tracker:
             return unseen > self.cfg.tentative_timeout_s
         if unseen <= self.cfg.coast_after_s:
             return False
-        z_d = _z_d(P[:2, :2])
-        meaningless = z_d > self.cfg.coast_max_zd_m
-        cannot_reach = float(np.hypot(x[0], x[1])) - z_d > self.arm_reach_m + self.cfg.person_radius_m
-        if meaningless and cannot_reach:
-            return True
+        near = self._near_arm(tr)
+        if not (near and self.hand_over_to_unseen):
+            # (a track last seen near the arm is left to the rules below when the unseen space can take
+            # it over: the filter's 3 sigma says where the person went if they kept walking, the
+            # hand-over's reach where they could be if they turned back)
+            z_d = _z_d(P[:2, :2])
+            meaningless = z_d > self.cfg.coast_max_zd_m
+            cannot_reach = float(np.hypot(x[0], x[1])) - z_d > self.arm_reach_m + self.cfg.person_radius_m
+            if meaningless and cannot_reach:
+                return True
         # Negative evidence: the cameras cover the whole cell except the arm's own shadow, so a person
         # last seen away from the arm who came closer would have been seen again.  Such a track is
         # dropped after coast_max_s (its Z_d grows without bound, so the rule above alone would keep it
@@ -363,7 +383,7 @@ class Tracker:
         # (a disc around where they were last seen, growing at coast_reach_speed_mps) has been in a ready
         # camera's clear view at every cycle, with nobody detected there, for coast_visible_s
         # (safetyd.line_of_sight).  One unseen place, once, and the track is kept: fail-safe.
-        if not self._near_arm(tr):
+        if not near:
             return unseen > self.cfg.coast_max_s
         return (not tr.evidence_lost and t - tr.t_clear <= EVIDENCE_FRESH_S
                 and unseen >= self.cfg.coast_after_s + self.cfg.coast_visible_s)
@@ -471,3 +491,9 @@ def _z_d(P_xy: FloatArray) -> float:
 def _finite_detection(d: Detection) -> bool:
     return (math.isfinite(d.stamp) and bool(np.all(np.isfinite(d.xy)))
             and bool(np.all(np.isfinite(d.cov))))
+
+
+def _detection_key(d: Detection) -> tuple:
+    """What makes two deliveries the same measurement: stamp, cameras, position."""
+    xy = np.asarray(d.xy, dtype=float)
+    return (float(d.stamp), tuple(d.cameras), float(xy[0]), float(xy[1]))

@@ -129,6 +129,23 @@ def test_a_frame_older_than_the_last_update_is_not_applied():
     assert len(trk.tracks_at(1.0)) == 1                           # and it starts no new track
 
 
+def test_a_detection_delivered_twice_updates_its_track_once():
+    once, twice = Tracker(CFG), Tracker(CFG)
+    for trk in (once, twice):
+        feed(trk, lambda t: (2.0, 1.0), 0.0, 1.0)
+    again = det(1.0, (2.0, 1.0))                                  # the last frame's detection, redelivered
+    twice.update([again], now=1.0)
+    twice.update([det(1.0, (2.0, 1.0)), det(1.0, (2.0, 1.0))])    # and twice in one batch
+    a, b = once.tracks_at(1.0), twice.tracks_at(1.0)
+    assert len(b) == 1 and np.array_equal(a[0].xy, b[0].xy) and np.array_equal(a[0].cov, b[0].cov)
+    assert a[0].z_d == b[0].z_d and twice.stats["redelivered"] == 3
+    assert twice.stats["updates"] == once.stats["updates"] and twice.stats["births"] == 1
+    # another camera's detection at the same stamp is a new measurement and is applied
+    twice.update([Detection(stamp=1.0, xy=np.array([2.01, 1.0]), cov=np.eye(2) * 0.05**2, cameras=("y",))])
+    assert twice.stats["updates"] == once.stats["updates"] + 1
+    assert twice.tracks_at(1.0)[0].z_d < a[0].z_d
+
+
 def test_same_inputs_give_the_same_tracks():
     def run():
         trk = Tracker(CFG)
@@ -418,6 +435,32 @@ def test_with_unseen_space_a_coasting_track_whose_reach_went_unseen_is_handed_ov
     assert np.hypot(xy[0] - 0.9, xy[1] - 0.3) < 0.15
     assert reach == pytest.approx(0.2 + CFG.coast_reach_speed_mps * gone, abs=0.25)   # Z_d at the last hit ~0.2 m
     assert trk.pop_handed_over() == [] and trk.stats["handed_over"] == 1 and all(not a for a in alive[int(gone * 15):])
+
+
+@pytest.mark.parametrize("hand_over", [True, False])
+def test_a_track_last_seen_near_the_arm_walking_away_fast_is_handed_over_not_dropped(hand_over):
+    """A review found the Z_d rule (meaningless and cannot reach the arm within 3 sigma) running before
+    the near-arm rules: a person last seen near the arm walking away fast was deleted once the filter
+    said they could not come back, while the hand-over's reach (coast_reach_speed_mps in any direction)
+    still covered the arm. With the unseen space on, the near-arm rules decide such a track."""
+    trk = Tracker(CFG)
+    trk.hand_over_to_unseen = hand_over
+    t = feed(trk, lambda t: (1.0 + 2.0 * t, 0.0), 0.0, 0.6)          # near the arm, leaving at 2 m/s
+    trk.set_line_of_sight(lambda xy, radius: False)                 # then nowhere in view
+    gone = None
+    for k in range(1, 151):
+        trk.update([], now=t + k / 15.0)
+        if not trk.tracks_at(t + k / 15.0):
+            gone = k / 15.0
+            break
+    assert gone is not None
+    if hand_over:
+        assert CFG.coast_max_s < gone <= CFG.coast_max_s + 0.1
+        (xy, reach), = trk.pop_handed_over()
+        assert np.hypot(xy[0], xy[1]) - reach < trk.arm_reach_m           # the reach covers the arm
+        assert trk.stats["deleted"] == 0 and trk.stats["handed_over"] == 1
+    else:                                                           # no unseen space: the Z_d rule as before
+        assert gone < CFG.coast_max_s and trk.stats["deleted"] == 1 and trk.pop_handed_over() == []
 
 
 def test_a_track_seen_clear_is_dropped_not_handed_over_and_none_is_without_unseen_space():
