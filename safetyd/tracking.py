@@ -134,7 +134,8 @@ class Tracker:
         self._t_latest = -math.inf
         self._clear = None                                 # this cycle's line of sight: (xy, radius) -> bool
         self.stats = {"updates": 0, "births": 0, "deleted": 0, "out_of_sequence": 0, "gated_out": 0,
-                      "handed_over": 0, "handed_over_on_pickup": 0, "redelivered": 0}
+                      "handed_over": 0, "handed_over_on_pickup": 0, "handed_over_far": 0,
+                      "redelivered": 0}
         self.hand_over_to_unseen = False                   # see the module doc's Lifecycle
         self._handed_over: list[tuple[tuple[float, float], float]] = []
 
@@ -334,7 +335,12 @@ class Tracker:
             if evidence:
                 self._watch(tr, t)
             if self._should_delete(tr, t):
-                self.stats["deleted"] += 1
+                far = self._far_hand_over(tr, t)
+                if far is not None:
+                    self._handed_over.append(far)
+                    self.stats["handed_over_far"] += 1
+                else:
+                    self.stats["deleted"] += 1
             elif self._should_hand_over(tr, t):
                 self._handed_over.append((tr.last_xy, self._reach(tr, t)))
                 self.stats["handed_over"] += 1
@@ -351,6 +357,21 @@ class Tracker:
     def _should_hand_over(self, tr: _Track, t: float) -> bool:
         return (self.hand_over_to_unseen and tr.confirmed and tr.evidence_lost and self._near_arm(tr)
                 and t - tr.t_last_hit > self.cfg.coast_max_s)
+
+    def _far_hand_over(self, tr: _Track, t: float) -> tuple[tuple[float, float], float] | None:
+        """A confirmed track last seen away from the arm, deleted after coast_max_s, whose predicted
+        3-sigma region reaches the arm (someone walking in whom no camera saw again): that region,
+        for the unseen space, instead of forgetting them."""
+        if not (self.hand_over_to_unseen and tr.confirmed and not self._near_arm(tr)
+                and t - tr.t_last_hit > self.cfg.coast_max_s):
+            return None
+        x, P = self._predicted(tr, t)
+        z_d = _z_d(P[:2, :2])
+        if not (math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(z_d)):
+            return (tr.last_xy, math.inf)
+        if math.hypot(x[0], x[1]) - z_d > self.arm_reach_m + self.cfg.person_radius_m:
+            return None
+        return ((float(x[0]), float(x[1])), z_d)
 
     def _reach(self, tr: _Track, t: float) -> float:
         """Where a coasting person could be by t: within this of where they were last seen."""

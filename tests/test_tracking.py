@@ -463,6 +463,36 @@ def test_a_track_last_seen_near_the_arm_walking_away_fast_is_handed_over_not_dro
         assert gone < CFG.coast_max_s and trk.stats["deleted"] == 1 and trk.pop_handed_over() == []
 
 
+@pytest.mark.parametrize("heading", ["in", "out"])
+def test_a_track_last_seen_away_from_the_arm_heading_in_is_handed_over_after_coast_max_s(heading):
+    """The review's other deletion finding: a track last seen a little beyond "near the arm" was dropped
+    after coast_max_s whatever its heading, so someone walking in whom no camera saw again was forgotten
+    while their prediction was already past the arm. With the unseen space on, such a track's predicted
+    3-sigma region, where it reaches the arm, is handed over instead; one heading away is dropped."""
+    trk = Tracker(CFG)
+    trk.hand_over_to_unseen = True
+    v = -1.0 if heading == "in" else 1.0
+    t = feed(trk, lambda t: (4.0 + v * t if heading == "in" else 2.6 + v * t, 0.0), 0.0, 1.4)
+    last = trk.tracks_at(t)[0].xy
+    assert np.hypot(*last) > trk.arm_reach_m + CFG.person_radius_m + CFG.coast_keep_near_m   # not "near"
+    gone = None
+    for k in range(1, 151):
+        trk.update([], now=t + k / 15.0)
+        if not trk.tracks_at(t + k / 15.0):
+            gone = k / 15.0
+            break
+    handed = trk.pop_handed_over()
+    if heading == "in":
+        assert CFG.coast_max_s - 1e-9 <= gone <= CFG.coast_max_s + 0.1, gone
+        (xy, z_d), = handed
+        assert xy[0] == pytest.approx(last[0] + v * gone, abs=0.3)         # where the filter predicts them
+        assert np.hypot(*xy) - z_d <= trk.arm_reach_m + CFG.person_radius_m
+        assert trk.stats["handed_over_far"] == 1 and trk.stats["deleted"] == 0
+    else:                                      # (dropped by the Z_d rule once it cannot come back, or at coast_max_s)
+        assert gone <= CFG.coast_max_s + 0.1
+        assert handed == [] and trk.stats["deleted"] == 1 and trk.stats["handed_over_far"] == 0
+
+
 def test_a_track_seen_clear_is_dropped_not_handed_over_and_none_is_without_unseen_space():
     trk = Tracker(CFG)
     trk.hand_over_to_unseen = True
