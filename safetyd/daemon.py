@@ -356,6 +356,16 @@ class Daemon:
             self._reorient = ReorientServo(self.cameras, self.arm)
         return self._reorient
 
+    def log_start(self, detail: str) -> Event:
+        """The event that opens a run in the log (``safetyd run``): the daemon's
+        clock starts again near 0 on every run, so ``detail`` says which run
+        this is (wall-clock time, process, configuration).  Written and
+        flushed like every event; raises if the log cannot be written."""
+        st = self.sup_state.state.name
+        ev = Event(self.clock.now(), "start", st, st, Reason.STARTUP.value, detail=detail)
+        self.log.write(ev)
+        return ev
+
     def shutdown(self, reason: Reason = Reason.SHUTDOWN) -> None:
         """Protective stop, logged and flushed, then the command (SIGTERM path)."""
         now = self.clock.now()

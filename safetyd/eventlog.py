@@ -1,6 +1,7 @@
 """Append-only event log: one JSON object per line, durable before the command.
 
-Every transition, reset, fault and configuration event is one line::
+Every transition, reset, fault and configuration event, and the start of a
+``safetyd run`` (``kind: start``), is one line::
 
     {"t": 4.93, "kind": "transition", "from": "RUN", "to": "SLOW", "reason": "warning_distance",
      "terms": {"S": 1.71, "S_p": 0.93, ...}, "person": 3, "link": "e2", "detail": ""}

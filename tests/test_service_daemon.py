@@ -28,6 +28,7 @@ import sys
 import threading
 import time
 import urllib.request
+from datetime import datetime, timezone
 from pathlib import Path
 
 import pytest
@@ -353,6 +354,17 @@ def test_metrics_and_status_endpoints_agree_with_the_event_log(lifecycle):
     info = re.search(r'safetyd_config_info\{path="[^"]+",sha256="([0-9a-f]{64})"\}', expo)
     assert info and info.group(1) == status["config"]["sha256"] == lifecycle["first_sha"]
     assert lifecycle["healthz"] == b"ok\n"
+
+
+def test_the_first_event_of_a_run_says_which_run_it_is(lifecycle):
+    first = lifecycle["events_final"][0]
+    assert (first["kind"], first["from"], first["to"], first["reason"]) == ("start", "STARTUP", "STARTUP", "startup")
+    m = re.fullmatch(r"safetyd \S+ pid (\d+) started (\S+); config (.+) sha256=([0-9a-f]{64})", first["detail"])
+    assert m, first["detail"]
+    assert m.group(3) == str(lifecycle["zones"]) and m.group(4) == lifecycle["first_sha"]
+    started = datetime.fromisoformat(m.group(2))
+    assert started.tzinfo is not None and abs((datetime.now(timezone.utc) - started).total_seconds()) < 600
+    assert sum(e["kind"] == "start" for e in lifecycle["events_final"]) == 1
 
 
 def test_sigterm_brings_the_arm_to_rest_then_exits_0(lifecycle):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import io
 import math
+import os
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -93,6 +94,10 @@ class FakeDaemon:
     def shutdown(self) -> None:
         self.shutdowns += 1
 
+    def log_start(self, detail: str) -> Event:
+        self.started = detail
+        return Event(self.clock.now(), "start", "STARTUP", "STARTUP", Reason.STARTUP.value, detail=detail)
+
     def step(self, cycle_overrun: bool = False) -> CycleResult:
         now = self.clock.now()
         self.overrun_inputs.append(cycle_overrun)
@@ -161,7 +166,7 @@ def test_ready_once_cameras_stream_then_stop_sequence_on_sigterm(tmp_path):
     assert kinds[0] == "ready" and kinds.count("ready") == 1
     assert kinds[-1] == "stopping"
     assert h.daemon.shutdowns == 1 and h.closed == [1]
-    assert h.runner.events_total == 2              # STARTUP -> RUN and the shutdown stop
+    assert h.runner.events_total == 3              # the run's start, STARTUP -> RUN and the shutdown stop
     text = h.out.getvalue()
     assert "SIGTERM received: protective stop (RUN -> STOP, reason shutdown)" in text
     assert "arm at rest (0.0000 m/s)" in text
@@ -287,3 +292,25 @@ def test_time_lost_outside_the_cycle_is_an_overrun_too(tmp_path):
     assert h.daemon.overrun_inputs[10] is True and not any(h.daemon.overrun_inputs[:10])
     assert not any(h.daemon.overrun_inputs[11:])
     assert "loop late: the next cycle starts" in h.out.getvalue()
+
+
+def test_an_event_log_that_cannot_take_the_start_event_stops_the_run_before_any_cycle(tmp_path):
+    h = _runner(tmp_path, stop_after_s=1.0)
+
+    def unwritable(detail):
+        raise OSError(28, "No space left on device")
+    h.daemon.log_start = unwritable
+    assert h.runner.run() == 1
+    assert h.daemon.steps == 0 and h.daemon.shutdowns == 1 and h.closed == [1]
+    text = h.out.getvalue()
+    assert "the event log cannot be written (OSError: [Errno 28] No space left on device)" in text
+    assert "event log not writable: protective stop" in text
+
+
+def test_the_start_event_names_the_version_process_time_and_configuration(tmp_path):
+    h = _runner(tmp_path, stop_after_s=0.2)
+    assert h.runner.run() == 0
+    detail = h.daemon.started
+    assert detail.startswith("safetyd 0.") and f"pid {os.getpid()} started 20" in detail
+    assert detail.endswith(f"config {h.zpath} sha256={hashlib.sha256(h.zpath.read_bytes()).hexdigest()}")
+    assert "event t=0.000000 kind=start from=STARTUP to=STARTUP reason=startup detail=" in h.out.getvalue()

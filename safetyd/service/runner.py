@@ -30,10 +30,12 @@ import sys
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
+from datetime import datetime, timezone
 from typing import Callable, TextIO
 
 import numpy as np
 
+from safetyd import __version__
 from safetyd.config import LoadedZones, load_zones_with_hash
 from safetyd.errors import ConfigError
 from safetyd.service.http import ServiceMetrics, finite_or_none
@@ -228,6 +230,16 @@ class Runner:
         self.log.info(f"control loop at {cfg.service.cycle_hz:g} Hz; watchdog "
                       + (f"ping every {wd:.3f} s" if wd else "off (no WATCHDOG_USEC)")
                       + ("; notify socket " + str(self.notifier.name) if self.notifier.enabled else "; not under systemd"))
+        try:
+            start = self.daemon.log_start(
+                f"safetyd {__version__} pid {os.getpid()} started "
+                f"{datetime.now(timezone.utc).isoformat(timespec='milliseconds')}; "
+                f"config {self.zones.path} sha256={self.zones.sha256}")
+        except Exception as e:  # noqa: BLE001 - no event log: no run (the arm stays held)
+            self.log.error(f"the event log cannot be written ({type(e).__name__}: {e})")
+            return self._shutdown("event log not writable", 1)
+        self._count_event(start)
+        self.log.info(event_line(start))
         next_t = self.mono()
         self._overran = False
         while True:
