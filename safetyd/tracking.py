@@ -67,6 +67,11 @@ coasting --a detection--> confirmed.  Deletion:
   where a camera sees clear.  Without it such a track is kept until seen again,
   its Z_d growing over the whole cell (campaign F4: an orphan holding STOP for
   up to 10 s with nobody there).
+- with ``hand_over_to_unseen``, two deletions become hand-overs of the reach
+  (``_hand_over_instead``): a confirmed track last seen away from the arm, due
+  after coast_max_s, whose predicted 3-sigma region reaches the arm (someone
+  walking in whom no camera saw again; ``stats["handed_over_far"]``), and a
+  coasting track last seen near the arm whose filter ran out of the room.
 
 Z_d (the SSM position uncertainty) is the 3-sigma radius of the largest
 eigenvalue of the position covariance: Z_d = 3 sqrt(lambda_max(P_xy)).
@@ -92,6 +97,7 @@ SIGMA_BIRTH_M = 10.0         # vague position prior a first detection overrides
 SIGMA_V0_MPS = 1.0          # prior on a new track's velocity (walking speed scale)
 Q_BIAS_M2_PER_S = 0.02**2   # the height error may drift a little (posture)
 SAME_STAMP_S = 1e-6
+HANDLED_MEMORY_S = 2.0       # a redelivered detection is recognised this long after its stamp
 HEIGHT_ROW_MIN_GAIN = 0.05  # |B_h - 1| below this: the detection says nothing about the height
 
 
@@ -111,7 +117,6 @@ class _Track:
     t_clear: float = -math.inf                  # coasting: when that whole reach was last seen, empty
     version: int = 0                            # bumped whenever kf.x, kf.P change (prediction memo)
     memo: tuple | None = None                   # (version, t, x, P) of the last _predicted
-    applied: tuple | None = None                # _detection_key of the last detection applied
 
 
 EVIDENCE_FRESH_S = 0.25       # the last clear view of a coasting person's reach must be this recent
@@ -138,6 +143,7 @@ class Tracker:
                       "redelivered": 0}
         self.hand_over_to_unseen = False                   # see the module doc's Lifecycle
         self._handed_over: list[tuple[tuple[float, float], float]] = []
+        self._handled: dict[tuple, None] = {}              # keys of the detections handled lately, in order
 
     def set_line_of_sight(self, clear) -> None:
         """``clear(xy, radius) -> bool`` for this cycle
@@ -232,15 +238,26 @@ class Tracker:
             self._lifecycle(self._t_latest, evidence=True)
 
     def _update_at(self, t: float, group: list[Detection]) -> None:
-        if self._tracks:
-            # a detection delivered again (the same stamp, cameras and position as the one a track last
-            # took) is the same measurement: applying it twice would shrink Z_d on no new evidence
-            taken = {tr.applied for tr in self._tracks}
-            fresh = [d for d in group if _detection_key(d) not in taken]
-            self.stats["redelivered"] += len(group) - len(fresh)
-            group = fresh
-            if not group:
-                return
+        # a detection delivered again (the same stamp, cameras and position as one handled before:
+        # applied, gated out or born) is the same measurement: applying it twice would shrink Z_d on no
+        # new evidence, or start a second track for one person
+        fresh = []
+        for d in group:
+            key = _detection_key(d)
+            if key in self._handled:
+                self.stats["redelivered"] += 1
+            else:
+                self._handled[key] = None
+                fresh.append(d)
+        group = fresh
+        if not group:
+            return
+        horizon = t - HANDLED_MEMORY_S
+        while self._handled:
+            oldest = next(iter(self._handled))
+            if oldest[0] >= horizon:
+                break
+            del self._handled[oldest]
         meas = [self._measurement(d) for d in group]
         n_t, n_d = len(self._tracks), len(group)
         d2 = np.full((n_t, n_d), np.inf)
@@ -265,7 +282,6 @@ class Tracker:
             for i, j in zip(rows, cols):
                 if allowed[i, j]:
                     self._apply(self._tracks[i], t, meas[j])
-                    self._tracks[i].applied = _detection_key(group[j])
                     assigned.add(j)
         for j, det in enumerate(group):
             if j in assigned:
@@ -319,8 +335,7 @@ class Tracker:
         _schmidt_update(kf, z, H, R)
         self._tracks.append(_Track(id=self._next_id, kf=kf, t=t, t_first=t, t_last_hit=t, hits=1,
                                    h0=h0, confirmed=self.cfg.confirm_hits <= 1,
-                                   last_xy=(float(kf.x[0, 0]), float(kf.x[1, 0])),
-                                   applied=_detection_key(det)))
+                                   last_xy=(float(kf.x[0, 0]), float(kf.x[1, 0]))))
         self._next_id += 1
         self.stats["births"] += 1
 
@@ -334,11 +349,12 @@ class Tracker:
         for tr in self._tracks:
             if evidence:
                 self._watch(tr, t)
-            if self._should_delete(tr, t):
-                far = self._far_hand_over(tr, t)
-                if far is not None:
-                    self._handed_over.append(far)
-                    self.stats["handed_over_far"] += 1
+            why = self._should_delete(tr, t)
+            if why is not None:
+                instead = self._hand_over_instead(tr, t, why)
+                if instead is not None:
+                    self._handed_over.append((tr.last_xy, self._reach(tr, t)))
+                    self.stats[instead] += 1
                 else:
                     self.stats["deleted"] += 1
             elif self._should_hand_over(tr, t):
@@ -358,34 +374,20 @@ class Tracker:
         return (self.hand_over_to_unseen and tr.confirmed and tr.evidence_lost and self._near_arm(tr)
                 and t - tr.t_last_hit > self.cfg.coast_max_s)
 
-    def _far_hand_over(self, tr: _Track, t: float) -> tuple[tuple[float, float], float] | None:
-        """A confirmed track last seen away from the arm, deleted after coast_max_s, whose predicted
-        3-sigma region reaches the arm (someone walking in whom no camera saw again): that region,
-        for the unseen space, instead of forgetting them."""
-        if not (self.hand_over_to_unseen and tr.confirmed and not self._near_arm(tr)
-                and t - tr.t_last_hit > self.cfg.coast_max_s):
-            return None
-        x, P = self._predicted(tr, t)
-        z_d = _z_d(P[:2, :2])
-        if not (math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(z_d)):
-            return (tr.last_xy, math.inf)
-        if math.hypot(x[0], x[1]) - z_d > self.arm_reach_m + self.cfg.person_radius_m:
-            return None
-        return ((float(x[0]), float(x[1])), z_d)
-
     def _reach(self, tr: _Track, t: float) -> float:
         """Where a coasting person could be by t: within this of where they were last seen."""
         return tr.z_last + self.cfg.coast_reach_speed_mps * (t - tr.t_last_hit)
 
-    def _should_delete(self, tr: _Track, t: float) -> bool:
+    def _should_delete(self, tr: _Track, t: float) -> str | None:
+        """Why the track should go now (``_lifecycle`` may hand it over instead), or None."""
         x, P = self._predicted(tr, t)
         if self._outside_room(x[:2], P[:2, :2]):
-            return True
+            return "left the room"
         unseen = t - tr.t_last_hit
         if not tr.confirmed:
-            return unseen > self.cfg.tentative_timeout_s
+            return "tentative timeout" if unseen > self.cfg.tentative_timeout_s else None
         if unseen <= self.cfg.coast_after_s:
-            return False
+            return None
         near = self._near_arm(tr)
         if not (near and self.hand_over_to_unseen):
             # (a track last seen near the arm is left to the rules below when the unseen space can take
@@ -395,7 +397,7 @@ class Tracker:
             meaningless = z_d > self.cfg.coast_max_zd_m
             cannot_reach = float(np.hypot(x[0], x[1])) - z_d > self.arm_reach_m + self.cfg.person_radius_m
             if meaningless and cannot_reach:
-                return True
+                return "meaningless and cannot reach the arm"
         # Negative evidence: the cameras cover the whole cell except the arm's own shadow, so a person
         # last seen away from the arm who came closer would have been seen again.  Such a track is
         # dropped after coast_max_s (its Z_d grows without bound, so the rule above alone would keep it
@@ -405,9 +407,35 @@ class Tracker:
         # camera's clear view at every cycle, with nobody detected there, for coast_visible_s
         # (safetyd.line_of_sight).  One unseen place, once, and the track is kept: fail-safe.
         if not near:
-            return unseen > self.cfg.coast_max_s
-        return (not tr.evidence_lost and t - tr.t_clear <= EVIDENCE_FRESH_S
-                and unseen >= self.cfg.coast_after_s + self.cfg.coast_visible_s)
+            return "coasted away from the arm" if unseen > self.cfg.coast_max_s else None
+        if (not tr.evidence_lost and t - tr.t_clear <= EVIDENCE_FRESH_S
+                and unseen >= self.cfg.coast_after_s + self.cfg.coast_visible_s):
+            return "seen clear"
+        return None
+
+    def _hand_over_instead(self, tr: _Track, t: float, why: str) -> str | None:
+        """With the unseen space on, a confirmed coasting track due for deletion whose person could
+        still come to the arm is handed over (its reach) instead of forgotten; the stats key, or None.
+
+        - Last seen near the arm and "left the room" (a filter that runs away at several m/s): the
+          person may have turned back, as for the near-arm rules.
+        - Last seen away from the arm, coasted coast_max_s, and its predicted 3-sigma region reaches the
+          arm: someone walking in whom no camera saw again.  (The region only decides; what is handed
+          over is the reach, z_last + coast_reach_speed_mps x the time unseen, the bound every hand-over
+          uses: after 3 s it is ~6 m, the 3-sigma radius ~10 m.)
+        """
+        if not (self.hand_over_to_unseen and tr.confirmed and t - tr.t_last_hit > self.cfg.coast_after_s):
+            return None
+        if why == "left the room":
+            return "handed_over" if self._near_arm(tr) else None
+        if why != "coasted away from the arm":
+            return None
+        x, P = self._predicted(tr, t)
+        z_d = _z_d(P[:2, :2])
+        if math.isfinite(x[0]) and math.isfinite(x[1]) and math.isfinite(z_d) and \
+                math.hypot(x[0], x[1]) - z_d > self.arm_reach_m + self.cfg.person_radius_m:
+            return None
+        return "handed_over_far"
 
     def _near_arm(self, tr: _Track) -> bool:
         return math.hypot(*tr.last_xy) <= self.arm_reach_m + self.cfg.person_radius_m + self.cfg.coast_keep_near_m

@@ -141,6 +141,7 @@ class UnseenSpace:
         self._tgt1 = tgt.reshape(-1, 3)                                   # row cell * H + h
         self.occupied = np.ones((self.n, self.n), bool)           # before the first update: unknown
         self._t: float | None = None
+        self._pending: np.ndarray | None = None   # seeds given before the first update
         self._carry = 0.0
         self._links: tuple[LinkState, ...] = ()
         self._vp_key: tuple[bytes, bytes, bytes] | None = None   # virtual_people's last question and answer
@@ -163,6 +164,7 @@ class UnseenSpace:
         if not finite:
             self.occupied = np.ones((self.n, self.n), bool)
             self._t, self._carry = float(now), 0.0
+            self._pending = None                     # (every cell holds them)
             return
         a, b, r = occ
         grown = None if self._t is None else self._grown(now)
@@ -188,8 +190,11 @@ class UnseenSpace:
         keep_out[self._w[sel[keep]]] = True
         keep_out = keep_out.reshape(self.n, self.n)
         if grown is None:
-            # every unseen cell connected to the outside through unseen cells
+            # every unseen cell connected to the outside through unseen cells, and the seeds so far
             grown = self._flood(self._outside, ~keep_out)
+            if self._pending is not None:
+                grown = grown | self._pending
+                self._pending = None
         self.occupied = (grown & ~keep_out) | self._outside
         self._t = float(now)
 
@@ -201,14 +206,22 @@ class UnseenSpace:
         ready camera sees clear, the arm fills or a track stands on, so only
         the unseen places the person could have walked to stay.  Non-finite
         input: every watched cell."""
+        disc = self._disc(xy, radius)
         if self._t is None:
-            return                                  # before the first update every cell is possibly occupied
+            # before the first update every cell is possibly occupied, but that update keeps only the
+            # unseen cells connected to the outside: a seed is added to what it keeps (a shadow closed
+            # off next to the column would otherwise count as empty)
+            self._pending = disc if self._pending is None else self._pending | disc
+            return
+        self.occupied |= disc
+
+    def _disc(self, xy: Sequence[float], radius: float) -> np.ndarray:
+        """(n, n) the cells whose square meets the disc; every cell for non-finite input."""
         x, y, r = float(xy[0]), float(xy[1]), float(radius)
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(r)):
-            self.occupied[...] = True
-            return
+            return np.ones((self.n, self.n), bool)
         d = np.hypot(self._xy[:, 0] - x, self._xy[:, 1] - y).reshape(self.n, self.n)
-        self.occupied |= d <= r + self.cell * (0.5 * math.sqrt(2.0))
+        return d <= r + self.cell * (0.5 * math.sqrt(2.0))
 
     def _grown(self, now: float) -> np.ndarray:
         """The possibly occupied set grown by the walk since the last update

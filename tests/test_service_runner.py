@@ -299,12 +299,16 @@ def test_an_event_log_that_cannot_take_the_start_event_stops_the_run_before_any_
 
     def unwritable(detail):
         raise OSError(28, "No space left on device")
+    def unloggable_stop():                     # the shutdown's own event cannot be written either
+        h.daemon.shutdowns += 1
+        raise OSError(28, "No space left on device")
     h.daemon.log_start = unwritable
-    assert h.runner.run() == 1
+    h.daemon.shutdown = unloggable_stop
+    assert h.runner.run() == 1               # (Daemon.shutdown sends HOLD before it raises: test_replay)
     assert h.daemon.steps == 0 and h.daemon.shutdowns == 1 and h.closed == [1]
     text = h.out.getvalue()
-    assert "the event log cannot be written (OSError: [Errno 28] No space left on device)" in text
-    assert "event log not writable: protective stop" in text
+    assert "the run's start event cannot be logged (OSError: [Errno 28] No space left on device)" in text
+    assert "the shutdown stop could not be logged" in text and "the arm is held all the same" in text
 
 
 def test_the_start_event_names_the_version_process_time_and_configuration(tmp_path):

@@ -140,6 +140,21 @@ def test_a_detection_delivered_twice_updates_its_track_once():
     assert len(b) == 1 and np.array_equal(a[0].xy, b[0].xy) and np.array_equal(a[0].cov, b[0].cov)
     assert a[0].z_d == b[0].z_d and twice.stats["redelivered"] == 3
     assert twice.stats["updates"] == once.stats["updates"] and twice.stats["births"] == 1
+    # two copies in one batch with nobody tracked yet: one track, not two
+    fresh = Tracker(CFG)
+    fresh.update([det(0.0, (2.0, 1.0)), det(0.0, (2.0, 1.0))], now=0.0)
+    assert fresh.stats["births"] == 1 and fresh.stats["redelivered"] == 1
+    # a whole batch redelivered: the detection gated out the first time is not applied the second
+    a2, b2 = Tracker(CFG), Tracker(CFG)
+    for trk in (a2, b2):
+        feed(trk, lambda t: (2.0, 1.0), 0.0, 1.0)
+    batch = [det(1.0 + 1 / 15, (2.0, 1.0)),
+             Detection(stamp=1.0 + 1 / 15, xy=np.array([2.02, 1.0]), cov=np.eye(2) * 0.05**2, cameras=("y",))]
+    a2.update(batch, now=1.1)
+    b2.update(batch, now=1.1)
+    b2.update(batch, now=1.1)
+    assert b2.tracks_at(1.1)[0].z_d == a2.tracks_at(1.1)[0].z_d and b2.stats["redelivered"] == 2
+    assert b2.stats["gated_out"] == a2.stats["gated_out"] == 1
     # another camera's detection at the same stamp is a new measurement and is applied
     twice.update([Detection(stamp=1.0, xy=np.array([2.01, 1.0]), cov=np.eye(2) * 0.05**2, cameras=("y",))])
     assert twice.stats["updates"] == once.stats["updates"] + 1
@@ -474,6 +489,7 @@ def test_a_track_last_seen_away_from_the_arm_heading_in_is_handed_over_after_coa
     v = -1.0 if heading == "in" else 1.0
     t = feed(trk, lambda t: (4.0 + v * t if heading == "in" else 2.6 + v * t, 0.0), 0.0, 1.4)
     last = trk.tracks_at(t)[0].xy
+    trk._tracks_z_last = trk._tracks[0].z_last
     assert np.hypot(*last) > trk.arm_reach_m + CFG.person_radius_m + CFG.coast_keep_near_m   # not "near"
     gone = None
     for k in range(1, 151):
@@ -484,13 +500,65 @@ def test_a_track_last_seen_away_from_the_arm_heading_in_is_handed_over_after_coa
     handed = trk.pop_handed_over()
     if heading == "in":
         assert CFG.coast_max_s - 1e-9 <= gone <= CFG.coast_max_s + 0.1, gone
-        (xy, z_d), = handed
-        assert xy[0] == pytest.approx(last[0] + v * gone, abs=0.3)         # where the filter predicts them
-        assert np.hypot(*xy) - z_d <= trk.arm_reach_m + CFG.person_radius_m
+        (xy, reach), = handed                                        # the reach, as every hand-over
+        assert np.allclose(xy, last, atol=0.01)
+        assert reach == pytest.approx(trk._tracks_z_last + CFG.coast_reach_speed_mps * gone, abs=0.01)
+        assert np.hypot(*xy) - reach < trk.arm_reach_m
         assert trk.stats["handed_over_far"] == 1 and trk.stats["deleted"] == 0
     else:                                      # (dropped by the Z_d rule once it cannot come back, or at coast_max_s)
         assert gone <= CFG.coast_max_s + 0.1
         assert handed == [] and trk.stats["deleted"] == 1 and trk.stats["handed_over_far"] == 0
+
+
+def _coast_until_gone(trk, t, clear=None, hz=15.0, max_s=10.0):
+    if clear is not None:
+        trk.set_line_of_sight(clear)
+    for k in range(1, int(max_s * hz) + 1):
+        trk.update([], now=t + k / hz)
+        if not trk.tracks_at(t + k / hz):
+            return k / hz
+    return None
+
+
+def test_the_far_hand_over_needs_the_unseen_space_and_a_region_that_reaches_the_arm():
+    # without the unseen space nothing is handed over (the daemon would FAULT on a hand-over with
+    # nowhere to go): the track walking in is dropped after coast_max_s, as before
+    off = Tracker(CFG)
+    t = feed(off, lambda t: (4.0 - t, 0.0), 0.0, 1.4)
+    assert _coast_until_gone(off, t) == pytest.approx(CFG.coast_max_s, abs=0.1)
+    assert off.pop_handed_over() == [] and off.stats["deleted"] == 1
+    # a slow filter (small Z_d) heading away in a large room: still alive at coast_max_s, its region
+    # does not reach the arm, dropped; the same filter heading in is handed over
+    cfg = TrackingConfig(max_accel_mps2=0.3)
+    for v, handed in ((1.0, 0), (-1.0, 1)):
+        trk = Tracker(cfg, room_size_m=(30, 30, 3))
+        trk.hand_over_to_unseen = True
+        t = feed(trk, lambda t, v=v: ((2.7 if v > 0 else 4.2) + v * t, 0.0), 0.0, 1.4)
+        gone = _coast_until_gone(trk, t)
+        assert gone == pytest.approx(cfg.coast_max_s, abs=0.1)
+        assert len(trk.pop_handed_over()) == handed == trk.stats["handed_over_far"]
+        assert trk.stats["deleted"] == 1 - handed
+
+
+def test_a_track_last_seen_near_the_arm_whose_filter_runs_out_of_the_room_is_handed_over():
+    """The room rule (3 sigma wholly beyond a wall) deleted a track last seen near the arm whose filter
+    ran off at 4 m/s, though the person could have turned back; with the unseen space on it is handed
+    over like the other near-arm rules."""
+    for hand_over in (True, False):
+        trk = Tracker(CFG, room_size_m=(6, 6, 3))
+        trk.hand_over_to_unseen = hand_over
+        t = feed(trk, lambda t: (0.8 + 4.0 * t, 0.0), 0.0, 0.4)
+        tr = trk._tracks[0]
+        assert trk._near_arm(tr)
+        gone = _coast_until_gone(trk, t, clear=lambda xy, r: False)
+        assert gone is not None and gone < 1.0                       # the filter leaves the 6 m room fast
+        handed = trk.pop_handed_over()
+        if hand_over:                       # where they were last seen, grown at walking speed from then on
+            (xy, reach), = handed
+            assert xy == tr.last_xy and reach == pytest.approx(tr.z_last + CFG.coast_reach_speed_mps * gone, abs=1e-6)
+            assert trk.stats["handed_over"] == 1 and trk.stats["deleted"] == 0
+        else:
+            assert handed == [] and trk.stats["deleted"] == 1
 
 
 def test_a_track_seen_clear_is_dropped_not_handed_over_and_none_is_without_unseen_space():

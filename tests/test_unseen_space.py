@@ -190,3 +190,19 @@ def test_a_handed_over_reach_keeps_only_its_unseen_places():
     assert len(u.occupied_xy()) == 0
     u.seed((1.0, 0.0), float("nan"))                              # garbage: everything
     assert u.occupied[u.watched].all()
+
+
+def test_a_seed_given_before_the_first_update_is_kept_in_a_closed_off_shadow():
+    """A review found a seed made before the first update ignored: that update keeps only the unseen
+    cells connected to the outside, so a hand-over on the first cycle (a SIGHUP that turns coverage on
+    with a person coasting next to the column) counted a closed-off shadow as empty."""
+    track = Track(1, TrackStatus.CONFIRMED, 0.0, np.array([1.0, 0.0]), np.zeros(2), np.eye(4) * 0.01, 0.0, 0.1)
+    plain, seeded = space(), space()
+    seeded.seed((0.5, 0.0), 0.6)                                  # a person who could be behind the column
+    for u in (plain, seeded):
+        u.update(0.0, UP, ["left"], [], [track])                  # the track's floor closes the column's shadow
+    assert nearest(plain) > 1.3                                   # the closed shadow: empty at first look
+    assert nearest(seeded) < 0.5                                  # the seed's unseen cells stay occupied
+    extra = {tuple(c) for c in seeded.occupied_xy().round(3)} - {tuple(c) for c in plain.occupied_xy().round(3)}
+    assert extra and all(math.hypot(x - 0.5, y) <= 0.6 + 0.15 for x, y in extra)    # and only those
+    assert all(x > 0.2 for x, _ in extra)                         # in the left camera's shadow

@@ -236,7 +236,7 @@ class Runner:
                 f"{datetime.now(timezone.utc).isoformat(timespec='milliseconds')}; "
                 f"config {self.zones.path} sha256={self.zones.sha256}")
         except Exception as e:  # noqa: BLE001 - no event log: no run (the arm stays held)
-            self.log.error(f"the event log cannot be written ({type(e).__name__}: {e})")
+            self.log.error(f"the run's start event cannot be logged ({type(e).__name__}: {e})")
             return self._shutdown("event log not writable", 1)
         self._count_event(start)
         self.log.info(event_line(start))
