@@ -73,8 +73,9 @@ def _nees(cams, xy, h=None, n=400, seed=3):
                                       ("zones/one_camera.yaml", (2.5, 1.5))])
 def test_covariance_matches_the_scatter_of_noisy_detections(zones, xy):
     # Normalised estimation error squared of a consistent 2-D estimate: mean 2,
-    # 98.9 % inside 3 sigma (chi2_2 <= 9)
-    e2 = _nees(cameras(zones), xy)
+    # 98.9 % inside 3 sigma (chi2_2 <= 9); 1000 draws, so that the fraction's own spread (0.3 %)
+    # stays well inside the margin (the prior's heights reach 1.0 m, where tan(incidence) bends most)
+    e2 = _nees(cameras(zones), xy, n=1000)
     assert 1.6 < e2.mean() < 2.5
     assert np.mean(e2 <= 9.0) > 0.97
 
