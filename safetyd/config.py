@@ -153,7 +153,7 @@ class TrackingConfig(Strict):
     person_radius_m: Pos = 0.25
     bearing_sigma_deg: Pos = 1.0
     incidence_sigma_deg: Pos = 1.0     # noise of a blob's incidence_top/bottom
-    height_sigma_m: Pos = 0.25         # spread of the person-height prior (3 sigma: 1.0 m, crouching, to 2.5 m)
+    height_sigma_m: Pos = 0.20         # spread of the person-height prior (3 sigma: 1.15 m, crouching, to 2.35 m)
     head_radius_m: NonNeg = 0.0        # a blob's top is the near edge of a head this round (0: the head top on the axis)
     coast_after_s: Pos = 0.15          # no detection for this long: confirmed -> coasting
     tentative_timeout_s: Pos = 0.30    # a tentative track unseen this long is dropped

@@ -1,7 +1,7 @@
 version: 1
 name: crouching-behind-column
 fidelity: pixels
-description: "A person crouching, 1.0 m tall, walks along the +x axis at the sweeping arm and stays 0.9 m from the base: the column hides them from the left camera the whole way, so only the right camera's bearing and the person-height prior place them. With a prior of 1.75 m +- 0.15 m they read 0.77 m too far and the arm swept within 9 cm of them; the prior's spread (tracking.height_sigma_m 0.25) now covers them, and the arm stops."
+description: "A person crouching, 1.0 m tall, walks along the +x axis at the sweeping arm and stays 0.9 m from the base: the column hides them from the left camera the whole way, so only the right camera's bearing and the person-height prior place them. With a prior of 1.75 m +- 0.15 m they read 0.77 m too far and the arm swept within 9 cm of them; the prior's wider spread (tracking.height_sigma_m 0.20) and the other margins now hold them, and the arm stops."
 zones: ../zones/lab.yaml
 duration_s: 14
 seed: 5

@@ -248,6 +248,32 @@ def test_one_camera_track_covariance_covers_a_person_of_unusual_height(height):
     assert float(np.linalg.norm(tr.xy - p.xy)) > 0.2       # the error is real (a bias, not noise)
 
 
+@pytest.mark.parametrize("crouch_to", [1.5, 1.1])
+def test_a_person_measured_standing_who_crouches_where_one_camera_sees_them_stays_covered(crouch_to):
+    """b (the height prior's error) is a state that two cameras measure partly and that drifts only
+    slowly (2 cm per root second). A person measured standing who crouches where the right camera alone
+    sees them reads farther away at once; the jump is more than the confident track's gate, so a new
+    track is born with the prior's spread while the old one coasts where they were: some track's
+    3 sigma holds them on every frame."""
+    cams = cameras("zones/lab.yaml")
+    cfg = TrackingConfig(person_radius_m=0.22, head_radius_m=0.22, bearing_sigma_deg=0.7, incidence_sigma_deg=0.7)
+    loc, trk = Localiser(cams, cfg), Tracker(cfg)
+    rng = np.random.default_rng(5)
+    xy = np.array([1.6, -1.2])
+    for k in range(60):                                   # 4 s standing (1.90 m), both cameras
+        trk.update(loc.locate(observe(cams, [Person(tuple(xy), 1.90, 0.22)], k / 15, rng, 0.7)), now=k / 15)
+    assert math.sqrt(trk._tracks[0].kf.P[4, 4]) < 0.2 * cfg.height_sigma_m     # the two cameras measured it
+    worst = 0.0
+    for k in range(60, 120):                              # crouching, the right camera alone
+        t = k / 15
+        trk.update(loc.locate(observe(cams[1:], [Person(tuple(xy), crouch_to, 0.22)], t, rng, 0.7)), now=t)
+        nees = [float((tr.xy - xy) @ np.linalg.solve(tr.cov[:2, :2], tr.xy - xy)) for tr in trk.tracks_at(t)
+                if tr.status != TrackStatus.TENTATIVE]
+        worst = max(worst, min(nees))
+    assert worst <= 9.0
+    assert trk.stats["births"] == 2                       # the crouching person's own track
+
+
 # ----------------------------------------------------------------------
 # evidence on the simulator (sim.World + sim.detections)
 def crossing_humans():
