@@ -366,14 +366,16 @@ class Supervisor:
             t = self._reorient_target(tracks, margin)
             if t is not None:
                 return _Level(State.REORIENT, Reason.INTERACTION, t.id), False
+        zone = min((z for z in hits if z.kind == "warning"), key=lambda z: z.speed_scale, default=None)
         if task is not None and len(task.S):
             near = task.S <= task.W + margin
-            if near.any():
+            # the reason is the binding limit: a warning zone whose cap is below the SSM's scale slows the
+            # arm more than the warning distance does (SLOW's SSM scale may be 1)
+            if near.any() and not (zone is not None and zone.speed_scale < float(task.s.min())):
                 k = int(np.argmin(np.where(near, task.S - task.W, np.inf)))
                 return self._pair_level(State.SLOW, Reason.WARNING_DISTANCE, prox, k), False
-        for z in hits:
-            if z.kind == "warning":
-                return _Level(State.SLOW, Reason.WARNING_ZONE, z.track_id, None, f"zone {z.zone}"), False
+        if zone is not None:
+            return _Level(State.SLOW, Reason.WARNING_ZONE, zone.track_id, None, f"zone {zone.zone}"), False
         return _Level(State.RUN, Reason.CLEAR), False
 
     def _pair_level(self, state: State, why: Reason, prox, k: int) -> _Level:

@@ -5,7 +5,10 @@ description: >-
   still building their initial background model, stands next to the arm through the end of that window, then
   walks out the way they came. Their body covered the same pixels in most of the window, so the median model
   held them; both cameras must still report them from the first ready frame, and no ghost of them may become a
-  phantom track when they leave (it once did: a false stop at 6.9 s).
+  phantom track when they leave (it once did: a false stop at 6.9 s). As they walk back past the door at
+  7.7 s, a small fragment of their blob near the right camera's horizon reads 17 m away with a 15 m spread
+  (the height prior's wider spread since 2026-12-21, docs/tracking.md), and that track's 3-sigma disc
+  overlaps the door's warning zone: the arm slows (no stop) until the run ends.
 zones: ../zones/lab.yaml
 duration_s: 9.0
 seed: 255987513
@@ -27,4 +30,5 @@ expect:
   - {metric: protective_violations, eq: 0}
   - {metric: false_stops, eq: 0}
   - {state_at: 3.7, in: [STOP]}      # the person next to the arm is seen from the first ready frame
-  - {final_state: RUN}
+  - {state_at: 7.0, in: [RUN]}       # the arm resumes once they have left it
+  - {never_state: FAULT}

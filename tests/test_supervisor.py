@@ -347,6 +347,22 @@ def test_protective_zone_stops_and_warning_zone_caps_the_speed():
     assert d.events[0].person == 1 and "cell" in d.events[0].detail
 
 
+def test_the_slow_reason_is_the_binding_limit_a_zone_cap_below_the_ssm_scale_or_the_warning_distance():
+    """Inside the warning distance SLOW's SSM scale may be 1: a warning zone's cap below it is what slows
+    the arm, and the reason says so (it said warning_distance whenever both applied: approach-back)."""
+    zones = [{"name": "door", "kind": "warning", "shape": "box", "min_m": [1.5, -1, 0], "max_m": [3.5, 1, 2],
+              "speed_scale": 0.4}]
+    r = started(zones=zones)
+    d = r.step(tracks=(person(2.2),))                 # inside the warning distance and the door zone
+    assert d.state.state == State.SLOW and d.speed_scale == pytest.approx(0.4)
+    assert d.reason == Reason.WARNING_ZONE
+    d = started().step(tracks=(person(2.2),))         # no zone: the SSM alone allows more, in SLOW
+    assert d.state.state == State.SLOW and d.reason == Reason.WARNING_DISTANCE and d.speed_scale > 0.4
+    loose = started(zones=[dict(zones[0], speed_scale=1.0)])
+    d = loose.step(tracks=(person(2.2),))             # a cap of 1 binds nothing: the warning distance does
+    assert d.state.state == State.SLOW and d.reason == Reason.WARNING_DISTANCE
+
+
 # ---------------------------------------------------------------- REORIENT
 def test_reorient_faces_the_nearest_confirmed_person_with_the_capped_turn_speed():
     r = started(interaction={"enabled": True, "range_m": 3.0, "max_joint_speed_dps": 30})
