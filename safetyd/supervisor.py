@@ -330,8 +330,8 @@ class Supervisor:
         s_task = min([1.0] + caps + ([float(task.s.min())] if task is not None and len(task.s) else []))
         s_turn = min([1.0] + caps + ([float(worst.s.min())] if worst is not None and len(worst.s) else []))
         target = self._reorient_target(tracks, margin=0.0)
-        entry, stop_by_person = self._level(verdict, prox, task, hits_in, tracks, s_turn, 0.0)
-        held, _ = self._level(verdict, prox, task, hits_out, tracks, s_turn, h)
+        entry, stop_by_person = self._level(verdict, prox, task, hits_in, tracks, s_turn, 0.0, caps)
+        held, _ = self._level(verdict, prox, task, hits_out, tracks, s_turn, h, caps)
         if entry.state == State.REORIENT or held.state == State.REORIENT:
             target = target or self._reorient_target(tracks, margin=h)
         reach = _MIN_REACH_M
@@ -342,8 +342,9 @@ class Supervisor:
         T_r = p.reaction_time_s + (float(inp.latency_s) if inputs_ok else 0.0)
         return _World(verdict, prox, task, worst, entry, held, stop_by_person, s_task, s_turn, target, reach, T_r)
 
-    def _level(self, verdict, prox, task, hits, tracks, s_turn, margin) -> tuple[_Level, bool]:
-        """The strictest level demanded by this cycle's inputs, thresholds grown by margin."""
+    def _level(self, verdict, prox, task, hits, tracks, s_turn, margin, caps=()) -> tuple[_Level, bool]:
+        """The strictest level demanded by this cycle's inputs, thresholds grown by margin; caps: the
+        speed caps of the warning zones someone is in now (what the commanded scale takes)."""
         person_stop: _Level | None = None
         for z in hits:
             if z.kind == "protective":
@@ -369,9 +370,10 @@ class Supervisor:
         zone = min((z for z in hits if z.kind == "warning"), key=lambda z: z.speed_scale, default=None)
         if task is not None and len(task.S):
             near = task.S <= task.W + margin
-            # the reason is the binding limit: a warning zone whose cap is below the SSM's scale slows the
-            # arm more than the warning distance does (SLOW's SSM scale may be 1)
-            if near.any() and not (zone is not None and zone.speed_scale < float(task.s.min())):
+            # the reason is the binding limit: a warning zone someone is in whose cap is below the SSM's
+            # scale slows the arm more than the warning distance does (SLOW's SSM scale may be 1); a zone
+            # held only by the release margin caps nothing
+            if near.any() and not (caps and min(caps) < float(task.s.min())):
                 k = int(np.argmin(np.where(near, task.S - task.W, np.inf)))
                 return self._pair_level(State.SLOW, Reason.WARNING_DISTANCE, prox, k), False
         if zone is not None:

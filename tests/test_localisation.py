@@ -74,14 +74,15 @@ def _nees(cams, xy, h=None, n=400, seed=3):
 def test_covariance_matches_the_scatter_of_noisy_detections(zones, xy):
     # Normalised estimation error squared of a consistent 2-D estimate: mean 2,
     # 98.9 % inside 3 sigma (chi2_2 <= 9); 1000 draws, so that the fraction's own spread (0.3 %)
-    # stays well inside the margin (the prior's heights reach 1.0 m, where tan(incidence) bends most)
+    # stays well inside the margin (the prior's heights reach 1.15 m at 3 sigma, where tan(incidence)
+    # bends most). Heights drawn from the same prior: this checks the linearisation, not the prior's width
     e2 = _nees(cameras(zones), xy, n=1000)
     assert 1.6 < e2.mean() < 2.5
     assert np.mean(e2 <= 9.0) > 0.97
 
 
 def test_height_prior_error_stays_inside_the_one_camera_covariance(one):
-    # a 1.90 m person with a 1.75 +- 0.15 m prior: the error is 1 sigma of the prior
+    # a 1.90 m person with a 1.75 +- 0.20 m prior: the error is 0.75 sigma of the prior
     e2 = _nees(one, (3.0, 1.0), 1.90, n=200)
     assert np.mean(e2 <= 9.0) > 0.95
 

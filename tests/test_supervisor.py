@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from helpers_supervisor import cfg_from, inputs, person, pole_link, x_for_separation
+from helpers_supervisor import PERSON_R, Z_D, cfg_from, inputs, person, pole_link, x_for_separation
 from safetyd import ssm
 from safetyd.arm_model import ArmModel
 from safetyd.supervisor import Supervisor, SupervisorInputs
@@ -358,6 +358,16 @@ def test_the_slow_reason_is_the_binding_limit_a_zone_cap_below_the_ssm_scale_or_
     assert d.reason == Reason.WARNING_ZONE
     d = started().step(tracks=(person(2.2),))         # no zone: the SSM alone allows more, in SLOW
     assert d.state.state == State.SLOW and d.reason == Reason.WARNING_DISTANCE and d.speed_scale > 0.4
+    # in both release bands (S just beyond W, the disc just out of the zone): held in SLOW, at full scale,
+    # and no zone caps anything, so the reason is the warning distance (a review found warning_zone)
+    x_band = x_for_separation(W + 0.05)
+    r_ = PERSON_R + Z_D
+    band = started(zones=[{"name": "door", "kind": "warning", "shape": "box", "min_m": [x_band - 1, r_ + 0.05, 0],
+                           "max_m": [x_band + 1, 3, 2], "speed_scale": 0.4}])
+    d = band.step(tracks=(person(x_band, 0.2),))      # in the zone
+    assert d.state.state == State.SLOW and d.reason == Reason.WARNING_ZONE and d.speed_scale == pytest.approx(0.4)
+    d = band.step(tracks=(person(x_band, 0.0),))      # 0.05 m out of it
+    assert d.state.state == State.SLOW and d.reason == Reason.WARNING_DISTANCE and d.speed_scale == 1.0
     loose = started(zones=[dict(zones[0], speed_scale=1.0)])
     d = loose.step(tracks=(person(2.2),))             # a cap of 1 binds nothing: the warning distance does
     assert d.state.state == State.SLOW and d.reason == Reason.WARNING_DISTANCE

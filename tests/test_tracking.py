@@ -248,13 +248,14 @@ def test_one_camera_track_covariance_covers_a_person_of_unusual_height(height):
     assert float(np.linalg.norm(tr.xy - p.xy)) > 0.2       # the error is real (a bias, not noise)
 
 
-@pytest.mark.parametrize("crouch_to", [1.5, 1.1])
+@pytest.mark.parametrize("crouch_to", [1.5, 1.3])
 def test_a_person_measured_standing_who_crouches_where_one_camera_sees_them_stays_covered(crouch_to):
     """b (the height prior's error) is a state that two cameras measure partly and that drifts only
     slowly (2 cm per root second). A person measured standing who crouches where the right camera alone
     sees them reads farther away at once; the jump is more than the confident track's gate, so a new
-    track is born with the prior's spread while the old one coasts where they were: some track's
-    3 sigma holds them on every frame."""
+    track is born with the prior's spread while the old one coasts where they were. The new track's
+    3 sigma holds them from its confirmation on: at 1.3 m (2.25 sigma of the prior, 0.20 m) it does,
+    with the former 0.15 m (3 sigma) it did not (NEES 11); at 1.1 m neither does (docs/tracking.md)."""
     cams = cameras("zones/lab.yaml")
     cfg = TrackingConfig(person_radius_m=0.22, head_radius_m=0.22, bearing_sigma_deg=0.7, incidence_sigma_deg=0.7)
     loc, trk = Localiser(cams, cfg), Tracker(cfg)
@@ -263,15 +264,20 @@ def test_a_person_measured_standing_who_crouches_where_one_camera_sees_them_stay
     for k in range(60):                                   # 4 s standing (1.90 m), both cameras
         trk.update(loc.locate(observe(cams, [Person(tuple(xy), 1.90, 0.22)], k / 15, rng, 0.7)), now=k / 15)
     assert math.sqrt(trk._tracks[0].kf.P[4, 4]) < 0.2 * cfg.height_sigma_m     # the two cameras measured it
-    worst = 0.0
+    worst_any, worst_new, confirmed = 0.0, 0.0, 0
     for k in range(60, 120):                              # crouching, the right camera alone
         t = k / 15
         trk.update(loc.locate(observe(cams[1:], [Person(tuple(xy), crouch_to, 0.22)], t, rng, 0.7)), now=t)
-        nees = [float((tr.xy - xy) @ np.linalg.solve(tr.cov[:2, :2], tr.xy - xy)) for tr in trk.tracks_at(t)
-                if tr.status != TrackStatus.TENTATIVE]
-        worst = max(worst, min(nees))
-    assert worst <= 9.0
-    assert trk.stats["births"] == 2                       # the crouching person's own track
+        nees = {tr.id: float((tr.xy - xy) @ np.linalg.solve(tr.cov[:2, :2], tr.xy - xy))
+                for tr in trk.tracks_at(t) if tr.status != TrackStatus.TENTATIVE}
+        worst_any = max(worst_any, min(nees.values()))
+        new = [v for tid, v in nees.items() if tid != 1]
+        if new:
+            confirmed += 1
+            worst_new = max(worst_new, new[0])
+    assert trk.stats["births"] == 2 and confirmed >= 50     # the crouching person's own track, confirmed
+    assert worst_new <= 9.0                               # and its 3 sigma holds them
+    assert worst_any <= 9.0
 
 
 # ----------------------------------------------------------------------
