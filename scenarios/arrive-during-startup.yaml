@@ -8,7 +8,7 @@ description: >-
   phantom track when they leave (it once did: a false stop at 6.9 s). As they walk back past the door at
   7.7 s, a small fragment of their blob near the right camera's horizon reads 17 m away with a 15 m spread
   (the height prior's wider spread since 2026-12-21, docs/tracking.md), and that track's 3-sigma disc
-  overlaps the door's warning zone: the arm slows (no stop) until the run ends.
+  overlaps the door's warning zone: the arm slows (no stop) for the run's last 1.3 s.
 zones: ../zones/lab.yaml
 duration_s: 9.0
 seed: 255987513
@@ -32,3 +32,4 @@ expect:
   - {state_at: 3.7, in: [STOP]}      # the person next to the arm is seen from the first ready frame
   - {state_at: 7.0, in: [RUN]}       # the arm resumes once they have left it
   - {never_state: FAULT}
+  - {metric: slow_time_s, le: 1.5}   # that slow-down, and no more
