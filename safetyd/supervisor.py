@@ -330,8 +330,9 @@ class Supervisor:
         s_task = min([1.0] + caps + ([float(task.s.min())] if task is not None and len(task.s) else []))
         s_turn = min([1.0] + caps + ([float(worst.s.min())] if worst is not None and len(worst.s) else []))
         target = self._reorient_target(tracks, margin=0.0)
-        entry, stop_by_person = self._level(verdict, prox, task, hits_in, tracks, s_turn, 0.0, caps)
-        held, _ = self._level(verdict, prox, task, hits_out, tracks, s_turn, h, caps)
+        capping = tuple(z for z in hits_in if z.kind == "warning")
+        entry, stop_by_person = self._level(verdict, prox, task, hits_in, tracks, s_turn, 0.0, capping)
+        held, _ = self._level(verdict, prox, task, hits_out, tracks, s_turn, h, capping)
         if entry.state == State.REORIENT or held.state == State.REORIENT:
             target = target or self._reorient_target(tracks, margin=h)
         reach = _MIN_REACH_M
@@ -342,9 +343,9 @@ class Supervisor:
         T_r = p.reaction_time_s + (float(inp.latency_s) if inputs_ok else 0.0)
         return _World(verdict, prox, task, worst, entry, held, stop_by_person, s_task, s_turn, target, reach, T_r)
 
-    def _level(self, verdict, prox, task, hits, tracks, s_turn, margin, caps=()) -> tuple[_Level, bool]:
-        """The strictest level demanded by this cycle's inputs, thresholds grown by margin; caps: the
-        speed caps of the warning zones someone is in now (what the commanded scale takes)."""
+    def _level(self, verdict, prox, task, hits, tracks, s_turn, margin, capping=()) -> tuple[_Level, bool]:
+        """The strictest level demanded by this cycle's inputs, thresholds grown by margin; capping:
+        the warning zones someone is in now (their caps are what the commanded scale takes)."""
         person_stop: _Level | None = None
         for z in hits:
             if z.kind == "protective":
@@ -367,15 +368,16 @@ class Supervisor:
             t = self._reorient_target(tracks, margin)
             if t is not None:
                 return _Level(State.REORIENT, Reason.INTERACTION, t.id), False
-        zone = min((z for z in hits if z.kind == "warning"), key=lambda z: z.speed_scale, default=None)
+        binding = min(capping, key=lambda z: z.speed_scale, default=None)
         if task is not None and len(task.S):
             near = task.S <= task.W + margin
             # the reason is the binding limit: a warning zone someone is in whose cap is below the SSM's
             # scale slows the arm more than the warning distance does (SLOW's SSM scale may be 1); a zone
             # held only by the release margin caps nothing
-            if near.any() and not (caps and min(caps) < float(task.s.min())):
+            if near.any() and not (binding is not None and binding.speed_scale < float(task.s.min())):
                 k = int(np.argmin(np.where(near, task.S - task.W, np.inf)))
                 return self._pair_level(State.SLOW, Reason.WARNING_DISTANCE, prox, k), False
+        zone = binding if binding is not None else next((z for z in hits if z.kind == "warning"), None)
         if zone is not None:
             return _Level(State.SLOW, Reason.WARNING_ZONE, zone.track_id, None, f"zone {zone.zone}"), False
         return _Level(State.RUN, Reason.CLEAR), False

@@ -484,6 +484,16 @@ def test_with_unseen_space_a_coasting_track_whose_reach_went_unseen_is_handed_ov
     assert trk.pop_handed_over() == [] and trk.stats["handed_over"] == 1 and all(not a for a in alive[int(gone * 15):])
 
 
+def _coast_until_gone(trk, t, clear=None, hz=15.0, max_s=10.0):
+    if clear is not None:
+        trk.set_line_of_sight(clear)
+    for k in range(1, int(max_s * hz) + 1):
+        trk.update([], now=t + k / hz)
+        if not trk.tracks_at(t + k / hz):
+            return k / hz
+    return None
+
+
 @pytest.mark.parametrize("hand_over", [True, False])
 def test_a_track_last_seen_near_the_arm_walking_away_fast_is_handed_over_not_dropped(hand_over):
     """A review found the Z_d rule (meaningless and cannot reach the arm within 3 sigma) running before
@@ -493,13 +503,7 @@ def test_a_track_last_seen_near_the_arm_walking_away_fast_is_handed_over_not_dro
     trk = Tracker(CFG)
     trk.hand_over_to_unseen = hand_over
     t = feed(trk, lambda t: (1.0 + 2.0 * t, 0.0), 0.0, 0.6)          # near the arm, leaving at 2 m/s
-    trk.set_line_of_sight(lambda xy, radius: False)                 # then nowhere in view
-    gone = None
-    for k in range(1, 151):
-        trk.update([], now=t + k / 15.0)
-        if not trk.tracks_at(t + k / 15.0):
-            gone = k / 15.0
-            break
+    gone = _coast_until_gone(trk, t, clear=lambda xy, radius: False)  # then nowhere in view
     assert gone is not None
     if hand_over:
         assert CFG.coast_max_s < gone <= CFG.coast_max_s + 0.1
@@ -520,36 +524,20 @@ def test_a_track_last_seen_away_from_the_arm_heading_in_is_handed_over_after_coa
     trk.hand_over_to_unseen = True
     v = -1.0 if heading == "in" else 1.0
     t = feed(trk, lambda t: (4.0 + v * t if heading == "in" else 2.6 + v * t, 0.0), 0.0, 1.4)
-    last = trk.tracks_at(t)[0].xy
-    trk._tracks_z_last = trk._tracks[0].z_last
+    last, z_last = trk.tracks_at(t)[0].xy, trk._tracks[0].z_last
     assert np.hypot(*last) > trk.arm_reach_m + CFG.person_radius_m + CFG.coast_keep_near_m   # not "near"
-    gone = None
-    for k in range(1, 151):
-        trk.update([], now=t + k / 15.0)
-        if not trk.tracks_at(t + k / 15.0):
-            gone = k / 15.0
-            break
+    gone = _coast_until_gone(trk, t)
     handed = trk.pop_handed_over()
     if heading == "in":
         assert CFG.coast_max_s - 1e-9 <= gone <= CFG.coast_max_s + 0.1, gone
         (xy, reach), = handed                                        # the reach, as every hand-over
         assert np.allclose(xy, last, atol=0.01)
-        assert reach == pytest.approx(trk._tracks_z_last + CFG.coast_reach_speed_mps * gone, abs=0.01)
+        assert reach == pytest.approx(z_last + CFG.coast_reach_speed_mps * gone, abs=0.01)
         assert np.hypot(*xy) - reach < trk.arm_reach_m
         assert trk.stats["handed_over_far"] == 1 and trk.stats["deleted"] == 0
     else:                                      # (dropped by the Z_d rule once it cannot come back, or at coast_max_s)
         assert gone <= CFG.coast_max_s + 0.1
         assert handed == [] and trk.stats["deleted"] == 1 and trk.stats["handed_over_far"] == 0
-
-
-def _coast_until_gone(trk, t, clear=None, hz=15.0, max_s=10.0):
-    if clear is not None:
-        trk.set_line_of_sight(clear)
-    for k in range(1, int(max_s * hz) + 1):
-        trk.update([], now=t + k / hz)
-        if not trk.tracks_at(t + k / hz):
-            return k / hz
-    return None
 
 
 def test_the_far_hand_over_needs_the_unseen_space_and_a_region_that_reaches_the_arm():
