@@ -76,12 +76,14 @@ def _output_dict(o: PerceptionOutput) -> dict:
             "blobs": [{"camera": b.camera, "stamp": b.stamp, "azimuth": b.azimuth, "incidence_top": b.incidence_top,
                        "incidence_bottom": b.incidence_bottom, "area_px": int(b.area_px), "bbox_px": [int(v) for v in b.bbox_px],
                        "centroid_px": [float(v) for v in b.centroid_px], "pattern_id": int(b.pattern_id),
-                       "confidence": float(b.confidence), "top_occluded": bool(b.top_occluded)} for b in o.blobs]}
+                       "confidence": float(b.confidence), "top_occluded": bool(b.top_occluded),
+                       "half_width": _f(b.half_width)} for b in o.blobs]}
 
 
 def _output_from(d: dict) -> PerceptionOutput:
     h = CameraHealth(**d["health"])
-    blobs = tuple(Blob(**{**b, "bbox_px": tuple(b["bbox_px"]), "centroid_px": tuple(b["centroid_px"])}) for b in d["blobs"])
+    blobs = tuple(Blob(**{**b, "bbox_px": tuple(b["bbox_px"]), "centroid_px": tuple(b["centroid_px"]),
+                          "half_width": _unf(b.get("half_width", "nan"))}) for b in d["blobs"])
     return PerceptionOutput(health=h, blobs=blobs)
 
 

@@ -31,6 +31,7 @@ reading is never "from the future" of the cycle that uses it.
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import socket
@@ -128,9 +129,15 @@ def encode_perception(outs: list[PerceptionOutput]) -> list[dict]:
                        "incidence_bottom": b.incidence_bottom, "area_px": int(b.area_px),
                        "bbox_px": [int(v) for v in b.bbox_px], "centroid_px": [float(v) for v in b.centroid_px],
                        "pattern_id": int(b.pattern_id), "confidence": float(b.confidence),
-                       "top_occluded": bool(b.top_occluded)} for b in o.blobs],
+                       "top_occluded": bool(b.top_occluded),
+                       "half_width": b.half_width if math.isfinite(b.half_width) else None} for b in o.blobs],
         })
     return res
+
+
+def _half_width(v) -> float:
+    """A blob's half width from the wire: a number, or null / absent for unknown (NaN)."""
+    return math.nan if v is None else float(v)
 
 
 def decode_perception(items: list[dict]) -> list[PerceptionOutput]:
@@ -143,7 +150,8 @@ def decode_perception(items: list[dict]) -> list[PerceptionOutput]:
                            incidence_top=float(b["incidence_top"]), incidence_bottom=float(b["incidence_bottom"]),
                            area_px=int(b["area_px"]), bbox_px=tuple(int(v) for v in b["bbox_px"]),
                            centroid_px=tuple(float(v) for v in b["centroid_px"]), pattern_id=int(b["pattern_id"]),
-                           confidence=float(b["confidence"]), top_occluded=bool(b.get("top_occluded", False)))
+                           confidence=float(b["confidence"]), top_occluded=bool(b.get("top_occluded", False)),
+                           half_width=_half_width(b.get("half_width")))
                       for b in d["blobs"])
         res.append(PerceptionOutput(health=health, blobs=blobs))
     return res

@@ -15,6 +15,7 @@ matrix, so that ``p_B = X_BC @ p_C``.
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -175,6 +176,12 @@ class Blob:
         arm: the true incidence_top is at most the reported one, and the person
         may be nearer than the top suggests.  Localisation then takes the top
         as a bound, not a measurement.
+    half_width: rad, half the blob's azimuth span as seen from the camera's
+        axis (its widest extent across the radial stroke); NaN when unknown
+        (a blob around the principal point, or an emulated blob partly
+        hidden).  An upright body of radius r at horizontal range rho spans
+        asin(r / rho) on each side, whatever its height, so localisation takes
+        it as a bound on the range (safetyd.localisation, "Width bound").
     """
 
     camera: str
@@ -188,6 +195,7 @@ class Blob:
     pattern_id: int
     confidence: float = 1.0
     top_occluded: bool = False
+    half_width: float = math.nan
 
 
 @dataclass(frozen=True)

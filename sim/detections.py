@@ -6,7 +6,14 @@ At every frame time of every camera the true people are turned into
 - azimuth: of the person's axis in the camera frame (at the camera's height);
   incidence_top: of the head top; incidence_bottom: of the feet, clipped to
   the lens's field of view; area, bbox and centroid from the projected body;
-  pattern_id = 100 * (camera index + 1) + person index + 1 (stable).
+  pattern_id = 100 * (camera index + 1) + person index + 1 (stable);
+  half_width: asin(r / rho) of the body's radius r at horizontal range rho
+  + N(0, (WIDTH_SIGMA_PX / r_px)^2), r_px the image radius at the blob's
+  middle incidence (the pixel pipeline measures it within a few per cent:
+  median 1.01-1.03 x, 95th percentile 1.02-1.12 x on approach-front and
+  crouching-behind-column); NaN for a person partly hidden, whose
+  visible span would be narrower (a weaker bound, never a wrong one), from
+  its own random stream (the other draws are those of before).
 - noise: bearings + N(0, sigma^2) (sigma = DetectionNoise.bearing_sigma_deg),
   area x (1 + N(0, area_sigma_frac^2)); a visible person is missed with
   probability miss_probability.
@@ -40,6 +47,7 @@ from safetyd.types import Blob, CameraHealth, PerceptionOutput
 from sim.ground_truth import segment_distances
 
 VISIBLE_FRACTION_MIN = 0.3
+WIDTH_SIGMA_PX = 0.7        # noise of a blob's half width, pixels at the blob's middle incidence
 _SIDE_OFFSETS = np.array([-0.7, 0.0, 0.7])
 _BODY_COLUMNS: dict = {}     # (height, n_h) -> (z of each body point, its column)
 
@@ -99,7 +107,9 @@ class _Sight:
     alpha (n, 18), clear_of_arm (n, 18): the points' incidences, and in view
         with a sight line clear of the arm;
     theta, a_axis (3 n,): bearing and incidence of the axis at the camera's
-        height, the head top and the feet, per person.
+        height, the head top and the feet, per person;
+    whole[n]: none of the body points in the field of view is hidden (by an
+        arm link or another person): the blob spans the body's full width.
     """
 
     vis: list
@@ -108,6 +118,7 @@ class _Sight:
     clear_of_arm: np.ndarray
     theta: np.ndarray
     a_axis: np.ndarray
+    whole: np.ndarray | None = None
 
     def top_seen(self, n: int) -> float | None:
         """None when the head top is in the open; else the incidence of the
@@ -218,6 +229,7 @@ class SimDetections:
         draw and the noise, then the blob if enough of it is visible."""
         nz = self.noise
         rng = np.random.default_rng([int(self.world.spec.seed), 0xDE7, st.index, int(k)])
+        rng_w = np.random.default_rng([int(self.world.spec.seed), 0x51D, st.index, int(k)])
         sigma = math.radians(nz.bearing_sigma_deg)
         p_miss = nz.miss_probability
         lens = self._lens[name]
@@ -227,10 +239,12 @@ class SimDetections:
             u_miss = rng.random()
             n_bear = rng.standard_normal(3)
             n_area = rng.standard_normal()
+            n_width = rng_w.standard_normal()
             if vis < VISIBLE_FRACTION_MIN or u_miss < p_miss:
                 continue
             blob = self._blob(name, lens, person, stamp, 100 * (st.index + 1) + i + 1,
-                              sigma * n_bear, n_area, vis, sight.top_seen(n), sight.bearings(n))
+                              sigma * n_bear, n_area, vis, sight.top_seen(n), sight.bearings(n),
+                              n_width if sight.whole is not None and sight.whole[n] else None)
             if blob is not None:
                 blobs.append(blob)
         return PerceptionOutput(health=health, blobs=tuple(blobs))
@@ -293,6 +307,7 @@ class SimDetections:
         counts = seen.sum(axis=-1).tolist()
         top_hidden = inside[C * n * n_pts:, :L].any(axis=-1).reshape(C, n)
         clear_of_arm = in_view & ~by_arm
+        whole = (seen == in_view).all(axis=-1)                                          # (C, n)
         out = []
         for j, lens in enumerate(lenses):
             # the blob's three bearings per person: of the axis at the camera's height, the head top, the feet
@@ -300,13 +315,16 @@ class SimDetections:
             axis = np.array([[float(p.xy[0]), float(p.xy[1]), z] for p in persons for z in (zc, p.height_m, 0.0)])
             theta, a_axis = lens.bearing_each(axis)
             out.append(_Sight([c / n_pts for c in counts[j]], top_hidden[j], alpha[j], clear_of_arm[j],
-                              theta, a_axis))
+                              theta, a_axis, whole[j]))
         return out
 
     def _blob(self, name, lens, person, stamp, pattern_id, n_bear, n_area, vis,
-              top_seen: float | None, bearings: tuple[float, float, float]) -> Blob | None:
+              top_seen: float | None, bearings: tuple[float, float, float],
+              n_width: float | None = None) -> Blob | None:
         """bearings: (theta of the axis at the camera's height, incidence of the
-        head top, incidence of the feet), noise-free."""
+        head top, incidence of the feet), noise-free; n_width: a standard
+        normal draw for the half width's noise, None for a body partly
+        hidden (no half width)."""
         cam = lens.cam
         x, y = float(person.xy[0]), float(person.xy[1])
         theta, a_top, a_bot = bearings
@@ -333,5 +351,9 @@ class SimDetections:
         y1 = int(math.ceil(max(p_top[1], p_bot[1]) + half_w))
         cen = lens.pixel(theta, a_mid)
         conf = 0.9 * (0.5 + 0.5 * vis)
+        half_width = math.nan
+        if n_width is not None:
+            r_px = max(2 * R / math.pi * a_mid, 1.0)
+            half_width = max(math.asin(min(person.radius_m / d_h, 1.0)) + WIDTH_SIGMA_PX / r_px * n_width, 0.0)
         return Blob(name, stamp, theta, a_top, a_bot, area, (x0, y0, x1 - x0, y1 - y0),
-                    cen, pattern_id, float(conf), top_occluded=top_seen is not None)
+                    cen, pattern_id, float(conf), top_occluded=top_seen is not None, half_width=half_width)

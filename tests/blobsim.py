@@ -49,8 +49,10 @@ def _capsule_points(p: Person, n_ring: int = 72, n_z: int = 24) -> np.ndarray:
     return np.concatenate(pts)
 
 
-def project(cam: FisheyeCamera, p: Person, stamp: float) -> Blob | None:
-    """Noise-free blob of one person in one camera, None if not in view."""
+def project(cam: FisheyeCamera, p: Person, stamp: float, width: bool = False) -> Blob | None:
+    """Noise-free blob of one person in one camera, None if not in view.
+    width: also the half azimuth span of the visible surface samples
+    (``Blob.half_width``; NaN otherwise)."""
     pts = _capsule_points(p)
     theta, alpha = cam.bearing_base(pts)
     vis = alpha <= cam.max_incidence
@@ -62,18 +64,24 @@ def project(cam: FisheyeCamera, p: Person, stamp: float) -> Blob | None:
     a_bot = float(cam.max_incidence) if not np.all(vis) else float(np.max(alpha))
     px = cam.bearing_to_pixel(theta[vis], alpha[vis])
     lo, hi = px.min(axis=0), px.max(axis=0)
+    half_width = math.nan
+    if width:
+        rel = (theta[vis] - axis_theta + math.pi) % (2 * math.pi) - math.pi
+        half_width = 0.5 * float(rel.max() - rel.min())
     return Blob(camera=cam.name, stamp=stamp, azimuth=axis_theta, incidence_top=a_top,
                 incidence_bottom=a_bot, area_px=int(vis.sum()),
                 bbox_px=(int(lo[0]), int(lo[1]), int(hi[0] - lo[0]) + 1, int(hi[1] - lo[1]) + 1),
-                centroid_px=(float(px[:, 0].mean()), float(px[:, 1].mean())), pattern_id=p.pid)
+                centroid_px=(float(px[:, 0].mean()), float(px[:, 1].mean())), pattern_id=p.pid,
+                half_width=half_width)
 
 
 def observe(cams: list[FisheyeCamera], people: list[Person], stamp: float,
             rng: np.random.Generator | None = None, sigma_deg: float = 0.7,
-            miss_p: float = 0.0, hidden: set[int] = frozenset()) -> list[Blob]:
+            miss_p: float = 0.0, hidden: set[int] = frozenset(), width: bool = False) -> list[Blob]:
     """Blobs of every visible person in every camera at one instant.
 
     rng None: no noise, no misses.  hidden: person ids no camera reports.
+    width: the blobs carry their half width (noise-free).
     """
     out = []
     s = math.radians(sigma_deg)
@@ -81,7 +89,7 @@ def observe(cams: list[FisheyeCamera], people: list[Person], stamp: float,
         for p in people:
             if p.pid in hidden:
                 continue
-            b = project(cam, p, stamp)
+            b = project(cam, p, stamp, width=width)
             if b is None:
                 continue
             if rng is not None:
@@ -92,7 +100,7 @@ def observe(cams: list[FisheyeCamera], people: list[Person], stamp: float,
                          incidence_top=b.incidence_top + da,
                          incidence_bottom=min(b.incidence_bottom + rng.normal(0.0, s), cam.max_incidence),
                          area_px=b.area_px, bbox_px=b.bbox_px, centroid_px=b.centroid_px,
-                         pattern_id=b.pattern_id)
+                         pattern_id=b.pattern_id, half_width=b.half_width)
             out.append(b)
     return out
 

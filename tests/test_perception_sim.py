@@ -171,3 +171,34 @@ def test_valid_pixels_written_in_boxes_equal_the_whole_image_subtraction():
         assert np.array_equal(a.model.mu, b.model.mu) and np.array_equal(a.model.lo, b.model.lo)
         with_strip += a._provisional_count > 0 and a.ready
     assert with_strip >= 20 and a.light_changes == 2
+
+
+def test_a_blob_s_half_width_is_the_body_s_azimuth_span():
+    # the outline's azimuth span against asin(r / rho) of the true body (the torso capsule, radius r),
+    # for the blobs that are one person clear of the arm: within a few per cent (measured 2026-12-21:
+    # 131 blobs, 5th / 50th / 95th percentile 1.003 / 1.047 / 1.094; the localiser's width bound has
+    # r_max / r = 1.36 of headroom for these people)
+    from sim.people import path_state
+    r = run("steady")
+    cam = FisheyeCamera.from_config(r.scene.camera_config)
+    c = cam.position_B
+    people = ps._humans("steady")
+    ratios = []
+    for k in range(r.ready_frame(), len(r.outputs)):
+        t = r.scene.frames[k].stamp
+        for b in r.outputs[k].blobs:
+            if b.confidence < 1.0 or not np.isfinite(b.half_width):
+                continue                     # cut by the arm's mask (or small): its span is not the body's
+            best = None
+            for h in people:
+                xy, _ = path_state(h.path, t)
+                th, _ = cam.bearing_base(np.array([[xy[0], xy[1], c[2]]]))
+                d = abs((b.azimuth - th[0] + np.pi) % (2 * np.pi) - np.pi)
+                if best is None or d < best[0]:
+                    best = (d, np.hypot(xy[0] - c[0], xy[1] - c[1]), h.radius_m)
+            if best[0] < np.radians(3.0):
+                ratios.append(b.half_width / np.arcsin(best[2] / best[1]))
+    ratios = np.array(ratios)
+    assert len(ratios) > 100
+    assert 0.97 < np.median(ratios) < 1.06
+    assert np.percentile(ratios, 95) < 1.15 and np.percentile(ratios, 5) > 0.85

@@ -1,6 +1,7 @@
 """Closed-loop replay: determinism, exit codes, recordings and regression replay."""
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -64,6 +65,11 @@ def test_recording_regression_replay_reproduces_and_names_the_first_difference(t
     recorder.close()
     zones, meta, cycles = read_recording(rec)
     assert meta["scenario"] == "short" and len(cycles) == len(res.cycles)
+    # the perception outputs come back as they were, the blobs' half widths (finite or NaN) included
+    ran = [b.half_width for c in res.cycles for o in c.outputs for b in o.blobs]
+    back = [b.half_width for c in cycles for o in c.outputs for b in o.blobs]
+    assert len(back) == len(ran) > 50 and any(math.isnan(v) for v in ran) and any(math.isfinite(v) for v in ran)
+    assert all(a == b or (math.isnan(a) and math.isnan(b)) for a, b in zip(ran, back))
     ok, msg = regression_replay(rec)
     assert ok, msg
     # a recording whose decisions differ (another seed's run under this one's inputs) must fail

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import socket
 import threading
@@ -42,6 +43,12 @@ def test_perception_and_commands_round_trip():
     out = PerceptionOutput(CameraHealth("left", 2.0, 30, True, rebuilding=False, frozen=True, dark=False),
                            (Blob("left", 2.0, -1.2, 0.3, 1.1, 812, (10, 20, 30, 40), (25.5, 40.25), 4, 0.9),))
     assert decode_perception(encode_perception([out])) == [out]
+    # a blob's half width: a number, or unknown (NaN, sent as null)
+    wide = PerceptionOutput(out.health, (dataclasses.replace(out.blobs[0], half_width=0.0731),
+                                         dataclasses.replace(out.blobs[0], half_width=math.nan)))
+    back = decode_perception(encode_perception([wide]))[0].blobs
+    assert back[0] == wide.blobs[0] and back[0].half_width == 0.0731
+    assert math.isnan(back[1].half_width)
     c = Command(3.25, CommandMode.REORIENT, 0.5, reorient_azimuth=-0.75, max_joint_speed=0.52)
     assert decode_command(encode_command(c)) == c
     assert decode_command(encode_command(Command.hold(1.0))) == Command.hold(1.0)

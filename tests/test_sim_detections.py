@@ -89,6 +89,34 @@ def test_a_person_behind_the_arm_is_hidden_from_one_camera(lab):
     assert all(len(o.blobs) == 1 for o in outs2 if o.health.ready)
 
 
+def test_half_widths_are_within_a_pixel_of_the_body_s_span_and_unknown_when_partly_hidden(lab):
+    # a person walking across the room in the open: half width asin(r / rho) + noise of WIDTH_SIGMA_PX
+    from sim.detections import WIDTH_SIGMA_PX
+    person = HumanSpec("h", radius_m=0.25, path=((0.0, -1.5, 2.0), (6.0, 1.5, 2.0)))
+    w, outs = _run(lab, 6.0, humans=(person,), noise=DetectionNoise(miss_probability=0.0))
+    z = []
+    for o in outs:
+        if not o.health.ready:
+            continue
+        (b,) = o.blobs
+        t = o.health.stamp
+        cam = w.cameras[o.health.camera]
+        rho = math.hypot(-1.5 + 0.5 * t - cam.position_B[0], 2.0 - cam.position_B[1])
+        r_px = 2 * cam.radius_px / math.pi * 0.5 * (b.incidence_top + b.incidence_bottom)
+        z.append((b.half_width - math.asin(0.25 / rho)) / (WIDTH_SIGMA_PX / r_px))
+    z = np.array(z)
+    assert len(z) > 100 and np.all(np.isfinite(z))
+    assert abs(z.mean()) < 0.25 and 0.7 < z.std() < 1.3          # a standard normal, give or take the noise
+    # partly hidden behind the arm's column (left camera) or in the open (right): no width, or a width
+    _, outs2 = _run(lab, 2.0, humans=(HumanSpec("h", path=((0.0, 2.2, 0.75),)),),
+                    noise=DetectionNoise(miss_probability=0.0))
+    ready = [o for o in outs2 if o.health.ready and o.blobs]
+    left = [b.half_width for o in ready if o.health.camera == "left" for b in o.blobs]
+    right = [b.half_width for o in ready if o.health.camera == "right" for b in o.blobs]
+    assert left and all(math.isnan(v) for v in left)
+    assert right and all(math.isfinite(v) for v in right)
+
+
 def test_light_step_rebuilds_and_blackout_is_dark(lab):
     w, outs = _run(lab, 3.7, lighting=(LightEvent(1.5, 0.3),),
                    faults=(FaultSpec(2.6, "blackout", camera="right", duration_s=0.2),))

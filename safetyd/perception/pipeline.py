@@ -49,6 +49,7 @@ MOTION_SUPPORT = 0.01      # share of a blob's pixels that must move for it to b
 JOIN_GAP = math.radians(3.0)   # azimuth gap across which the arm's cut parts of a blob are joined
 GHOST_RATIO_NEW = 1.25     # never moved: ghost unless g_frame >= 1.25 g_model
 GHOST_EVIDENCE_FRAMES = 2  # an object is absorbed as a ghost after this many frames showing background
+MAX_SPAN_RAD = math.radians(120.0)   # a blob wider than this in azimuth gives no half width (Blob.half_width)
 
 
 class CameraPerception:
@@ -414,7 +415,8 @@ class CameraPerception:
                 incidence_top=float(a_top), incidence_bottom=float(a_bot), area_px=int(b.area),
                 bbox_px=(roi.x0 + b.x, roi.y0 + b.y, b.w, b.h),
                 centroid_px=(roi.x0 + b.cx, roi.y0 + b.cy), pattern_id=pid,
-                confidence=self._confidence(b), top_occluded=top_occ))
+                confidence=self._confidence(b), top_occluded=top_occ,
+                half_width=self._span_half_width(b, az)))
         return tuple(out)
 
     def _absorb(self, crop: np.ndarray, b: RawBlob, pid: int) -> None:
@@ -430,6 +432,33 @@ class CameraPerception:
         if x0 <= 0 <= x1 and y0 <= 0 <= y1:
             return math.pi                                      # the box holds the principal point
         return max(abs(wrap(math.atan2(y, x) - azimuth)) for x in (x0, x1) for y in (y0, y1))
+
+    def _span_half_width(self, b: RawBlob, azimuth: float) -> float:
+        """Half the blob's azimuth span (rad) from its outline: the contour
+        points' azimuths about the principal point, widened by half a pixel
+        at each extreme (the contour runs through the outline pixels'
+        centres, the silhouette's edge is half a pixel beyond).  NaN when the
+        blob holds the principal point or spans more than MAX_SPAN_RAD (no
+        azimuth span to speak of).  A blob the arm cuts is narrower than the
+        body (a weaker bound); two bodies in one blob are wider (nearer: the
+        safe side)."""
+        cam, roi = self.camera, self.roi
+        pts = b.contour.reshape(-1, 2)
+        u = pts[:, 0] + (roi.x0 - cam.cx)
+        v = pts[:, 1] + (roi.y0 - cam.cy)
+        rel = (np.arctan2(v, u) - azimuth + math.pi) % (2.0 * math.pi) - math.pi
+        i_lo, i_hi = int(np.argmin(rel)), int(np.argmax(rel))
+        r_lo, r_hi = math.hypot(u[i_lo], v[i_lo]), math.hypot(u[i_hi], v[i_hi])
+        if min(r_lo, r_hi) < 1.0:
+            return math.nan
+        span = float(rel[i_hi] - rel[i_lo]) + 0.5 / r_lo + 0.5 / r_hi
+        if span > MAX_SPAN_RAD:
+            return math.nan
+        px, py = cam.cx - roi.x0, cam.cy - roi.y0          # the principal point inside the blob: no span
+        if b.x <= px < b.x + b.w and b.y <= py < b.y + b.h and \
+                cv2.pointPolygonTest(b.contour, (float(px), float(py)), False) >= 0:
+            return math.nan
+        return 0.5 * span
 
     def _confidence(self, b: RawBlob) -> float:
         """Grows with the blob's size (saturating at 4 x min area); halved
