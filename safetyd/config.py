@@ -155,6 +155,8 @@ class TrackingConfig(Strict):
     incidence_sigma_deg: Pos = 1.0     # noise of a blob's incidence_top/bottom
     height_sigma_m: Pos = 0.20         # spread of the person-height prior (3 sigma: 1.15 m, crouching, to 2.35 m)
     head_radius_m: NonNeg = 0.0        # a blob's top is the near edge of a head this round (0: the head top on the axis)
+    person_max_radius_m: NonNeg = 0.30  # width bound: nobody is wider than this (half-width, m); a blob's azimuth
+                                       # span then caps the range, and so the height prior (0: no width bound)
     coast_after_s: Pos = 0.15          # no detection for this long: confirmed -> coasting
     tentative_timeout_s: Pos = 0.30    # a tentative track unseen this long is dropped
     coast_max_zd_m: Pos = 2.0          # a coasting track with a larger Z_d is meaningless

@@ -47,6 +47,45 @@ the estimate splits (linearised) into a white part and a part driven by b:
 (R_noise + B sigma_h^2 B^T = Sigma).  `LocatedDetection` carries both; the
 tracker keeps b as a state (safetyd.tracking).
 
+Width bound
+-----------
+A crouching or short person read through the height prior alone is placed
+too far away: their head top's incidence is that of a 1.75 m person farther
+out (a 1.0 m person 0.9 m from a camera reads 2.4 m away).  The blob's width
+does not depend on height: an upright body of half-width r at horizontal
+range rho from the camera's axis spans asin(r / rho) on each side of its
+azimuth (``Blob.half_width``, beta), so with nobody wider than r_max
+(tracking.person_max_radius_m)
+
+    rho <= rho_max = r_max / sin(beta)
+
+and, at the blob's top incidence, the height is at most the one that puts the
+person at rho_max (upright camera): the head's centre at dz above the camera
+with its near edge at alpha_top, phi - asin(r_h sin(phi) / rho_max) = alpha_top
+(``_head_height``; phi = alpha_top when r_h = 0),
+
+    h <= h_cap = z_c + r_h + rho_max / tan(phi)
+
+The height prior's mean for a cluster is the largest h_cap of its blobs when
+every blob has one below h0, else h0 (``_prior_mean``; never below the height
+bounds' floor); its spread stays sigma_h, and the detection carries that mean
+as its ``h0``.  The bound only ever lowers the prior, so it only ever moves a
+person nearer: a blob the arm narrows gives a weaker bound, two people in one
+blob a nearer one.  Blobs whose top the arm may hide (``top_occluded``) and
+blobs without a width (NaN) give no bound, and neither does a cluster with
+one of them.  The most lenient camera decides because a blob is far more
+often wider than its person (a ghost of the background model joined to it,
+two people) than narrower: a ghost-widened blob in one camera must not pull
+a person two cameras place far away to the arm (arrive-during-startup did).
+With r_max 0.30 m and people of 0.18-0.27 m it binds only for people the
+height prior places at least 1.1-1.7x too far.
+
+The tracker refers every detection to its track's own h0
+(safetyd.tracking), which undoes the shift for a track born with the
+uncapped prior: the bound places the *new* tracks of people too short for
+the prior (one who arrives crouching, or who crouches and is picked up as a
+new track), and leaves a standing person's track where it was.
+
 Association across cameras
 --------------------------
 Cameras are taken in order; each blob of the next camera either joins an
@@ -89,6 +128,10 @@ SKEW_SPEED_MPS = 2.0
 GN_ITERATIONS = 12
 GN_TOLERANCE_M = 1e-5
 MAX_RANGE_M = 30.0
+# Width bound (module doc): half widths outside (0, this) give none (a blob around
+# the principal point), nor do tops at or beyond this incidence (no height to cap).
+MAX_HALF_WIDTH_RAD = math.radians(60.0)
+MAX_CAP_INCIDENCE_RAD = math.radians(88.0)
 HEIGHT_BOUNDS_M = (0.5, 2.5)
 SIGMA_FLOOR_INFO = 1e-6     # 1/m^2: at most 1000 m of standard deviation along an unobserved direction
 
@@ -118,6 +161,7 @@ class _Fit:
     JtWJ: FloatArray       # (3, 3) information from the measurements alone
     chi2: float
     n_meas: int
+    h0: float              # the height prior's mean used (``_prior_mean``)
 
 
 class Localiser:
@@ -133,6 +177,7 @@ class Localiser:
         self.h0 = cfg.person_height_m
         self.r = cfg.person_radius_m
         self.r_head = cfg.head_radius_m
+        self.r_max = cfg.person_max_radius_m
         self._R_CB = {c.name: c.X_CB[:3, :3].copy() for c in cameras}
         self._c_B = {c.name: c.position_B for c in cameras}
         self._R_CB_list = {n: R.tolist() for n, R in self._R_CB.items()}
@@ -209,7 +254,7 @@ class Localiser:
             stamp=_mean([b.stamp for b in members]),
             xy=fit.q[:2].copy(), cov=0.5 * (Sigma[:2, :2] + Sigma[:2, :2].T),
             cameras=tuple(sorted({b.camera for b in members})),
-            height_m=float(fit.q[2]), h0=self.h0,
+            height_m=float(fit.q[2]), h0=fit.h0,
             R_noise=0.5 * (R_noise + R_noise.T), B=B,
             chi2=fit.chi2, dof=fit.n_meas - 2,
         )
@@ -220,7 +265,7 @@ class Localiser:
         linear model; used as a cheap pre-gate before the full fit).  Scalar
         arithmetic (S is at most 3 x 3 and positive definite: Cholesky);
         Sigma: the fit's as lists, if the caller has them."""
-        rows, res, n = self._linearise([b], tuple(fit.q.tolist()), b.stamp)
+        rows, res, n = self._linearise([b], tuple(fit.q.tolist()), b.stamp, fit.h0)
         S_ = fit.Sigma.tolist() if Sigma is None else Sigma
         (s00, s01, s02), (s10, s11, s12), (s20, s21, s22) = S_
         # u_i = Sigma J_i^T;  S_ij = J_j . u_i + delta_ij
@@ -277,18 +322,39 @@ class Localiser:
         nu = _wrap(b.azimuth - math.atan2(s1, s0))
         return nu * nu / var if var > 0.0 else 0.0
 
-    def _initial(self, b: Blob) -> FloatArray:
+    def _prior_mean(self, members: list[Blob]) -> float:
+        """The height prior's mean for a cluster: h0, capped by the width
+        bound when every blob of the cluster has one below h0 (the most
+        lenient of them; module doc, "Width bound")."""
+        h0 = self.h0
+        if self.r_max <= 0.0:
+            return h0
+        r_head = self.r_head
+        cap = -math.inf
+        for b in members:
+            beta, a_top = b.half_width, b.incidence_top
+            # (comparisons with NaN are false: a blob without a width gives no bound)
+            if b.top_occluded or not (0.0 < beta < MAX_HALF_WIDTH_RAD) or not (0.0 < a_top < MAX_CAP_INCIDENCE_RAD):
+                return h0
+            h_cap = self._c_B_list[b.camera][2] + r_head + _head_height(self.r_max / math.sin(beta), a_top, r_head)
+            if h_cap >= h0:
+                return h0
+            cap = max(cap, h_cap)
+        return max(cap, HEIGHT_BOUNDS_M[0]) if members else h0
+
+    def _initial(self, b: Blob, h0: float | None = None) -> FloatArray:
         """Single-camera guess: range from alpha_top and the prior height,
         rho = (h0 - r_h - z_c) tan(alpha_top) + r_h (upright camera)."""
+        h0 = self.h0 if h0 is None else h0
         R_BC = self._R_CB[b.camera].T
         c = self._c_B[b.camera]
         d_B = R_BC @ np.array([math.cos(b.azimuth), math.sin(b.azimuth), 0.0])
         n = math.hypot(d_B[0], d_B[1])
         u = d_B[:2] / n if n > 1e-9 else np.array([1.0, 0.0])
-        dz = max(self.h0 - self.r_head - c[2], 0.1)
+        dz = max(h0 - self.r_head - c[2], 0.1)
         alpha = min(max(b.incidence_top, 0.0), math.radians(88.0))
         rho = min(dz * math.tan(alpha) + self.r_head, MAX_RANGE_M)
-        return np.array([c[0] + rho * u[0], c[1] + rho * u[1], self.h0])
+        return np.array([c[0] + rho * u[0], c[1] + rho * u[1], h0])
 
     def _fit(self, members: list[Blob], q_init: FloatArray | None = None) -> _Fit:
         """Gauss-Newton over q = (x, y, h) for blobs of one person.
@@ -297,7 +363,8 @@ class Localiser:
         information J^T W J (3, 3) and the chi-square of the whitened residuals.
         The iterations accumulate A^T A and A^T e directly (``_normal_sums``).
         """
-        q = (self._initial(members[0]) if q_init is None else np.array(q_init, dtype=float))
+        h0 = self._prior_mean(members)
+        q = (self._initial(members[0], h0) if q_init is None else np.array(q_init, dtype=float))
         t_mean = _mean([b.stamp for b in members])
         plan = self._plan(members, t_mean)
         x, y, h = (float(v) for v in q)
@@ -307,13 +374,13 @@ class Localiser:
             n00, n01, n02, n11, n12, n22, g0, g1, g2 = self._normal_sums(plan, x, y, h)
             # the prior row last, as in _sums (its zero entries add exact zeros)
             n22 += p_h * p_h
-            g2 += p_h * ((self.h0 - h) / self.sigma_h)
+            g2 += p_h * ((h0 - h) / self.sigma_h)
             # dq = argmin |A dq - e|^2 = (A^T A)^-1 A^T e.  The prior row fixes h only: with a degenerate
             # bearing (a person right over a camera) x, y can be undetermined: then (and whenever A^T A is
             # ill-conditioned) least squares (minimum-norm step), never an inverse of a singular matrix
             step3 = _cholesky_step(n00, n01, n02, n11, n12, n22, g0, g1, g2)
             if step3 is None:
-                rows, res, _n = self._linearise(members, (x, y, h), t_mean)
+                rows, res, _n = self._linearise(members, (x, y, h), t_mean, h0)
                 step3 = _lstsq_step(rows, res)
             dx, dy, dh = step3
             step = math.sqrt(dx * dx + dy * dy)
@@ -326,14 +393,15 @@ class Localiser:
         res: list[float] = []
         n00, n01, n02, n11, n12, n22 = self._normal_sums(plan, x, y, h, res)[:6]
         n_meas = len(res)
-        res.append((self.h0 - h) / self.sigma_h)
+        res.append((h0 - h) / self.sigma_h)
         M = np.array([[n00, n01, n02], [n01, n11, n12], [n02, n12, n22]])   # without the prior row
         # Sigma = (A^T A)^-1; a direction the measurements do not fix gets a huge, honest variance
         # (the person's Z_d then covers the cell and the supervisor stops) instead of an exception
         F = SIGMA_FLOOR_INFO
         Sigma = np.linalg.inv(np.array([[n00 + F, n01, n02], [n01, n11 + F, n12],
                                         [n02, n12, (n22 + p_h * p_h) + F]]))
-        return _Fit(q=np.array([x, y, h]), Sigma=Sigma, JtWJ=M, chi2=math.fsum(v * v for v in res), n_meas=n_meas)
+        return _Fit(q=np.array([x, y, h]), Sigma=Sigma, JtWJ=M, chi2=math.fsum(v * v for v in res), n_meas=n_meas,
+                    h0=h0)
 
     def _plan(self, members: list[Blob], t_mean: float) -> list[tuple]:
         """Per-blob constants of a fit (camera pose, time skew, which rows it has), once per fit."""
@@ -436,10 +504,11 @@ class Localiser:
             rows.extend(o[:3] for o in out)
         return n00, n01, n02, n11, n12, n22, g0, g1, g2
 
-    def _linearise(self, members: list[Blob], q: tuple[float, float, float], t_mean: float
-                   ) -> tuple[list[tuple[float, float, float]], list[float], int]:
+    def _linearise(self, members: list[Blob], q: tuple[float, float, float], t_mean: float,
+                   h0: float | None = None) -> tuple[list[tuple[float, float, float]], list[float], int]:
         """Whitened Jacobian A (m+1 rows of 3) and residuals e (m+1) at q, as
-        lists; the last row is the height prior.  The rows are the ones
+        lists; the last row is the height prior (mean h0, default
+        ``_prior_mean(members)``).  The rows are the ones
         ``_normal_sums`` accumulates (one implementation of the measurement
         model), for the least-squares fallback and the pre-gate."""
         rows: list[tuple[float, float, float]] = []
@@ -448,7 +517,8 @@ class Localiser:
         n_meas = len(res)
         # height prior: (h0 - h) / sigma_h
         rows.append((0.0, 0.0, 1.0 / self.sigma_h))
-        res.append((self.h0 - q[2]) / self.sigma_h)
+        h0 = self._prior_mean(members) if h0 is None else h0
+        res.append((h0 - q[2]) / self.sigma_h)
         return rows, res, n_meas
 
 
@@ -505,6 +575,25 @@ def _edge_incidence(s0: float, s1: float, s2: float, r: float, sign: float) -> t
     k = rho * n2
     kb = sign * -r / (n2 * math.sqrt(n_eff2 - r * r))
     return (math.atan2(rho, s2) + sign * beta, s0 * s2 / k + kb * s0, s1 * s2 / k + kb * s1, -rho / n2 + kb * s2)
+
+
+def _head_height(rho: float, a_top: float, r_head: float) -> float:
+    """Height dz of a head's centre above an upright camera, at horizontal
+    range rho, whose near edge (a sphere of radius r_head) is seen at
+    incidence a_top: phi = a_top + asin(r_head sin(phi) / rho), the centre's
+    incidence, by fixed-point iteration (a contraction while r_head is well
+    under rho: its derivative is about r_head cos(phi) / rho), then
+    dz = rho / tan(phi); 0 when the centre would be at or below the camera."""
+    phi = a_top
+    if r_head > 0.0:
+        k = min(r_head / max(rho, 1e-9), 1.0)
+        for _ in range(60):
+            nxt = a_top + math.asin(k * math.sin(phi))
+            if abs(nxt - phi) < 1e-12:
+                phi = nxt
+                break
+            phi = nxt
+    return rho / math.tan(phi) if phi < 0.5 * math.pi else 0.0
 
 
 def _wrap(a: float) -> float:

@@ -28,7 +28,17 @@ R_noise its white covariance, B the gain of b):
     z = H x + v,   H = [[1, 0, 0, 0, B_x], [0, 1, 0, 0, B_y], [0, 0, 0, 0, B_h - 1]],  v ~ N(0, R_noise)
 
 The third row (the height a multi-camera fit measured) informs b; for one
-camera B_h = 1 and the row carries nothing, so it is neutralised.  A plain
+camera B_h = 1 and the row carries nothing, so it is neutralised.
+
+Each detection's bias is relative to its own prior mean h0_d (the localiser
+lowers it where a blob's width bounds the range, safetyd.localisation "Width
+bound"); a track's b is relative to the h0 it was born with.  With
+b_d = h0_d - h_true = b + (h0_d - h0), the detection is referred to the
+track's h0 before gating and updating:
+
+    z - H[:, 4] (h0_d - h0)  =  H x + v
+
+(exact for the model above; zero shift when the two means agree).  A plain
 Detection is z = (x, y) with R = cov.
 
 Association: per detection stamp, Mahalanobis distance of each detection to
@@ -191,8 +201,9 @@ class Tracker:
         return x, P
 
     @staticmethod
-    def _measurement(det: Detection) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """z (3,), H (3, 5), R (3, 3) of a detection."""
+    def _measurement(det: Detection) -> tuple[FloatArray, FloatArray, FloatArray, float | None]:
+        """z (3,), H (3, 5), R (3, 3) of a detection, and the height prior's
+        mean its bias b_d refers to (None: a plain Detection, no bias)."""
         H = np.zeros((DIM_Z, DIM_X))
         H[0, 0] = H[1, 1] = 1.0
         R = np.zeros((DIM_Z, DIM_Z))
@@ -209,10 +220,10 @@ class Tracker:
                 R[2, :] = R[:, 2] = 0.0
                 R[2, 2] = 1.0
             R[:2, :2] += 1e-8 * np.eye(2)
-        else:
-            R[:2, :2] = det.cov
-            R[2, 2] = 1.0
-        return z, H, R
+            return z, H, R, float(det.h0)
+        R[:2, :2] = det.cov
+        R[2, 2] = 1.0
+        return z, H, R, None
 
     # ------------------------------------------------------------------
     def update(self, detections: list[Detection], now: float | None = None) -> None:
@@ -267,9 +278,15 @@ class Tracker:
             z2 = np.array([m[0][:2] for m in meas])              # (n_d, 2)
             H2 = np.array([m[1][:2] for m in meas])              # (n_d, 2, 5)
             R2 = np.array([m[2][:2, :2] for m in meas])          # (n_d, 2, 2)
+            h0s = np.array([math.nan if m[3] is None else m[3] for m in meas])
             for i, tr in enumerate(self._tracks):
                 x, P = self._predicted(tr, t)
-                d2[i], log_det = _gate(x, P, z2, H2, R2)
+                shift = h0s - tr.h0                               # each detection referred to the track's h0
+                if np.any(shift != 0.0) and not np.all(np.isnan(shift)):
+                    zi = z2 - H2[:, :, 4] * np.where(np.isnan(shift), 0.0, shift)[:, None]
+                else:
+                    zi = z2
+                d2[i], log_det = _gate(x, P, zi, H2, R2)
                 if t < tr.t - SAME_STAMP_S:
                     continue          # out of sequence for this track: gate only (births)
                 cost[i] = d2[i] + log_det
@@ -295,8 +312,10 @@ class Tracker:
                 continue
             self._birth(t, det, meas[j])
 
-    def _apply(self, tr: _Track, t: float, m: tuple[FloatArray, FloatArray, FloatArray]) -> None:
-        z, H, R = m
+    def _apply(self, tr: _Track, t: float, m: tuple[FloatArray, FloatArray, FloatArray, float | None]) -> None:
+        z, H, R, h0_d = m
+        if h0_d is not None and h0_d != tr.h0:           # referred to the track's h0 (module doc)
+            z = z - H[:, 4] * (h0_d - tr.h0)
         if (self.hand_over_to_unseen and tr.confirmed and t - tr.t_last_hit > self.cfg.coast_after_s
                 and self._near_arm(tr)
                 and math.hypot(z[0] - tr.last_xy[0], z[1] - tr.last_xy[1])
@@ -321,13 +340,13 @@ class Tracker:
             tr.confirmed = True
         self.stats["updates"] += 1
 
-    def _birth(self, t: float, det: Detection, m: tuple[FloatArray, FloatArray, FloatArray]) -> None:
+    def _birth(self, t: float, det: Detection, m: tuple[FloatArray, FloatArray, FloatArray, float | None]) -> None:
         """A tentative track from one detection: a vague prior on position
         (SIGMA_BIRTH_M), velocity ~ N(0, SIGMA_V0^2), b ~ N(0, sigma_h^2),
         updated with the detection (so P_pp ~ R_xy + B sigma_h^2 B^T and the
         position-b correlation -B sigma_h^2 come out of the filter itself)."""
-        z, H, R = m
-        h0 = det.h0 if isinstance(det, LocatedDetection) else self.cfg.person_height_m
+        z, H, R, h0_d = m
+        h0 = h0_d if h0_d is not None else self.cfg.person_height_m
         kf = KalmanFilter(dim_x=DIM_X, dim_z=DIM_Z)
         kf.x = np.array([z[0], z[1], 0.0, 0.0, 0.0]).reshape(DIM_X, 1)
         kf.P = np.diag([SIGMA_BIRTH_M**2, SIGMA_BIRTH_M**2, SIGMA_V0_MPS**2, SIGMA_V0_MPS**2,

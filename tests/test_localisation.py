@@ -6,6 +6,7 @@ top sphere, so the localiser is configured with head_radius_m = radius).
 """
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -262,3 +263,86 @@ def test_the_written_out_measurement_model_equals_its_definitions_to_the_bit(lab
         assert tuple(loc._normal_sums(loc._plan(blobs, t_mean), *q)) == _row_sums(ref_rows, ref_res)
         checked += 1
     assert checked > 150
+
+
+# --------------------------------------------------------------------------
+# Width bound: a blob's azimuth span caps the height prior (module doc, "Width bound")
+R_MAX = CFG.person_max_radius_m
+
+
+def _range(d, cam):
+    return float(np.hypot(*(d.xy - cam.position_B[:2])))
+
+
+def _without_width(blobs):
+    return [replace(b, half_width=math.nan) for b in blobs]
+
+
+@pytest.mark.parametrize("xy,h", [((1.0, 0.3), 1.0), ((1.5, -0.5), 1.2), ((2.5, 1.0), 1.3), ((0.9, -1.2), 1.1)])
+def test_the_width_bound_brings_a_short_person_seen_by_one_camera_near(one, xy, h):
+    # one camera: the range comes from the head top and the height prior, so a short person reads far;
+    # their blob is too wide for a person that far: the range is capped at r_max / sin(half width)
+    cam, loc = one[0], Localiser(one, CFG)
+    blobs = observe(one, [Person(xy, h, R)], 0.0, width=True)
+    d_w, d_0 = loc.locate(blobs)[0], loc.locate(_without_width(blobs))[0]
+    rho = float(np.hypot(*(np.array(xy) - cam.position_B[:2])))
+    assert _range(d_0, cam) > 1.45 * rho                      # the height prior alone: far too far
+    # at most the bound, which is r_max / r of the truth, and never nearer than the truth
+    assert rho < _range(d_w, cam) <= R_MAX / R * rho + 1e-3
+    assert d_w.h0 < CFG.person_height_m - 0.1 and abs(d_w.height_m - d_w.h0) < 0.05
+    e = d_w.xy - np.array(xy)
+    assert float(e @ np.linalg.solve(d_w.cov, e)) < 9.0       # the truth inside 3 sigma
+
+
+@pytest.mark.parametrize("xy,h", [((3.0, -1.0), 1.75), ((1.0, 0.0), 1.75), ((4.0, 1.0), 1.6), ((2.0, 0.0), 1.95),
+                                  ((-2.5, 2.0), 1.75)])
+def test_the_width_bound_leaves_people_it_does_not_contradict_to_the_bit(one, lab, xy, h):
+    for cams in (one, lab):
+        loc = Localiser(cams, CFG)
+        blobs = observe(cams, [Person(xy, h, R)], 0.0, width=True)
+        d_w, d_0 = loc.locate(blobs), loc.locate(_without_width(blobs))
+        assert len(d_w) == len(d_0) == 1
+        assert d_w[0].xy.tobytes() == d_0[0].xy.tobytes() and d_w[0].cov.tobytes() == d_0[0].cov.tobytes()
+        assert d_w[0].h0 == CFG.person_height_m
+
+
+def test_no_width_bound_from_a_hidden_top_a_missing_width_or_r_max_zero(one):
+    cam = one[0]
+    blobs = observe(one, [Person((1.0, 0.3), 1.0, R)], 0.0, width=True)
+    far = _range(Localiser(one, CFG).locate(_without_width(blobs))[0], cam)
+    for variant, cfg in ((blobs, CFG.model_copy(update={"person_max_radius_m": 0.0})),
+                         ([replace(b, top_occluded=True) for b in blobs], CFG),
+                         ([replace(b, half_width=0.0) for b in blobs], CFG),
+                         ([replace(b, half_width=math.radians(70.0)) for b in blobs], CFG)):
+        d = Localiser(one, cfg).locate(variant)[0]
+        assert d.h0 == CFG.person_height_m
+        if not variant[0].top_occluded:
+            assert _range(d, cam) == pytest.approx(far, abs=1e-9)
+
+
+def test_one_camera_s_widened_blob_does_not_pull_a_person_two_cameras_see_near(lab):
+    # a ghost of the background model joined to a person's blob in one camera makes it wider than any
+    # person that far: the other camera's blob says otherwise, and the most lenient camera decides
+    loc = Localiser(lab, CFG)
+    xy = (-4.0, 2.9)
+    blobs = observe(lab, [Person(xy, 1.78, 0.25)], 0.0, width=True)
+    wide = [replace(b, half_width=2.3 * b.half_width) if b.camera == "right" else b for b in blobs]
+    d_w, d_0 = loc.locate(wide), loc.locate(_without_width(blobs))
+    assert len(d_w) == 1 and d_w[0].cameras == ("left", "right")
+    assert d_w[0].h0 == CFG.person_height_m and np.array_equal(d_w[0].xy, d_0[0].xy)
+    # both widened (two people side by side in both views): nearer, the safe side
+    both = [replace(b, half_width=2.3 * b.half_width) for b in blobs]
+    d_b = loc.locate(both)
+    assert len(d_b) == 1 and d_b[0].h0 < CFG.person_height_m
+    assert np.hypot(*d_b[0].xy) < np.hypot(*d_0[0].xy)
+
+
+@pytest.mark.parametrize("r_head", [0.0, 0.1, 0.22])
+def test_head_height_inverts_the_near_edge_of_the_head(r_head):
+    # _head_height(rho, alpha, r_h) is the dz whose head sphere's near edge is seen at alpha
+    from safetyd.localisation import _edge_incidence, _head_height
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        rho, dz = rng.uniform(0.4, 6.0), rng.uniform(0.2, 2.0)
+        alpha = _edge_incidence(rho, 0.0, dz, r_head, -1.0)[0]
+        assert _head_height(rho, alpha, r_head) == pytest.approx(dz, abs=1e-6)

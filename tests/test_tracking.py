@@ -248,14 +248,16 @@ def test_one_camera_track_covariance_covers_a_person_of_unusual_height(height):
     assert float(np.linalg.norm(tr.xy - p.xy)) > 0.2       # the error is real (a bias, not noise)
 
 
-@pytest.mark.parametrize("crouch_to", [1.5, 1.3])
-def test_a_person_measured_standing_who_crouches_where_one_camera_sees_them_stays_covered(crouch_to):
+@pytest.mark.parametrize("crouch_to,width", [(1.5, False), (1.3, False), (1.1, True), (0.9, True)])
+def test_a_person_measured_standing_who_crouches_where_one_camera_sees_them_stays_covered(crouch_to, width):
     """b (the height prior's error) is a state that two cameras measure partly and that drifts only
     slowly (2 cm per root second). A person measured standing who crouches where the right camera alone
     sees them reads farther away at once; the jump is more than the confident track's gate, so a new
     track is born with the prior's spread while the old one coasts where they were. The new track's
     3 sigma holds them from its confirmation on: at 1.3 m (2.25 sigma of the prior, 0.20 m) it does,
-    with the former 0.15 m (3 sigma) it did not (NEES 11); at 1.1 m neither does (docs/tracking.md)."""
+    with the former 0.15 m (3 sigma) it did not (NEES 11); at 1.1 m neither does (docs/tracking.md)
+    from the height prior alone.  With the blobs' widths (``width``) the localiser's width bound caps
+    the prior for the crouching person's detections, and the new track holds them at 1.1 m and 0.9 m."""
     cams = cameras("zones/lab.yaml")
     cfg = TrackingConfig(person_radius_m=0.22, head_radius_m=0.22, bearing_sigma_deg=0.7, incidence_sigma_deg=0.7)
     loc, trk = Localiser(cams, cfg), Tracker(cfg)
@@ -267,7 +269,8 @@ def test_a_person_measured_standing_who_crouches_where_one_camera_sees_them_stay
     worst_any, worst_new, confirmed = 0.0, 0.0, 0
     for k in range(60, 120):                              # crouching, the right camera alone
         t = k / 15
-        trk.update(loc.locate(observe(cams[1:], [Person(tuple(xy), crouch_to, 0.22)], t, rng, 0.7)), now=t)
+        trk.update(loc.locate(observe(cams[1:], [Person(tuple(xy), crouch_to, 0.22)], t, rng, 0.7, width=width)),
+                   now=t)
         nees = {tr.id: float((tr.xy - xy) @ np.linalg.solve(tr.cov[:2, :2], tr.xy - xy))
                 for tr in trk.tracks_at(t) if tr.status != TrackStatus.TENTATIVE}
         worst_any = max(worst_any, min(nees.values()))
@@ -694,3 +697,48 @@ def test_a_person_seen_again_where_they_were_hidden_is_not_handed_over():
     t += 1.0
     feed(trk, lambda t: (1.25, 0.1), t + 1 / 15, t + 1.0)      # out from behind the column, a step away
     assert trk.pop_handed_over() == [] and len(trk.tracks_at(t + 1.0)) == 1
+
+
+# ----------------------------------------------------------------------
+# detections with another height prior's mean (the localiser's width bound)
+def _biased(t, p, h_true, h0, B, R_noise):
+    """The noise-free LocatedDetection of a person at p whose prior mean was h0:
+    (x, y, h) = (p, h_true) + B (h0 - h_true)."""
+    from safetyd.localisation import LocatedDetection
+    b = h0 - h_true
+    xyh = np.array([p[0], p[1], h_true]) + B * b
+    return LocatedDetection(stamp=t, xy=xyh[:2], cov=R_noise[:2, :2] + np.outer(B[:2], B[:2]) * 0.04,
+                            cameras=("front",), height_m=float(xyh[2]), h0=h0, R_noise=R_noise, B=B)
+
+
+@pytest.mark.parametrize("h0_later", [1.75, 1.2, 2.1])
+def test_a_detection_is_referred_to_its_track_s_own_prior_mean(h0_later):
+    # a track born from a detection with the prior mean 1.75 m, then fed the same person's detections made
+    # with another mean: referred to the track's h0, they are the same measurements, so the same track
+    B = np.array([0.8, 0.3, 0.1])
+    R_noise = np.diag([0.02, 0.02, 0.01]) ** 2
+    walk = lambda t: (3.0 - 0.5 * t, 1.0 + 0.2 * t)  # noqa: E731
+    runs = {}
+    for h0 in (1.75, h0_later):
+        trk = Tracker(CFG)
+        for k in range(31):
+            t = k / 15.0
+            trk.update([_biased(t, walk(t), 1.45, 1.75 if k == 0 else h0, B, R_noise)], now=t)
+        (tr,) = trk.tracks_at(2.0)
+        runs[h0] = tr
+    a, b = runs[1.75], runs[h0_later]
+    assert a.id == b.id == 1
+    assert np.allclose(a.xy, b.xy, atol=1e-9) and np.allclose(a.cov, b.cov, atol=1e-12)
+    assert a.height_m == pytest.approx(b.height_m, abs=1e-9)
+
+
+def test_a_track_born_from_a_capped_detection_keeps_its_prior_mean():
+    B = np.array([0.8, 0.3, 1.0])          # one camera: the height is the prior's, b is not observed
+    R_noise = np.diag([0.02, 0.02, 0.01]) ** 2
+    trk = Tracker(CFG)
+    for k in range(4):
+        trk.update([_biased(k / 15.0, (1.2, 0.4), 1.0, 1.25, B, R_noise)], now=k / 15.0)
+    (tr,) = trk.tracks_at(0.2)
+    # born with h0 1.25: its position is the capped detection's, its height about the prior mean it was given
+    assert np.hypot(*(tr.xy - (np.array([1.2, 0.4]) + B[:2] * 0.25))) < 0.02
+    assert abs(tr.height_m - 1.25) < 0.1
