@@ -51,7 +51,7 @@ Width bound
 -----------
 A crouching or short person read through the height prior alone is placed
 too far away: their head top's incidence is that of a 1.75 m person farther
-out (a 1.0 m person 0.9 m from a camera reads 2.4 m away).  The blob's width
+out (a 1.0 m person 0.9 m from a camera reads about 2 m away).  The blob's width
 does not depend on height: an upright body of half-width r at horizontal
 range rho from the camera's axis spans asin(r / rho) on each side of its
 azimuth (``Blob.half_width``, beta), so with nobody wider than r_max
@@ -70,21 +70,30 @@ The height prior's mean for a cluster is the largest h_cap of its blobs when
 every blob has one below h0, else h0 (``_prior_mean``; never below the height
 bounds' floor); its spread stays sigma_h, and the detection carries that mean
 as its ``h0``.  The bound only ever lowers the prior, so it only ever moves a
-person nearer: a blob the arm narrows gives a weaker bound, two people in one
-blob a nearer one.  Blobs whose top the arm may hide (``top_occluded``) and
-blobs without a width (NaN) give no bound, and neither does a cluster with
-one of them.  The most lenient camera decides because a blob is far more
-often wider than its person (a ghost of the background model joined to it,
-two people) than narrower: a ghost-widened blob in one camera must not pull
-a person two cameras place far away to the arm (arrive-during-startup did).
+person nearer the camera: a blob the arm narrows gives a weaker bound, two
+people in one blob a nearer one.  No bound comes from a blob whose top the arm
+may hide (``top_occluded``), one without a width (NaN), one whose top is beyond
+MAX_CAP_INCIDENCE_RAD (80 deg: near the horizon the cap would hold a blob
+fragment, read tens of metres out and refused as outside the room, in the room
+with a spread of metres), or one from a camera whose optical axis is more than
+UPRIGHT_TOLERANCE_RAD off the vertical (the geometry above is an upright
+camera's; a tilted one would cap standing people); nor from a cluster holding
+one of them.  The most lenient camera decides because a blob is far more often
+wider than its person (a ghost of the background model joined to it, two
+people) than narrower: a ghost-widened blob in one camera must not pull a
+person two cameras place far away to the arm (arrive-during-startup did).
 With r_max 0.30 m and people of 0.18-0.27 m it binds only for people the
-height prior places at least 1.1-1.7x too far.
+height prior places at least 1.1-1.7x too far (less the pipeline's own width
+bias, about +5 %: docs/tracking.md).
 
-The tracker refers every detection to its track's own h0
-(safetyd.tracking), which undoes the shift for a track born with the
-uncapped prior: the bound places the *new* tracks of people too short for
-the prior (one who arrives crouching, or who crouches and is picked up as a
-new track), and leaves a standing person's track where it was.
+Association compares chi-squares under one prior mean: when a blob joining a
+cluster changes its mean, the cluster alone is refitted under the joined
+cluster's mean for the cost (else the rise is inflated and a person splits).
+
+The tracker refers every detection to its track's own h0, and re-bases a
+track whose height is still mostly prior when a detection's capped mean is
+under its height estimate (safetyd.tracking); the reported height (the
+capsule) is never lowered by the bound.
 
 Association across cameras
 --------------------------
@@ -131,7 +140,10 @@ MAX_RANGE_M = 30.0
 # Width bound (module doc): half widths outside (0, this) give none (a blob around
 # the principal point), nor do tops at or beyond this incidence (no height to cap).
 MAX_HALF_WIDTH_RAD = math.radians(60.0)
-MAX_CAP_INCIDENCE_RAD = math.radians(88.0)
+MAX_CAP_INCIDENCE_RAD = math.radians(80.0)
+# ... and only cameras whose optical axis is this close to the vertical (the cap's geometry is an
+# upright camera's: azimuth spans and heights are measured about the vertical through the lens)
+UPRIGHT_TOLERANCE_RAD = math.radians(1.0)
 HEIGHT_BOUNDS_M = (0.5, 2.5)
 SIGMA_FLOOR_INFO = 1e-6     # 1/m^2: at most 1000 m of standard deviation along an unobserved direction
 
@@ -183,6 +195,8 @@ class Localiser:
         self._R_CB_list = {n: R.tolist() for n, R in self._R_CB.items()}
         self._c_B_list = {n: [float(v) for v in c] for n, c in self._c_B.items()}
         self._a_clip = {c.name: c.max_incidence - BOTTOM_CLIP_MARGIN_RAD for c in cameras}
+        # the width bound's cameras: optical axis (R_CB's third row, in the base frame) up
+        self._upright = {n: float(R[2, 2]) >= math.cos(UPRIGHT_TOLERANCE_RAD) for n, R in self._R_CB.items()}
 
     # ------------------------------------------------------------------
     def locate(self, blobs: list[Blob]) -> list[Detection]:
@@ -229,7 +243,10 @@ class Localiser:
                             continue
                         f = self._fit(members + [b], q_init=fit.q)
                         trial[i, j] = f
-                        cost[i, j] = f.chi2 - fit.chi2
+                        # the rise against the cluster's own fit under the same prior (the width bound
+                        # can give the joined cluster another prior mean than the cluster's alone)
+                        base = fit.chi2 if f.h0 == fit.h0 else self._fit(members, q_init=fit.q, h0=f.h0).chi2
+                        cost[i, j] = f.chi2 - base
                 big = 1e9
                 rows, cols = linear_sum_assignment(np.where(np.isfinite(cost), cost, big))
                 for i, j in zip(rows, cols):
@@ -334,7 +351,8 @@ class Localiser:
         for b in members:
             beta, a_top = b.half_width, b.incidence_top
             # (comparisons with NaN are false: a blob without a width gives no bound)
-            if b.top_occluded or not (0.0 < beta < MAX_HALF_WIDTH_RAD) or not (0.0 < a_top < MAX_CAP_INCIDENCE_RAD):
+            if b.top_occluded or not (0.0 < beta < MAX_HALF_WIDTH_RAD) or not (0.0 < a_top < MAX_CAP_INCIDENCE_RAD) \
+                    or not self._upright[b.camera]:
                 return h0
             h_cap = self._c_B_list[b.camera][2] + r_head + _head_height(self.r_max / math.sin(beta), a_top, r_head)
             if h_cap >= h0:
@@ -356,14 +374,15 @@ class Localiser:
         rho = min(dz * math.tan(alpha) + self.r_head, MAX_RANGE_M)
         return np.array([c[0] + rho * u[0], c[1] + rho * u[1], h0])
 
-    def _fit(self, members: list[Blob], q_init: FloatArray | None = None) -> _Fit:
+    def _fit(self, members: list[Blob], q_init: FloatArray | None = None, h0: float | None = None) -> _Fit:
         """Gauss-Newton over q = (x, y, h) for blobs of one person.
 
         Returns the solution, its covariance Sigma (3, 3), the measurements'
         information J^T W J (3, 3) and the chi-square of the whitened residuals.
         The iterations accumulate A^T A and A^T e directly (``_normal_sums``).
+        h0: the height prior's mean (default ``_prior_mean(members)``).
         """
-        h0 = self._prior_mean(members)
+        h0 = self._prior_mean(members) if h0 is None else h0
         q = (self._initial(members[0], h0) if q_init is None else np.array(q_init, dtype=float))
         t_mean = _mean([b.stamp for b in members])
         plan = self._plan(members, t_mean)

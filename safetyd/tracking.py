@@ -38,7 +38,16 @@ track's h0 before gating and updating:
 
     z - H[:, 4] (h0_d - h0)  =  H x + v
 
-(exact for the model above; zero shift when the two means agree).  A plain
+(exact for the linear model above, to first order for the localiser's fits;
+zero shift when the two means agree).  A detection whose mean the width bound
+lowered under a track's height estimate, while the track's b is still mostly
+prior (P_bb >= REBASE_MIN_VAR_SHARE sigma_h^2: one camera has seen them), also
+re-bases the track, as if it had been born with that mean (``_rebase``: b's
+mean moves, and the positions with it along P's b column: nearer the camera).
+The width bound never lowers a track's reported height (``Track.height_m``,
+the capsule proximity and the zones use): what it took off is added back
+(``cap_shift``), so a blob wider than its person, which may well be a
+standing person, shortens no capsule.  A plain
 Detection is z = (x, y) with R = cov.
 
 Association: per detection stamp, Mahalanobis distance of each detection to
@@ -109,6 +118,8 @@ Q_BIAS_M2_PER_S = 0.02**2   # the height error may drift a little (posture)
 SAME_STAMP_S = 1e-6
 HANDLED_MEMORY_S = 2.0       # a redelivered detection is recognised this long after its stamp
 HEIGHT_ROW_MIN_GAIN = 0.05  # |B_h - 1| below this: the detection says nothing about the height
+REBASE_MARGIN_M = 0.05      # a capped prior mean this far under a track's height re-bases the track
+REBASE_MIN_VAR_SHARE = 0.5  # ... if b is still mostly prior (P_bb at least this share of sigma_h^2)
 
 
 @dataclass
@@ -127,6 +138,7 @@ class _Track:
     t_clear: float = -math.inf                  # coasting: when that whole reach was last seen, empty
     version: int = 0                            # bumped whenever kf.x, kf.P change (prediction memo)
     memo: tuple | None = None                   # (version, t, x, P) of the last _predicted
+    cap_shift: float = 0.0                      # how far the width bound has lowered the height estimate
 
 
 EVIDENCE_FRESH_S = 0.25       # the last clear view of a coasting person's reach must be this recent
@@ -150,7 +162,7 @@ class Tracker:
         self._clear = None                                 # this cycle's line of sight: (xy, radius) -> bool
         self.stats = {"updates": 0, "births": 0, "deleted": 0, "out_of_sequence": 0, "gated_out": 0,
                       "handed_over": 0, "handed_over_on_pickup": 0, "handed_over_far": 0,
-                      "redelivered": 0}
+                      "redelivered": 0, "rebased": 0}
         self.hand_over_to_unseen = False                   # see the module doc's Lifecycle
         self._handed_over: list[tuple[tuple[float, float], float]] = []
         self._handled: dict[tuple, None] = {}              # keys of the detections handled lately, in order
@@ -328,6 +340,8 @@ class Tracker:
             self.stats["handed_over_on_pickup"] += 1
         dt = t - tr.t
         tr.kf.predict(F=self.F(dt), Q=self.Q(dt))
+        if h0_d is not None:
+            self._rebase(tr, h0_d)
         _schmidt_update(tr.kf, z, H, R)
         tr.version += 1
         tr.t = t
@@ -340,6 +354,24 @@ class Tracker:
             tr.confirmed = True
         self.stats["updates"] += 1
 
+    def _rebase(self, tr: _Track, h0_d: float) -> None:
+        """A detection whose prior mean the width bound lowered under this
+        track's height estimate (by REBASE_MARGIN_M) while the track's b is
+        still mostly prior (one camera has seen them, or none measured their
+        height): the track takes that mean as if it had been born with it.
+        b's mean moves by db = (h0 - b) - h0_d and the state with it along
+        its covariance, x += P[:, 4] / P_bb db (the positions by -B db: nearer
+        the camera), P unchanged.  Only ever lower: a person who stands up again
+        keeps the lower estimate, nearer, while the track lives."""
+        x, P = tr.kf.x, tr.kf.P
+        db = (tr.h0 - float(x[4, 0])) - h0_d
+        p_bb = float(P[4, 4])
+        if db <= REBASE_MARGIN_M or not p_bb >= REBASE_MIN_VAR_SHARE * self.cfg.height_sigma_m ** 2:
+            return
+        tr.kf.x = x + P[:, 4:5] / p_bb * db
+        tr.cap_shift += db
+        self.stats["rebased"] += 1
+
     def _birth(self, t: float, det: Detection, m: tuple[FloatArray, FloatArray, FloatArray, float | None]) -> None:
         """A tentative track from one detection: a vague prior on position
         (SIGMA_BIRTH_M), velocity ~ N(0, SIGMA_V0^2), b ~ N(0, sigma_h^2),
@@ -347,6 +379,7 @@ class Tracker:
         position-b correlation -B sigma_h^2 come out of the filter itself)."""
         z, H, R, h0_d = m
         h0 = h0_d if h0_d is not None else self.cfg.person_height_m
+        cap_shift = max(self.cfg.person_height_m - h0, 0.0)      # born with a capped prior
         kf = KalmanFilter(dim_x=DIM_X, dim_z=DIM_Z)
         kf.x = np.array([z[0], z[1], 0.0, 0.0, 0.0]).reshape(DIM_X, 1)
         kf.P = np.diag([SIGMA_BIRTH_M**2, SIGMA_BIRTH_M**2, SIGMA_V0_MPS**2, SIGMA_V0_MPS**2,
@@ -354,7 +387,7 @@ class Tracker:
         _schmidt_update(kf, z, H, R)
         self._tracks.append(_Track(id=self._next_id, kf=kf, t=t, t_first=t, t_last_hit=t, hits=1,
                                    h0=h0, confirmed=self.cfg.confirm_hits <= 1,
-                                   last_xy=(float(kf.x[0, 0]), float(kf.x[1, 0]))))
+                                   last_xy=(float(kf.x[0, 0]), float(kf.x[1, 0])), cap_shift=cap_shift))
         self._next_id += 1
         self.stats["births"] += 1
 
@@ -499,7 +532,7 @@ class Tracker:
             out.append(Track(id=tr.id, status=status, stamp=float(now), xy=p, v=v,
                              cov=P[:4, :4].copy(), speed_toward_arm=toward, z_d=_z_d(P[:2, :2]),
                              radius_m=self.cfg.person_radius_m,
-                             height_m=float(tr.h0 - x[4])))
+                             height_m=float(tr.h0 - x[4]) + tr.cap_shift))
         return tuple(sorted(out, key=lambda tk: tk.id))
 
 

@@ -346,3 +346,56 @@ def test_head_height_inverts_the_near_edge_of_the_head(r_head):
         rho, dz = rng.uniform(0.4, 6.0), rng.uniform(0.2, 2.0)
         alpha = _edge_incidence(rho, 0.0, dz, r_head, -1.0)[0]
         assert _head_height(rho, alpha, r_head) == pytest.approx(dz, abs=1e-6)
+
+
+def test_widths_never_make_the_association_of_short_people_worse():
+    # the rise of a cluster's chi-square when a blob joins is taken under one prior mean: the joined
+    # cluster's (the width bound can give it another than the cluster's alone).  Short people (0.8-1.3 m)
+    # seen by two to four cameras: with every width, with one camera's missing, or with none, the
+    # splits into several people are never more than with none (taken under two prior means, a missing
+    # width in the last camera split 69 of 283 against 53)
+    from blobsim import cameras as cams_of
+    cams = cams_of("zones/four_cameras.yaml")
+    loc = Localiser(cams, CFG)
+    rng = np.random.default_rng(0)
+    n = split_none = split_one_missing = split_all = 0
+    for _ in range(300):
+        xy = tuple(rng.uniform(-3, 3, 2))
+        if math.hypot(*xy) < 0.8:
+            continue
+        blobs = observe(cams, [Person(xy, rng.uniform(0.8, 1.3), R)], 0.0, rng=rng, sigma_deg=0.7, width=True)
+        seen = [c.name for c in cams if any(b.camera == c.name for b in blobs)]
+        if len(seen) < 2:
+            continue
+        n += 1
+        split_none += len(loc.locate(_without_width(blobs))) > 1
+        split_one_missing += len(loc.locate([replace(b, half_width=math.nan) if b.camera == seen[-1] else b
+                                             for b in blobs])) > 1
+        split_all += len(loc.locate(blobs)) > 1
+    assert n > 250 and split_none > 20
+    assert split_one_missing <= split_none and split_all <= split_none
+
+
+@pytest.mark.parametrize("rpy", [[10, 0, 0], [0, 5, 0], [3, 3, 0]])
+def test_no_width_bound_from_a_tilted_camera(rpy):
+    # the bound's geometry is an upright camera's: a tilted one (beyond 1 degree) gives none (a camera
+    # tilted 10 degrees capped standing people 0.6 m under their height and placed them 2.8 m nearer)
+    from safetyd.camera import FisheyeCamera
+    from safetyd.config import load_zones
+    z = load_zones("zones/one_camera.yaml")
+    cam = FisheyeCamera.from_config(z.cameras[0].model_copy(update={"rpy_deg": rpy}))
+    blobs = observe([cam], [Person((1.0, 0.3), 1.0, R)], 0.0, width=True)
+    d = Localiser([cam], CFG).locate(blobs)[0]
+    assert d.h0 == CFG.person_height_m
+    yawed = FisheyeCamera.from_config(z.cameras[0].model_copy(update={"rpy_deg": [0, 0, 40]}))   # about the axis: upright
+    assert Localiser([yawed], CFG).locate(observe([yawed], [Person((1.0, 0.3), 1.0, R)], 0.0, width=True))[0].h0 < 1.4
+
+
+def test_no_width_bound_from_a_top_near_the_horizon(one):
+    # beyond 80 degrees the cap would hold a blob fragment near the horizon (a leg, read 17 m out and
+    # refused as outside the room) in the room with a spread of metres (pixel campaign c4-0017, a false stop)
+    cam = one[0]
+    far = Person((cam.position_B[0] + 4.0, 0.0), 1.0, R)                 # a 1.0 m person 4 m out: top at 82 deg
+    (b,) = observe(one, [far], 0.0, width=True)
+    assert b.incidence_top > math.radians(80.0)
+    assert Localiser(one, CFG).locate([b])[0].h0 == CFG.person_height_m

@@ -14,7 +14,7 @@ import pytest
 from blobsim import Person, cameras, observe
 from safetyd.config import TrackingConfig
 from safetyd.localisation import Localiser
-from safetyd.tracking import Tracker
+from safetyd.tracking import REBASE_MIN_VAR_SHARE, Tracker
 from safetyd.types import Detection, TrackStatus
 from tracking_eval import run_sim
 
@@ -739,6 +739,45 @@ def test_a_track_born_from_a_capped_detection_keeps_its_prior_mean():
     for k in range(4):
         trk.update([_biased(k / 15.0, (1.2, 0.4), 1.0, 1.25, B, R_noise)], now=k / 15.0)
     (tr,) = trk.tracks_at(0.2)
-    # born with h0 1.25: its position is the capped detection's, its height about the prior mean it was given
+    # born with h0 1.25: its position is the capped detection's; the height it reports (the capsule that
+    # proximity and the zones use) is not lowered by the width bound: the blob may be a standing person's
     assert np.hypot(*(tr.xy - (np.array([1.2, 0.4]) + B[:2] * 0.25))) < 0.02
-    assert abs(tr.height_m - 1.25) < 0.1
+    assert tr.height_m == pytest.approx(CFG.person_height_m, abs=1e-9)
+
+
+def test_a_one_camera_track_re_bases_on_a_capped_detection_and_only_downward():
+    # born uncapped (b never measured: one camera), then the width bound caps the prior at 1.2 m: the track
+    # moves to where a track born with that mean would be, nearer the camera, and a later uncapped
+    # detection does not move it back
+    B = np.array([1.6, 0.2, 1.0])
+    R_noise = np.diag([0.02, 0.02, 0.01]) ** 2
+    p, h_true = (1.0, 0.2), 1.0
+    trk = Tracker(CFG)
+    for k in range(10):
+        trk.update([_biased(k / 15.0, p, h_true, 1.75, B, R_noise)], now=k / 15.0)
+    far = trk.tracks_at(0.6)[0].xy.copy()
+    assert np.hypot(*(far - (np.array(p) + B[:2] * 0.75))) < 0.02           # read 1.2 m too far out
+    for k in range(10, 20):
+        trk.update([_biased(k / 15.0, p, h_true, 1.2, B, R_noise)], now=k / 15.0)
+    (tr,) = trk.tracks_at(1.27)
+    assert trk.stats["rebased"] == 1 and tr.id == 1
+    assert np.hypot(*(tr.xy - (np.array(p) + B[:2] * 0.2))) < 0.02           # as if born with h0 1.2
+    assert tr.height_m == pytest.approx(CFG.person_height_m, abs=1e-9)      # the capsule is not shortened
+    for k in range(20, 30):
+        trk.update([_biased(k / 15.0, p, h_true, 1.75, B, R_noise)], now=k / 15.0)
+    assert trk.stats["rebased"] == 1
+    assert np.hypot(*(trk.tracks_at(2.0)[0].xy - (np.array(p) + B[:2] * 0.2))) < 0.02
+
+
+def test_a_track_whose_height_two_cameras_measured_is_not_re_based():
+    # b measured (the height row, B_h far from 1): the cap does not override a measured height
+    B = np.array([0.4, 0.1, 0.2])
+    R_noise = np.diag([0.02, 0.02, 0.01]) ** 2
+    trk = Tracker(CFG)
+    for k in range(30):
+        trk.update([_biased(k / 15.0, (2.0, 1.0), 1.7, 1.75, B, R_noise)], now=k / 15.0)
+    assert trk._tracks[0].kf.P[4, 4] < REBASE_MIN_VAR_SHARE * CFG.height_sigma_m ** 2
+    before = trk.tracks_at(2.0)[0].xy.copy()
+    trk.update([_biased(2.0 + 1 / 15, (2.0, 1.0), 1.7, 1.2, B, R_noise)], now=2.0 + 1 / 15)
+    assert trk.stats["rebased"] == 0
+    assert np.hypot(*(trk.tracks_at(2.0 + 1 / 15)[0].xy - before)) < 0.02
