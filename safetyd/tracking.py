@@ -40,14 +40,16 @@ track's h0 before gating and updating:
 
 (exact for the linear model above, to first order for the localiser's fits;
 zero shift when the two means agree).  A detection whose mean the width bound
-lowered under a track's height estimate, while the track's b is still mostly
-prior (P_bb >= REBASE_MIN_VAR_SHARE sigma_h^2: one camera has seen them), also
-re-bases the track, as if it had been born with that mean (``_rebase``: b's
-mean moves, and the positions with it along P's b column: nearer the camera).
-The width bound never lowers a track's reported height (``Track.height_m``,
-the capsule proximity and the zones use): what it took off is added back
-(``cap_shift``), so a blob wider than its person, which may well be a
-standing person, shortens no capsule.  A plain
+lowered under a track's height estimate, REBASE_DETECTIONS in a row, while the
+track's b is still mostly prior (P_bb >= REBASE_MIN_VAR_SHARE sigma_h^2: one
+camera has seen them), also re-bases the track, as if it had been born with
+the most lenient of those means (``_rebase``: b's mean moves, and the
+positions with it along P's b column: nearer the camera).  The width bound
+never lowers a track's reported height (``Track.height_m``, the capsule
+proximity and the zones use) while b is prior: what it took off
+(``cap_shift``) is added back in the share P_bb / sigma_h^2 (at most all of
+it), so a blob wider than its person, which may well be a standing person,
+shortens no capsule, and a height cameras measure later stands.  A plain
 Detection is z = (x, y) with R = cov.
 
 Association: per detection stamp, Mahalanobis distance of each detection to
@@ -120,6 +122,8 @@ HANDLED_MEMORY_S = 2.0       # a redelivered detection is recognised this long a
 HEIGHT_ROW_MIN_GAIN = 0.05  # |B_h - 1| below this: the detection says nothing about the height
 REBASE_MARGIN_M = 0.05      # a capped prior mean this far under a track's height re-bases the track
 REBASE_MIN_VAR_SHARE = 0.5  # ... if b is still mostly prior (P_bb at least this share of sigma_h^2)
+REBASE_DETECTIONS = 3       # ... on this many detections in a row (the most lenient of them): one blob
+                            # widened by a ghost for a frame must not move a standing person for good
 
 
 @dataclass
@@ -139,6 +143,8 @@ class _Track:
     version: int = 0                            # bumped whenever kf.x, kf.P change (prediction memo)
     memo: tuple | None = None                   # (version, t, x, P) of the last _predicted
     cap_shift: float = 0.0                      # how far the width bound has lowered the height estimate
+    cap_run: int = 0                            # detections in a row whose capped mean is under the estimate
+    cap_run_max: float = -math.inf              # ... the most lenient (highest) of their means
 
 
 EVIDENCE_FRESH_S = 0.25       # the last clear view of a coasting person's reach must be this recent
@@ -355,22 +361,41 @@ class Tracker:
         self.stats["updates"] += 1
 
     def _rebase(self, tr: _Track, h0_d: float) -> None:
-        """A detection whose prior mean the width bound lowered under this
-        track's height estimate (by REBASE_MARGIN_M) while the track's b is
-        still mostly prior (one camera has seen them, or none measured their
-        height): the track takes that mean as if it had been born with it.
-        b's mean moves by db = (h0 - b) - h0_d and the state with it along
-        its covariance, x += P[:, 4] / P_bb db (the positions by -B db: nearer
-        the camera), P unchanged.  Only ever lower: a person who stands up again
+        """REBASE_DETECTIONS detections in a row whose prior mean the width
+        bound lowered under this track's height estimate (by REBASE_MARGIN_M)
+        while the track's b is still mostly prior (one camera has seen them,
+        or none measured their height): the track takes the most lenient of
+        those means as if it had been born with it.  b's mean moves by
+        db = (h0 - b) - h0_cap and the state with it along its covariance,
+        x += P[:, 4] / P_bb db (the positions by about -B db: nearer the
+        camera), P unchanged.  Only ever lower: a person who stands up again
         keeps the lower estimate, nearer, while the track lives."""
         x, P = tr.kf.x, tr.kf.P
-        db = (tr.h0 - float(x[4, 0])) - h0_d
+        height = tr.h0 - float(x[4, 0])
         p_bb = float(P[4, 4])
-        if db <= REBASE_MARGIN_M or not p_bb >= REBASE_MIN_VAR_SHARE * self.cfg.height_sigma_m ** 2:
+        if not (h0_d < height - REBASE_MARGIN_M and p_bb >= REBASE_MIN_VAR_SHARE * self.cfg.height_sigma_m ** 2):
+            tr.cap_run, tr.cap_run_max = 0, -math.inf
+            return
+        tr.cap_run += 1
+        tr.cap_run_max = max(tr.cap_run_max, h0_d)
+        if tr.cap_run < REBASE_DETECTIONS:
+            return
+        db = height - tr.cap_run_max
+        tr.cap_run, tr.cap_run_max = 0, -math.inf
+        if db <= REBASE_MARGIN_M:
             return
         tr.kf.x = x + P[:, 4:5] / p_bb * db
         tr.cap_shift += db
         self.stats["rebased"] += 1
+
+    def _cap_back(self, tr: _Track, P: FloatArray) -> float:
+        """The height the width bound took off a track, added back to its
+        reported height (the capsule), in the share that b is still prior:
+        once cameras measure the height (P_bb shrinks), the measurement
+        stands."""
+        if tr.cap_shift == 0.0:
+            return 0.0
+        return tr.cap_shift * min(1.0, float(P[4, 4]) / self.cfg.height_sigma_m ** 2)
 
     def _birth(self, t: float, det: Detection, m: tuple[FloatArray, FloatArray, FloatArray, float | None]) -> None:
         """A tentative track from one detection: a vague prior on position
@@ -532,7 +557,7 @@ class Tracker:
             out.append(Track(id=tr.id, status=status, stamp=float(now), xy=p, v=v,
                              cov=P[:4, :4].copy(), speed_toward_arm=toward, z_d=_z_d(P[:2, :2]),
                              radius_m=self.cfg.person_radius_m,
-                             height_m=float(tr.h0 - x[4]) + tr.cap_shift))
+                             height_m=float(tr.h0 - x[4]) + self._cap_back(tr, P)))
         return tuple(sorted(out, key=lambda tk: tk.id))
 
 

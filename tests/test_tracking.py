@@ -769,6 +769,34 @@ def test_a_one_camera_track_re_bases_on_a_capped_detection_and_only_downward():
     assert np.hypot(*(trk.tracks_at(2.0)[0].xy - (np.array(p) + B[:2] * 0.2))) < 0.02
 
 
+def test_one_or_two_widened_blobs_in_a_row_do_not_re_base_a_standing_person():
+    # a ghost joined to a standing person's blob for a frame or two (capped means of 1.0 and 1.1 m) must
+    # not move their track for good: re-basing needs REBASE_DETECTIONS in a row
+    B = np.array([1.5, 0.4, 1.0])
+    R_noise = np.diag([0.02, 0.02, 0.01]) ** 2
+    p = (2.0, 0.5)
+    trk = Tracker(CFG)
+    for k in range(40):
+        h0 = 1.0 if k in (20, 21) else 1.1 if k == 30 else 1.75
+        trk.update([_biased(k / 15.0, p, 1.75, h0, B, R_noise)], now=k / 15.0)
+    (tr,) = trk.tracks_at(39 / 15.0)
+    assert trk.stats["rebased"] == 0
+    assert np.hypot(*(tr.xy - p)) < 0.02
+
+
+def test_the_height_added_back_gives_way_to_a_measured_height():
+    # born capped at 1.2 m (the capsule reported at the standing prior), then two cameras measure the height
+    # (B_h far from 1): the reported height follows the measurement, not prior + what the cap took off
+    R_noise = np.diag([0.02, 0.02, 0.01]) ** 2
+    trk = Tracker(CFG)
+    for k in range(3):
+        trk.update([_biased(k / 15.0, (1.2, 0.4), 1.0, 1.2, np.array([0.8, 0.3, 1.0]), R_noise)], now=k / 15.0)
+    assert trk.tracks_at(0.2)[0].height_m == pytest.approx(CFG.person_height_m, abs=1e-6)
+    for k in range(3, 60):
+        trk.update([_biased(k / 15.0, (1.2, 0.4), 1.0, 1.2, np.array([0.1, 0.05, 0.1]), R_noise)], now=k / 15.0)
+    assert abs(trk.tracks_at(4.0)[0].height_m - 1.0) < 0.1
+
+
 def test_a_track_whose_height_two_cameras_measured_is_not_re_based():
     # b measured (the height row, B_h far from 1): the cap does not override a measured height
     B = np.array([0.4, 0.1, 0.2])
