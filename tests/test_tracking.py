@@ -797,6 +797,20 @@ def test_the_height_added_back_gives_way_to_a_measured_height():
     assert abs(trk.tracks_at(4.0)[0].height_m - 1.0) < 0.1
 
 
+def test_only_a_capped_detection_re_bases_a_track():
+    # a track whose height estimate is above the prior's mean (b partly measured, still mostly prior) fed
+    # uncapped detections: nothing says the person is shorter, so no re-base (camera-noise once was: a
+    # standing person's track pulled from 1.86 m to the prior, nearer, and the arm stayed in SLOW)
+    B = np.array([1.5, 0.4, 1.0])
+    R_noise = np.diag([0.02, 0.02, 0.01]) ** 2
+    trk = Tracker(CFG)
+    trk.update([_biased(0.0, (2.0, 0.5), 1.75, 1.75, B, R_noise)], now=0.0)
+    trk._tracks[0].kf.x[4, 0] = -0.15                     # height estimate 1.90 m, P_bb still the prior's
+    for k in range(1, 10):
+        trk.update([_biased(k / 15.0, (2.0, 0.5), 1.75, 1.75, B, R_noise)], now=k / 15.0)
+    assert trk.stats["rebased"] == 0
+
+
 def test_a_track_whose_height_two_cameras_measured_is_not_re_based():
     # b measured (the height row, B_h far from 1): the cap does not override a measured height
     B = np.array([0.4, 0.1, 0.2])
