@@ -472,7 +472,9 @@ def main(argv=None) -> int:
                     ser.append(float(np.median(a.stages["end to end"])) * 1e3)
                     par.append(float(np.median(b.stages["end to end"])) * 1e3)
                     prc.append(float(np.median(c.stages["end to end"])) * 1e3)
-                    same &= a.decisions == b.decisions == c.decisions
+                    # compared as text (repr is exact for floats): a NaN field (an unknown Blob.half_width)
+                    # is equal to itself only as text once it has crossed a process boundary
+                    same &= repr(a.decisions) == repr(b.decisions) == repr(c.decisions)
                 parallel[(nc, npp)] = (ser, par, prc, same)
             if not args.quick:
                 for f in (0.5, 1.0, 1.5):

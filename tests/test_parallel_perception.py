@@ -58,7 +58,9 @@ def assert_same_as_serial(recorded, pool, held=None) -> None:
             links = tuple(arm.link_states(joints.positions, joints.velocities))
             a = process_serial(serial, frames, links)
             b = pool.process(parallel, frames, links)
-            assert a == b
+            # as text (repr is exact for floats): an unknown Blob.half_width (NaN) that crossed a process
+            # boundary is a new NaN object, and NaN == NaN is false
+            assert repr(a) == repr(b)
             n_blobs += sum(len(o.blobs) for o in a)
         if held is not None:
             parallel = held(pool, parallel)
