@@ -73,9 +73,9 @@ as its ``h0``.  The bound only ever lowers the prior, so it only ever moves a
 person nearer the camera: a blob the arm narrows gives a weaker bound, two
 people in one blob a nearer one.  No bound comes from a blob whose top the arm
 may hide (``top_occluded``), one without a width (NaN), one whose top is beyond
-MAX_CAP_INCIDENCE_RAD (80 deg: near the horizon the cap would hold a blob
-fragment, read tens of metres out and refused as outside the room, in the room
-with a spread of metres), or one from a camera whose optical axis is more than
+MAX_CAP_INCIDENCE_RAD (80 deg: near the horizon the cap would bring a blob
+fragment read tens of metres out, which no zone ever reached, into the room
+with a spread of metres that does), or one from a camera whose optical axis is more than
 UPRIGHT_TOLERANCE_RAD off the vertical (the geometry above is an upright
 camera's; a tilted one would cap standing people); nor from a cluster holding
 one of them.  The most lenient camera decides because a blob is far more often
