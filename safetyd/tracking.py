@@ -299,11 +299,8 @@ class Tracker:
             h0s = np.array([math.nan if m[3] is None else m[3] for m in meas])
             for i, tr in enumerate(self._tracks):
                 x, P = self._predicted(tr, t)
-                shift = h0s - tr.h0                               # each detection referred to the track's h0
-                if np.any(shift != 0.0) and not np.all(np.isnan(shift)):
-                    zi = z2 - H2[:, :, 4] * np.where(np.isnan(shift), 0.0, shift)[:, None]
-                else:
-                    zi = z2
+                shift = np.nan_to_num(h0s - tr.h0)                # each detection referred to the track's h0
+                zi = z2 - H2[:, :, 4] * shift[:, None] if shift.any() else z2
                 d2[i], log_det = _gate(x, P, zi, H2, R2)
                 if t < tr.t - SAME_STAMP_S:
                     continue          # out of sequence for this track: gate only (births)

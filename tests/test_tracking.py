@@ -820,6 +820,7 @@ def test_a_track_whose_height_two_cameras_measured_is_not_re_based():
         trk.update([_biased(k / 15.0, (2.0, 1.0), 1.7, 1.75, B, R_noise)], now=k / 15.0)
     assert trk._tracks[0].kf.P[4, 4] < REBASE_MIN_VAR_SHARE * CFG.height_sigma_m ** 2
     before = trk.tracks_at(2.0)[0].xy.copy()
-    trk.update([_biased(2.0 + 1 / 15, (2.0, 1.0), 1.7, 1.2, B, R_noise)], now=2.0 + 1 / 15)
+    for k in range(31, 37):            # capped twice as many times in a row as a re-base needs
+        trk.update([_biased(k / 15.0, (2.0, 1.0), 1.7, 1.2, B, R_noise)], now=k / 15.0)
     assert trk.stats["rebased"] == 0
-    assert np.hypot(*(trk.tracks_at(2.0 + 1 / 15)[0].xy - before)) < 0.02
+    assert np.hypot(*(trk.tracks_at(36 / 15.0)[0].xy - before)) < 0.02
