@@ -64,6 +64,29 @@ def test_run_i_does_not_depend_on_n_and_seeds_differ():
     assert generate_scenario(99, 7)["seed"] != generate_scenario(99, 6)["seed"]
 
 
+def test_short_people_change_only_heights_and_come_at_their_rate():
+    from dataclasses import replace
+
+    cfg = replace(GeneratorConfig(), p_short=0.3)
+    n_people = n_short = unchanged = 0
+    for i in range(300):
+        a, b = generate_scenario(3, i), generate_scenario(3, i, cfg)
+        assert len(a["humans"]) == len(b["humans"])
+        for ha, hb in zip(a["humans"], b["humans"]):
+            n_people += 1
+            if hb["height_m"] != ha["height_m"]:
+                n_short += 1
+                assert 0.9 <= hb["height_m"] <= 1.4
+                assert f"short {hb['height_m']:g} m" in b["description"]
+            assert {k: v for k, v in hb.items() if k != "height_m"} == {k: v for k, v in ha.items() if k != "height_m"}
+        a2 = dict(a, humans=None, description=None)
+        assert a2 == dict(b, humans=None, description=None)       # lights, faults, seed, arm: the same draws
+        unchanged += a == b
+    assert 0.25 < n_short / n_people < 0.35                        # binomial(~600, 0.3): 3 sigma is 0.056
+    assert unchanged > 0.2 * 300                                   # runs without a short person are identical
+    assert generate_scenario(3, 5, replace(cfg, p_short=0.0)) == generate_scenario(3, 5)
+
+
 def test_scenario_yaml_round_trips_through_the_schema(tmp_path):
     cfg = GeneratorConfig(duration_s=12.0)
     (tmp_path / "zones").mkdir()
@@ -197,6 +220,7 @@ def test_campaign_command_refuses_bad_input(tmp_path, capsys):
 
     assert main(["campaign", "--n", "0", "--seed", "1", "--out", str(tmp_path)]) == 2
     assert main(["campaign", "--n", "2", "--seed", "-1", "--out", str(tmp_path)]) == 2
+    assert main(["campaign", "--n", "2", "--seed", "1", "--short-people", "1.5", "--out", str(tmp_path)]) == 2
     assert main(["campaign", "--n", "2", "--seed", "1", "--zones", str(tmp_path / "none.yaml"), "--out", str(tmp_path)]) == 2
     assert "--n" in capsys.readouterr().err
 

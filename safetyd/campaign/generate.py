@@ -8,7 +8,11 @@ child.
 
 What a scenario contains (probabilities per run; see docs/campaign.md):
 
-- 0-4 people (uniform), of random height, girth and clothing colour; each
+- 0-4 people (uniform), of random height, girth and clothing colour
+  (with ``p_short``, each person is short -- a child, someone crouching --
+  with that probability: 0.9-1.4 m, drawn from a stream of its own, so
+  every other draw, and every run without a short person, is the same as
+  with ``p_short`` 0); each
   starts at the room's edge (just inside a wall, or outside the door and
   walking in) or inside the room (at least ``min_start_radius_m`` from the
   arm's base axis), then walks legs until the end of the run: wander to a
@@ -69,6 +73,8 @@ class GeneratorConfig:
     p_camera_fault: float = 0.3
     p_both_cameras: float = 0.15
     p_encoder_bias: float = 0.1
+    p_short: float = 0.0
+    short_height_m: tuple[float, float] = (0.9, 1.4)
     name_prefix: str = "c"
 
 
@@ -76,6 +82,12 @@ def run_seed(seed: int, index: int) -> np.random.SeedSequence:
     """The seed sequence of run ``index``: the same as
     ``SeedSequence(seed).spawn(index + 1)[index]``."""
     return np.random.SeedSequence(seed, spawn_key=(index,))
+
+
+def short_seed(seed: int, index: int) -> np.random.SeedSequence:
+    """The seed sequence of run ``index``'s short-people draws: a stream of
+    its own (``run_seed``'s first child), so ``p_short`` changes no other draw."""
+    return np.random.SeedSequence(seed, spawn_key=(index, 0))
 
 
 def _r(v: float) -> float:
@@ -242,9 +254,14 @@ def generate_scenario(seed: int, index: int, cfg: GeneratorConfig = GeneratorCon
     rng = np.random.default_rng(ss)
     sim_seed = int(ss.generate_state(1)[0] & 0x7FFFFFFF)
     n_people = int(rng.integers(0, cfg.max_people + 1))
+    short = np.random.default_rng(short_seed(seed, index))
     humans, tags = [], []
     for i in range(n_people):
         h, t = _person(rng, cfg, i)
+        u, h_short = short.random(), short.uniform(*cfg.short_height_m)     # both drawn whatever p_short
+        if u < cfg.p_short:
+            h["height_m"] = _r(h_short)
+            t = [f"short {h['height_m']:g} m"] + t
         humans.append(h)
         tags.append(f"{h['id']}: " + ", ".join(t))
     task = TASKS[int(rng.choice(len(TASKS), p=TASK_P))]

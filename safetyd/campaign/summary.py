@@ -69,7 +69,7 @@ def _round(v):
 
 
 def summarise(records, *, seed: int | None = None, fidelity: str | None = None, zones: str | None = None,
-              duration_s: float | None = None, goals: tuple = GOALS) -> dict:
+              duration_s: float | None = None, goals: tuple = GOALS, p_short: float = 0.0) -> dict:
     """The campaign's summary (plain JSON-able dict) from its records, in
     index order.  Depends on nothing but the records' deterministic fields."""
     records = sorted(records, key=lambda r: r.index)
@@ -87,6 +87,7 @@ def summarise(records, *, seed: int | None = None, fidelity: str | None = None, 
     m["full_speed_fraction"] = _round(sum(r.run_s for r in records) / owed) if owed > 0 else None
     fsph = m["false_stops"] / hours if hours > 0 else None
     out = {"runs": len(records), "seed": seed, "fidelity": fidelity, "zones": zones, "duration_s": duration_s,
+           "short_people": p_short,
            "simulated_hours": _round(hours), "false_stops_per_hour": _round(fsph),
            "owed_full_speed_s": _round(owed), "metrics": m}
     flat = dict(m, false_stops_per_hour=fsph)
@@ -182,7 +183,8 @@ def summary_lines(s: dict) -> list[str]:
     m = s["metrics"]
     lines = [
         f"campaign: {s['runs']} runs, seed {s['seed']}, {s['fidelity']} fidelity, "
-        f"{s['simulated_hours'] * 3600:.0f} s simulated ({s['simulated_hours']:.3f} h)",
+        + (f"short people {s['short_people']:g}, " if s.get('short_people') else "")
+        + f"{s['simulated_hours'] * 3600:.0f} s simulated ({s['simulated_hours']:.3f} h)",
         f"  protective violations     {m['protective_violations']}",
         f"  min separation (moving)   {_fmt(m['min_separation_while_moving_m'], ' m')}",
         f"  max time to stop          {_fmt(m['max_time_to_stop_s'], ' s')} "

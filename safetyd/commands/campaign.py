@@ -1,5 +1,5 @@
 """``safetyd campaign --n N --seed S [--fidelity F] [--zones Z] [--out DIR] [--jobs J] [--duration SECONDS]
-[--full-speed-goal F] [--false-stops-goal R]``
+[--full-speed-goal F] [--false-stops-goal R] [--short-people P]``
 
 Generates N random scenarios from one seed, runs them in parallel over the
 machine's cores, and writes OUT/summary.json, OUT/report.md (with figures),
@@ -33,6 +33,8 @@ def add_parser(sub):
                    help="pooled full-speed fraction the campaign must reach (default: 0.95)")
     p.add_argument("--false-stops-goal", type=float, default=1.0, metavar="R",
                    help="false stops per simulated hour the campaign may have (default: 1)")
+    p.add_argument("--short-people", type=float, default=0.0, metavar="P",
+                   help="probability that a person is short (a child, someone crouching: 0.9-1.4 m tall; default: 0)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
@@ -57,6 +59,8 @@ def run(args) -> int:
         raise _bad("--seed", "seed must be >= 0")
     if args.jobs is not None and args.jobs < 1:
         raise _bad("--jobs", "need at least one job")
+    if not 0.0 <= args.short_people <= 1.0:
+        raise _bad("--short-people", "a probability: between 0 and 1")
     if not 3.0 <= args.duration <= 3600:
         raise _bad("--duration", "duration must be between 3 and 3600 s")
     from safetyd.campaign.summary import goals
@@ -70,10 +74,12 @@ def run(args) -> int:
     cmd = (f"safetyd campaign --n {args.n} --seed {args.seed} --fidelity {args.fidelity} --duration {args.duration:g}"
            + (f" --zones {args.zones}" if args.zones else "")
            + (f" --full-speed-goal {args.full_speed_goal:g}" if args.full_speed_goal != 0.95 else "")
-           + (f" --false-stops-goal {args.false_stops_goal:g}" if args.false_stops_goal != 1.0 else ""))
+           + (f" --false-stops-goal {args.false_stops_goal:g}" if args.false_stops_goal != 1.0 else "")
+           + (f" --short-people {args.short_people:g}" if args.short_people else ""))
     with _Progress(args.n, disable=args.quiet) as progress:
         summary, _ = execute(args.n, args.seed, zones, args.out, duration_s=args.duration, fidelity=args.fidelity,
-                             jobs=jobs, progress=progress, command=cmd, goals=campaign_goals)
+                             jobs=jobs, progress=progress, command=cmd, goals=campaign_goals,
+                             p_short=args.short_people)
     for line in summary_lines(summary):
         print(line)
     print(f"-> {Path(args.out) / 'summary.json'}, {Path(args.out) / 'report.md'}")
