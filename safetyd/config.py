@@ -157,6 +157,9 @@ class TrackingConfig(Strict):
     head_radius_m: NonNeg = 0.0        # a blob's top is the near edge of a head this round (0: the head top on the axis)
     person_max_radius_m: NonNeg = 0.30  # width bound: nobody is wider than this (half-width, m); a blob's azimuth
                                        # span then caps the range, and so the height prior (0: no width bound)
+    short_height_m: NonNeg = 1.10      # short-person hypothesis: a cluster seen by two or more cameras is also fitted
+                                       # with this prior mean (a child, someone crouching), taken when the cameras
+                                       # agree with it clearly better (0: none)
     coast_after_s: Pos = 0.15          # no detection for this long: confirmed -> coasting
     tentative_timeout_s: Pos = 0.30    # a tentative track unseen this long is dropped
     coast_max_zd_m: Pos = 2.0          # a coasting track with a larger Z_d is meaningless

@@ -145,6 +145,12 @@ MAX_CAP_INCIDENCE_RAD = math.radians(80.0)
 # upright camera's: azimuth spans and heights are measured about the vertical through the lens)
 UPRIGHT_TOLERANCE_RAD = math.radians(1.0)
 HEIGHT_BOUNDS_M = (0.5, 2.5)
+# Short-person hypothesis (module doc): the standing prior must explain the cameras worse by
+# more than this (chi-square) before the short one is taken: 2 ln(9), prior odds of 9 to 1 for
+# standing; and it is only tried when the standing fit already pulls the height down by this
+# many sigma_h (else the short fit cannot win by that margin: it is not computed).
+SHORT_CHI2_PENALTY = 2.0 * math.log(9.0)
+SHORT_TRY_PULL_SIGMA = 0.5
 SIGMA_FLOOR_INFO = 1e-6     # 1/m^2: at most 1000 m of standard deviation along an unobserved direction
 
 
@@ -190,6 +196,7 @@ class Localiser:
         self.r = cfg.person_radius_m
         self.r_head = cfg.head_radius_m
         self.r_max = cfg.person_max_radius_m
+        self.h_short = cfg.short_height_m
         self._R_CB = {c.name: c.X_CB[:3, :3].copy() for c in cameras}
         self._c_B = {c.name: c.position_B for c in cameras}
         self._R_CB_list = {n: R.tolist() for n, R in self._R_CB.items()}
@@ -380,9 +387,24 @@ class Localiser:
         Returns the solution, its covariance Sigma (3, 3), the measurements'
         information J^T W J (3, 3) and the chi-square of the whitened residuals.
         The iterations accumulate A^T A and A^T e directly (``_normal_sums``).
-        h0: the height prior's mean (default ``_prior_mean(members)``).
+        h0: the height prior's mean (default ``_prior_mean(members)``, or the
+        short-person hypothesis when it explains the cameras clearly better:
+        module doc).
         """
-        h0 = self._prior_mean(members) if h0 is None else h0
+        if h0 is not None:
+            return self._fit_at(members, q_init, h0)
+        h0 = self._prior_mean(members)
+        fit = self._fit_at(members, q_init, h0)
+        h_s = self.h_short
+        if (0.0 < h_s < h0 and fit.q[2] < h0 - SHORT_TRY_PULL_SIGMA * self.sigma_h
+                and len({b.camera for b in members}) > 1):
+            short = self._fit_at(members, fit.q, h_s)
+            if short.chi2 + SHORT_CHI2_PENALTY < fit.chi2:
+                return short
+        return fit
+
+    def _fit_at(self, members: list[Blob], q_init: FloatArray | None, h0: float) -> _Fit:
+        """``_fit`` with the height prior's mean h0."""
         q = (self._initial(members[0], h0) if q_init is None else np.array(q_init, dtype=float))
         t_mean = _mean([b.stamp for b in members])
         plan = self._plan(members, t_mean)

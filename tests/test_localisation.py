@@ -354,9 +354,10 @@ def test_widths_never_make_the_association_of_short_people_worse():
     # seen by two to four cameras: with every width, with one camera's missing, or with none, the
     # splits into several people are never more than with none (taken under two prior means, a missing
     # width in the last camera split 69 of 283 against 53)
+    # (without the short-person hypothesis, which takes most of these splits away: the next test)
     from blobsim import cameras as cams_of
     cams = cams_of("zones/four_cameras.yaml")
-    loc = Localiser(cams, CFG)
+    loc = Localiser(cams, CFG.model_copy(update={"short_height_m": 0.0}))
     rng = np.random.default_rng(0)
     n = split_none = split_one_missing = split_all = 0
     for _ in range(300):
@@ -374,6 +375,46 @@ def test_widths_never_make_the_association_of_short_people_worse():
         split_all += len(loc.locate(blobs)) > 1
     assert n > 250 and split_none > 20
     assert split_one_missing <= split_none and split_all <= split_none
+
+
+def test_the_short_person_hypothesis_keeps_short_people_whole_and_places_them_better():
+    # short people (0.8-1.3 m) seen by two to four cameras, no widths: under the standing prior alone
+    # the cameras' rays disagree with it, clusters split and the fits land far out; with the short
+    # hypothesis (tracking.short_height_m) far fewer split and the fits are nearer the truth.
+    # Standing people (1.6-1.9 m) keep the standing prior nearly always.
+    from blobsim import cameras as cams_of
+    cams = cams_of("zones/four_cameras.yaml")
+    on, off = Localiser(cams, CFG), Localiser(cams, CFG.model_copy(update={"short_height_m": 0.0}))
+    rng = np.random.default_rng(0)
+    n = 0
+    split, err, short_taken = {"on": 0, "off": 0}, {"on": [], "off": []}, 0
+    n_standing = 0
+    for k in range(600):
+        xy = tuple(rng.uniform(-3, 3, 2))
+        standing = k % 2 == 1
+        h = rng.uniform(1.6, 1.9) if standing else rng.uniform(0.8, 1.3)
+        if math.hypot(*xy) < 0.8:
+            continue
+        blobs = _without_width(observe(cams, [Person(xy, h, R)], 0.0, rng=rng, sigma_deg=0.7, width=True))
+        if len({b.camera for b in blobs}) < 2:
+            continue
+        if standing:
+            n_standing += 1
+            d = on.locate(blobs)
+            short_taken += any(x.h0 < CFG.person_height_m for x in d)
+            continue
+        n += 1
+        for name, loc in (("on", on), ("off", off)):
+            d = loc.locate(blobs)
+            split[name] += len(d) > 1
+            if len(d) == 1:
+                err[name].append(float(np.hypot(*(d[0].xy - np.array(xy)))))
+    assert n > 250 and n_standing > 250
+    assert split["off"] > 40 and split["on"] < 0.3 * split["off"]
+    # (measured: 45 -> 8 splits; median error 0.126 -> 0.095 m, p90 0.48 -> 0.35 m, over the unsplit fits)
+    assert np.median(err["on"]) < 0.85 * np.median(err["off"])
+    assert np.percentile(err["on"], 90) < 0.8 * np.percentile(err["off"], 90)
+    assert short_taken < 0.05 * n_standing          # (measured: 0 of 281)
 
 
 @pytest.mark.parametrize("rpy", [[10, 0, 0], [0, 5, 0], [3, 3, 0]])
