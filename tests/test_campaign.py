@@ -255,3 +255,49 @@ def test_campaign_200_runs_meets_the_goals(tmp_path):
     assert summary["metrics"]["protective_violations"] == 0
     assert summary["false_stops_per_hour"] <= 1.0
     assert summary["metrics"]["full_speed_fraction"] >= 0.95
+
+
+def test_a_worker_ends_when_the_campaign_that_started_it_is_killed(tmp_path):
+    # a killed campaign's pool workers used to finish their run and wait for the next, for nobody
+    # (orphaned pixel workers kept both cores busy for 20 min): each now watches its parent
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = tmp_path / "parent.py"
+    script.write_text(
+        "import multiprocessing, os, time\n"
+        "from concurrent.futures import ProcessPoolExecutor\n"
+        "from safetyd.campaign.run import _exit_with_parent\n"
+        "if __name__ == '__main__':\n"
+        "    ctx = multiprocessing.get_context('spawn')\n"
+        "    pool = ProcessPoolExecutor(1, mp_context=ctx, initializer=_exit_with_parent, initargs=(os.getpid(), 0.1))\n"
+        "    print(pool.submit(os.getpid).result(), flush=True)\n"
+        "    pool.submit(time.sleep, 60)\n"
+        "    time.sleep(60)\n")
+    p = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True, cwd=ROOT,
+                         env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    try:
+        worker = int(p.stdout.readline())
+        os.kill(worker, 0)                                  # alive while its parent is
+        p.send_signal(signal.SIGKILL)
+        p.wait(10)
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline:
+            try:
+                os.kill(worker, 0)
+            except ProcessLookupError:
+                break
+            try:                                            # reap it if it became our child
+                os.waitpid(worker, os.WNOHANG)
+            except ChildProcessError:
+                pass
+            time.sleep(0.1)
+        else:
+            os.kill(worker, signal.SIGKILL)
+            pytest.fail("the worker outlived its campaign by 10 s")
+    finally:
+        if p.poll() is None:
+            p.kill()

@@ -245,9 +245,30 @@ def record_of(index: int, file: str, loaded, res, wall_s: float) -> RunRecord:
 _SIM = None
 
 
-def _init_worker() -> None:
+PARENT_POLL_S = 1.0           # a worker checks this often that the campaign that started it is still there
+
+
+def _exit_with_parent(parent: int, poll_s: float = PARENT_POLL_S) -> None:
+    """In a worker: end this process once the campaign process that started
+    it is gone (killed, or ended by a signal without shutting its pool down),
+    instead of finishing its run, and taking the next, for nobody: a pixel
+    run takes minutes, and orphans kept both cores busy for 20 min."""
+    import threading
+
+    def watch() -> None:
+        while True:
+            time.sleep(poll_s)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="campaign-parent-watch", daemon=True).start()
+
+
+def _init_worker(parent: int | None = None) -> None:
     global _SIM
     from safetyd import simulator
+    if parent is not None:
+        _exit_with_parent(parent)
     _SIM = simulator.load()
 
 
@@ -284,7 +305,8 @@ def run_campaign(files: list[str], jobs: int | None = None, events_dir: str | No
                 progress(i + 1, len(files), records[i])
         return records  # type: ignore[return-value]
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=min(jobs, len(files)), mp_context=ctx, initializer=_init_worker) as pool:
+    with ProcessPoolExecutor(max_workers=min(jobs, len(files)), mp_context=ctx, initializer=_init_worker,
+                             initargs=(os.getpid(),)) as pool:
         futures = {pool.submit(run_one, i, f, events_dir): i for i, f in enumerate(files)}
         done = 0
         for fut in as_completed(futures):
