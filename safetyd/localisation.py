@@ -86,6 +86,26 @@ With r_max 0.30 m and people of 0.18-0.27 m it binds only for people the
 height prior places at least 1.1-1.7x too far (less the pipeline's own width
 bias, about +5 %: docs/tracking.md).
 
+Short-person hypothesis
+-----------------------
+Where two or more cameras see a person whose top is beyond the width bound's
+reach (a child or someone crouching, a few metres out), the cameras' rays
+and the standing prior disagree: a 0.98 m person 4.5 m out was fitted 9 m
+out (chi-square 7.7 against 0.5), and a filter that refers such detections
+to its own height through the gain B, linearised 0.8 m of height away, ends
+up confident and wrong (in the simulator the track drifted to the arm's
+base, which then stopped for good).  So a cluster with blobs of two or more
+cameras whose standing fit pulls the height at least SHORT_TRY_PULL_SIGMA
+sigma_h under the prior mean is fitted again under a second prior mean,
+tracking.short_height_m (1.10 m, same sigma_h: 0.5-1.7 m at 3 sigma), and
+that fit is taken when its chi-square is lower by more than
+SHORT_CHI2_PENALTY (2 ln 9: prior odds of 9 to 1 for standing).  The
+detection carries 1.10 as its ``h0``, so the tracker treats it as it treats
+a width-capped one.  One camera alone cannot tell the two apart (the prior
+row is fitted exactly under either), so it never takes the hypothesis.  A
+lower prior mean moves a fit nearer the cameras; where the hypothesis is
+taken for someone standing, it errs toward the arm.
+
 Association compares chi-squares under one prior mean: when a blob joining a
 cluster changes its mean, the cluster alone is refitted under the joined
 cluster's mean for the cost (else the rise is inflated and a person splits).
