@@ -130,7 +130,7 @@ the same gate.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -199,7 +199,8 @@ class _Fit:
     JtWJ: FloatArray       # (3, 3) information from the measurements alone
     chi2: float
     n_meas: int
-    h0: float              # the height prior's mean used (``_prior_mean``)
+    h0: float              # the height prior's mean used (``_prior_mean``, or the short-person hypothesis's)
+    penalty: float = 0.0   # -2 ln of that mean's prior odds (SHORT_CHI2_PENALTY for the short-person hypothesis)
 
 
 class Localiser:
@@ -268,12 +269,16 @@ class Localiser:
                             continue
                         if self._innovation_chi2(fit, b, Sigma) > pregate:
                             continue
-                        f = self._fit(members + [b], q_init=fit.q)
+                        f = self._with_short(members + [b], self._fit(members + [b], q_init=fit.q))
                         trial[i, j] = f
-                        # the rise against the cluster's own fit under the same prior (the width bound
-                        # can give the joined cluster another prior mean than the cluster's alone)
+                        # the rise against the cluster's own fit under the same prior (the width bound and
+                        # the short-person hypothesis can give the joined cluster another prior mean than the
+                        # cluster's alone), plus the hypothesis's prior odds when joining is what takes it:
+                        # without them one person's blob in one camera and another's in the next, fitted as
+                        # a short person where their rays cross, undercut the right pairs (a ghost near the
+                        # arm, campaign run c2-0022)
                         base = fit.chi2 if f.h0 == fit.h0 else self._fit(members, q_init=fit.q, h0=f.h0).chi2
-                        cost[i, j] = f.chi2 - base
+                        cost[i, j] = f.chi2 - base + max(f.penalty - fit.penalty, 0.0)
                 big = 1e9
                 rows, cols = linear_sum_assignment(np.where(np.isfinite(cost), cost, big))
                 for i, j in zip(rows, cols):
@@ -407,20 +412,20 @@ class Localiser:
         Returns the solution, its covariance Sigma (3, 3), the measurements'
         information J^T W J (3, 3) and the chi-square of the whitened residuals.
         The iterations accumulate A^T A and A^T e directly (``_normal_sums``).
-        h0: the height prior's mean (default ``_prior_mean(members)``, or the
-        short-person hypothesis when it explains the cameras clearly better:
-        module doc).
+        h0: the height prior's mean (default ``_prior_mean(members)``).
         """
-        if h0 is not None:
-            return self._fit_at(members, q_init, h0)
-        h0 = self._prior_mean(members)
-        fit = self._fit_at(members, q_init, h0)
+        return self._fit_at(members, q_init, self._prior_mean(members) if h0 is None else h0)
+
+    def _with_short(self, members: list[Blob], fit: _Fit) -> _Fit:
+        """The cluster's fit under the short-person hypothesis when it explains
+        the cameras clearly better than ``fit`` (its fit under ``_prior_mean``),
+        else ``fit`` (module doc, "Short-person hypothesis")."""
         h_s = self.h_short
-        if (0.0 < h_s < h0 and fit.q[2] < h0 - SHORT_TRY_PULL_SIGMA * self.sigma_h
+        if (0.0 < h_s < fit.h0 and fit.q[2] < fit.h0 - SHORT_TRY_PULL_SIGMA * self.sigma_h
                 and len({b.camera for b in members}) > 1):
             short = self._fit_at(members, fit.q, h_s)
             if short.chi2 + SHORT_CHI2_PENALTY < fit.chi2:
-                return short
+                return replace(short, penalty=SHORT_CHI2_PENALTY)
         return fit
 
     def _fit_at(self, members: list[Blob], q_init: FloatArray | None, h0: float) -> _Fit:

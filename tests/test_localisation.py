@@ -440,3 +440,29 @@ def test_no_width_bound_from_a_top_near_the_horizon(one):
     (b,) = observe(one, [far], 0.0, width=True)
     assert b.incidence_top > math.radians(80.0)
     assert Localiser(one, CFG).locate([b])[0].h0 == CFG.person_height_m
+
+
+def test_the_short_person_hypothesis_pays_its_odds_in_the_association():
+    # two standing people at nearly one azimuth from both lab cameras; the left camera misses one of them.
+    # Its blob of the other can pair with either of the right camera's: with the right partner under the
+    # standing prior, or with the wrong one as a short person where the two rays cross, nearer the arm.
+    # Unless the short pairing pays the hypothesis's prior odds in its cost, it undercuts the right one
+    # (campaign run c2-0022: a ghost 1.6 m from the base, 1 m from anyone, stopped the arm).
+    cams = cameras("zones/lab.yaml")
+    loc = Localiser(cams, CFG)
+    a, b = (3.4, 2.7), (2.2, 2.5)
+    rng = np.random.default_rng(3)
+    ghosts = frames = 0
+    for k in range(200):
+        blobs = observe(cams, [Person(a, 1.8, R), Person(b, 1.8, R)], k / 15, rng=rng, sigma_deg=0.7)
+        left = [x for x in blobs if x.camera == "left"]
+        if len(left) != 2 or sum(x.camera == "right" for x in blobs) != 2:
+            continue
+        frames += 1
+        missed = left[k % 2]                                  # the left camera misses one or the other
+        for d in loc.locate([x for x in blobs if x is not missed]):
+            if min(np.hypot(*(d.xy - np.array(a))), np.hypot(*(d.xy - np.array(b)))) > 0.8:
+                ghosts += 1
+    # measured: 1 ghost in 200 frames (0 without the hypothesis; 29 with it but its odds left out of the cost)
+    assert frames > 150
+    assert ghosts <= 2
