@@ -104,7 +104,11 @@ detection carries 1.10 as its ``h0``, so the tracker treats it as it treats
 a width-capped one.  One camera alone cannot tell the two apart (the prior
 row is fitted exactly under either), so it never takes the hypothesis.  A
 lower prior mean moves a fit nearer the cameras; where the hypothesis is
-taken for someone standing, it errs toward the arm.
+taken for someone standing, it errs toward the arm.  In the association
+below the hypothesis pays its odds: a blob whose joining makes the cluster
+short costs SHORT_CHI2_PENALTY more (else a blob of one person and another's
+in the next camera, fitted as a short person where their rays cross, undercut
+the right pairs: a ghost near the arm).
 
 Association compares chi-squares under one prior mean: when a blob joining a
 cluster changes its mean, the cluster alone is refitted under the joined
@@ -414,22 +418,7 @@ class Localiser:
         The iterations accumulate A^T A and A^T e directly (``_normal_sums``).
         h0: the height prior's mean (default ``_prior_mean(members)``).
         """
-        return self._fit_at(members, q_init, self._prior_mean(members) if h0 is None else h0)
-
-    def _with_short(self, members: list[Blob], fit: _Fit) -> _Fit:
-        """The cluster's fit under the short-person hypothesis when it explains
-        the cameras clearly better than ``fit`` (its fit under ``_prior_mean``),
-        else ``fit`` (module doc, "Short-person hypothesis")."""
-        h_s = self.h_short
-        if (0.0 < h_s < fit.h0 and fit.q[2] < fit.h0 - SHORT_TRY_PULL_SIGMA * self.sigma_h
-                and len({b.camera for b in members}) > 1):
-            short = self._fit_at(members, fit.q, h_s)
-            if short.chi2 + SHORT_CHI2_PENALTY < fit.chi2:
-                return replace(short, penalty=SHORT_CHI2_PENALTY)
-        return fit
-
-    def _fit_at(self, members: list[Blob], q_init: FloatArray | None, h0: float) -> _Fit:
-        """``_fit`` with the height prior's mean h0."""
+        h0 = self._prior_mean(members) if h0 is None else h0
         q = (self._initial(members[0], h0) if q_init is None else np.array(q_init, dtype=float))
         t_mean = _mean([b.stamp for b in members])
         plan = self._plan(members, t_mean)
@@ -468,6 +457,18 @@ class Localiser:
                                         [n02, n12, (n22 + p_h * p_h) + F]]))
         return _Fit(q=np.array([x, y, h]), Sigma=Sigma, JtWJ=M, chi2=math.fsum(v * v for v in res), n_meas=n_meas,
                     h0=h0)
+
+    def _with_short(self, members: list[Blob], fit: _Fit) -> _Fit:
+        """The cluster's fit under the short-person hypothesis when it explains
+        the cameras clearly better than ``fit`` (its fit under ``_prior_mean``),
+        else ``fit`` (module doc, "Short-person hypothesis")."""
+        h_s = self.h_short
+        if (0.0 < h_s < fit.h0 and fit.q[2] < fit.h0 - SHORT_TRY_PULL_SIGMA * self.sigma_h
+                and len({b.camera for b in members}) > 1):
+            short = self._fit(members, fit.q, h_s)
+            if short.chi2 + SHORT_CHI2_PENALTY < fit.chi2:
+                return replace(short, penalty=SHORT_CHI2_PENALTY)
+        return fit
 
     def _plan(self, members: list[Blob], t_mean: float) -> list[tuple]:
         """Per-blob constants of a fit (camera pose, time skew, which rows it has), once per fit."""
