@@ -230,6 +230,10 @@ class ZoneConfig(Strict):
                 raise ValueError(f"cameras[{i}].position_m ({c.name}): {c.position_m} is outside the room {self.room_size_m}")
         if self.health.min_cameras > len(self.cameras):
             raise ValueError(f"health.min_cameras: {self.health.min_cameras} but only {len(self.cameras)} cameras are configured")
+        t = self.tracking
+        if t.short_height_m != 0 and not 0.5 <= t.short_height_m < t.person_height_m:
+            raise ValueError(f"tracking.short_height_m: {t.short_height_m} must be 0 (off) or at least 0.5 and below "
+                             f"tracking.person_height_m ({t.person_height_m})")
         return self
 
     def camera(self, name: str) -> CameraConfig:

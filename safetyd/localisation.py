@@ -103,10 +103,19 @@ SHORT_CHI2_PENALTY (2 ln 9: prior odds of 9 to 1 for standing).  The
 detection carries 1.10 as its ``h0``, so the tracker treats it as it treats
 a width-capped one.  One camera alone cannot tell the two apart (the prior
 row is fitted exactly under either), so it never takes the hypothesis.  A
-lower prior mean moves a fit nearer the cameras; where the hypothesis is
-taken for someone standing, it errs toward the arm.  In the association
+lower prior mean moves a fit nearer the cameras, so the short fit is never
+farther out than the standing fit it replaces; that is nearer the arm only
+for cameras near the arm's axis (within SHORT_CAMERA_AXIS_M, the product's
+cameras on the base: the hypothesis is not tried with others, which can
+read a person near the arm farther from it).  Against the truth it is not
+always nearer: a person shorter than 1.10 m is read somewhat beyond where
+they stand (a 0.98 m person 4.5 m out, noise-free: 0.15 m beyond, against
+2.1 m beyond under the standing prior).  On the line through two cameras
+(their baseline) the rays carry no range and the hypothesis cannot be told
+from the standing prior: a child there is read as far as before.  In the association
 below the hypothesis pays its odds: a blob whose joining makes the cluster
-short costs SHORT_CHI2_PENALTY more (else a blob of one person and another's
+short costs its chi-square rise over the cluster's own fit plus
+SHORT_CHI2_PENALTY (else a blob of one person and another's
 in the next camera, fitted as a short person where their rays cross, undercut
 the right pairs: a ghost near the arm).
 
@@ -175,6 +184,9 @@ HEIGHT_BOUNDS_M = (0.5, 2.5)
 # many sigma_h (else the short fit cannot win by that margin: it is not computed).
 SHORT_CHI2_PENALTY = 2.0 * math.log(9.0)
 SHORT_TRY_PULL_SIGMA = 0.5
+# ... and only from cameras this close to the arm's base axis (horizontally): for them a fit nearer the
+# camera is a fit nearer the arm, for a camera out in the room it need not be
+SHORT_CAMERA_AXIS_M = 1.0
 SIGMA_FLOOR_INFO = 1e-6     # 1/m^2: at most 1000 m of standard deviation along an unobserved direction
 
 
@@ -229,6 +241,8 @@ class Localiser:
         self._a_clip = {c.name: c.max_incidence - BOTTOM_CLIP_MARGIN_RAD for c in cameras}
         # the width bound's cameras: optical axis (R_CB's third row, in the base frame) up
         self._upright = {n: float(R[2, 2]) >= math.cos(UPRIGHT_TOLERANCE_RAD) for n, R in self._R_CB.items()}
+        # the short-person hypothesis's cameras: on the base, near the arm's axis (module doc)
+        self._near_axis = {n: math.hypot(c[0], c[1]) <= SHORT_CAMERA_AXIS_M for n, c in self._c_B_list.items()}
 
     # ------------------------------------------------------------------
     def locate(self, blobs: list[Blob]) -> list[Detection]:
@@ -281,8 +295,13 @@ class Localiser:
                         # without them one person's blob in one camera and another's in the next, fitted as
                         # a short person where their rays cross, undercut the right pairs (a ghost near the
                         # arm, campaign run c2-0022)
-                        base = fit.chi2 if f.h0 == fit.h0 else self._fit(members, q_init=fit.q, h0=f.h0).chi2
-                        cost[i, j] = f.chi2 - base + max(f.penalty - fit.penalty, 0.0)
+                        if f.penalty > fit.penalty:
+                            # joining makes the cluster short: against the cluster's own fit, whose worse fit
+                            # under the short mean must not pay the odds back (three or more cameras)
+                            cost[i, j] = f.chi2 + (f.penalty - fit.penalty) - fit.chi2
+                        else:
+                            base = fit.chi2 if f.h0 == fit.h0 else self._fit(members, q_init=fit.q, h0=f.h0).chi2
+                            cost[i, j] = f.chi2 - base
                 big = 1e9
                 rows, cols = linear_sum_assignment(np.where(np.isfinite(cost), cost, big))
                 for i, j in zip(rows, cols):
@@ -463,8 +482,9 @@ class Localiser:
         the cameras clearly better than ``fit`` (its fit under ``_prior_mean``),
         else ``fit`` (module doc, "Short-person hypothesis")."""
         h_s = self.h_short
+        cams = {b.camera for b in members}
         if (0.0 < h_s < fit.h0 and fit.q[2] < fit.h0 - SHORT_TRY_PULL_SIGMA * self.sigma_h
-                and len({b.camera for b in members}) > 1):
+                and len(cams) > 1 and all(self._near_axis[c] for c in cams)):
             short = self._fit(members, fit.q, h_s)
             if short.chi2 + SHORT_CHI2_PENALTY < fit.chi2:
                 return replace(short, penalty=SHORT_CHI2_PENALTY)

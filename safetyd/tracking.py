@@ -370,8 +370,9 @@ class Tracker:
         x, P = tr.kf.x, tr.kf.P
         height = tr.h0 - float(x[4, 0])
         p_bb = float(P[4, 4])
-        # only a mean the width bound lowered (under the configured prior's) re-bases: an uncapped detection of
-        # a track whose height estimate is above the prior's mean is no evidence that the person is shorter
+        # only a mean the width bound or the short-person hypothesis lowered (under the configured prior's)
+        # re-bases: an uncapped detection of a track whose height estimate is above the prior's mean is no
+        # evidence that the person is shorter
         if not (h0_d < min(height - REBASE_MARGIN_M, self.cfg.person_height_m)
                 and p_bb >= REBASE_MIN_VAR_SHARE * self.cfg.height_sigma_m ** 2):
             tr.cap_run, tr.cap_run_max = 0, -math.inf

@@ -87,6 +87,16 @@ def test_more_required_cameras_than_cameras_is_refused_at_the_key(tmp_path):
     assert issues == [f"{tmp_path / 'z.yaml'}:8:3: health.min_cameras: 2 but only 1 cameras are configured"], issues
 
 
+@pytest.mark.parametrize("value,ok", [(0.0, True), (1.1, True), (0.5, True), (0.3, False), (1.75, False), (2.0, False)])
+def test_short_height_is_off_or_a_height_under_the_standing_prior(tmp_path, value, ok):
+    text = GOOD + f"tracking:\n  short_height_m: {value}\n"
+    if ok:
+        assert load_zones(_write(tmp_path, text)).tracking.short_height_m == value
+    else:
+        issues = _issues(tmp_path, text)
+        assert len(issues) == 1 and "tracking.short_height_m" in issues[0] and ":8:3:" in issues[0], issues
+
+
 def test_check_command_exit_codes_and_one_line_per_error(tmp_path):
     good = _write(tmp_path, GOOD, "good.yaml")
     bad = _write(tmp_path, GOOD.replace("version: 1", "version: 1\nversion: 2"), "bad.yaml")

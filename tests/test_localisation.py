@@ -451,18 +451,20 @@ def test_the_short_person_hypothesis_pays_its_odds_in_the_association():
     cams = cameras("zones/lab.yaml")
     loc = Localiser(cams, CFG)
     a, b = (3.4, 2.7), (2.2, 2.5)
-    rng = np.random.default_rng(3)
     ghosts = frames = 0
-    for k in range(200):
-        blobs = observe(cams, [Person(a, 1.8, R), Person(b, 1.8, R)], k / 15, rng=rng, sigma_deg=0.7)
-        left = [x for x in blobs if x.camera == "left"]
-        if len(left) != 2 or sum(x.camera == "right" for x in blobs) != 2:
-            continue
-        frames += 1
-        missed = left[k % 2]                                  # the left camera misses one or the other
-        for d in loc.locate([x for x in blobs if x is not missed]):
-            if min(np.hypot(*(d.xy - np.array(a))), np.hypot(*(d.xy - np.array(b)))) > 0.8:
-                ghosts += 1
-    # measured: 1 ghost in 200 frames (0 without the hypothesis; 29 with it but its odds left out of the cost)
-    assert frames > 150
-    assert ghosts <= 2
+    for seed in range(1, 6):
+        rng = np.random.default_rng(seed)
+        for k in range(200):
+            blobs = observe(cams, [Person(a, 1.8, R), Person(b, 1.8, R)], k / 15, rng=rng, sigma_deg=0.7)
+            left = [x for x in blobs if x.camera == "left"]
+            if len(left) != 2 or sum(x.camera == "right" for x in blobs) != 2:
+                continue
+            frames += 1
+            missed = left[k % 2]                              # the left camera misses one or the other
+            for d in loc.locate([x for x in blobs if x is not missed]):
+                if min(np.hypot(*(d.xy - np.array(a))), np.hypot(*(d.xy - np.array(b)))) > 0.8:
+                    ghosts += 1
+    # measured: 13 ghosts in 1000 frames (0 without the hypothesis; 29-36 per 200 frames with it but its
+    # odds left out of the cost; 4 per 1000 with odds of 20 to 1): the hypothesis's price, near the arm
+    assert frames > 900
+    assert ghosts <= 25
