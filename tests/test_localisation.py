@@ -6,6 +6,7 @@ top sphere, so the localiser is configured with head_radius_m = radius).
 """
 
 import math
+from pathlib import Path
 from dataclasses import replace
 
 import numpy as np
@@ -468,3 +469,21 @@ def test_the_short_person_hypothesis_pays_its_odds_in_the_association():
     # odds left out of the cost; 4 per 1000 with odds of 20 to 1): the hypothesis's price, near the arm
     assert frames > 900
     assert ghosts <= 25
+
+
+def test_the_short_person_hypothesis_is_only_tried_with_cameras_near_the_arm_s_axis(tmp_path):
+    # a fit nearer the cameras is nearer the arm only for cameras on the base: with two cameras out in the
+    # room a short fit read a 1.5 m person 0.85 m from the arm 1.55 m from it (standing fit: 1.32 m)
+    lab = Path("zones/lab.yaml").read_text()
+    far = tmp_path / "far.yaml"
+    far.write_text(lab.replace("[-0.35, 0.0, 0.45]", "[4.15, 0.0, 0.45]").replace("[0.35, 0.0, 0.45]", "[4.85, 0.0, 0.45]"))
+    near_cams, far_cams = cameras("zones/lab.yaml"), cameras(str(far))
+    assert [c.position_B[0] for c in far_cams] == [4.15, 4.85]
+    taken = {}
+    for name, cams, xy in (("near", near_cams, (-3.0, -3.4)), ("far", far_cams, (4.5 - 3.0, -3.4))):
+        loc = Localiser(cams, CFG)
+        rng = np.random.default_rng(2)
+        dets = [d for k in range(60) for d in loc.locate(observe(cams, [Person(xy, 0.98, R)], k / 15, rng=rng,
+                                                                   sigma_deg=0.7))]
+        taken[name] = sum(d.h0 < CFG.person_height_m for d in dets if len(d.cameras) > 1) / len(dets)
+    assert taken["near"] > 0.8 and taken["far"] == 0.0
