@@ -91,7 +91,8 @@ Short-person hypothesis
 Where two or more cameras see a person whose top is beyond the width bound's
 reach (a child or someone crouching, a few metres out), the cameras' rays
 and the standing prior disagree: a 0.98 m person 4.5 m out was fitted 9 m
-out (chi-square 7.7 against 0.5), and a filter that refers such detections
+out in a simulated frame (chi-square 7.7 against 0.5 under 1.10 m;
+noise-free 6.7 m, 10.8 against 0.3), and a filter that refers such detections
 to its own height through the gain B, linearised 0.8 m of height away, ends
 up confident and wrong (in the simulator the track drifted to the arm's
 base, which then stopped for good).  So a cluster with blobs of two or more
@@ -289,17 +290,16 @@ class Localiser:
                             continue
                         f = self._with_short(members + [b], self._fit(members + [b], q_init=fit.q))
                         trial[i, j] = f
-                        # the rise against the cluster's own fit under the same prior (the width bound and
-                        # the short-person hypothesis can give the joined cluster another prior mean than the
-                        # cluster's alone), plus the hypothesis's prior odds when joining is what takes it:
-                        # without them one person's blob in one camera and another's in the next, fitted as
-                        # a short person where their rays cross, undercut the right pairs (a ghost near the
-                        # arm, campaign run c2-0022)
                         if f.penalty > fit.penalty:
-                            # joining makes the cluster short: against the cluster's own fit, whose worse fit
-                            # under the short mean must not pay the odds back (three or more cameras)
+                            # joining makes the cluster short: the rise over the cluster's own fit plus the
+                            # hypothesis's odds (without them one person's blob in one camera and another's in
+                            # the next, fitted as a short person where their rays cross, undercut the right
+                            # pairs: a ghost near the arm, campaign run c2-0022; against the cluster refitted
+                            # under the short mean, its poor fit there paid the odds back)
                             cost[i, j] = f.chi2 + (f.penalty - fit.penalty) - fit.chi2
                         else:
+                            # the rise against the cluster's own fit under the same prior (the width bound
+                            # can give the joined cluster another prior mean than the cluster's alone)
                             base = fit.chi2 if f.h0 == fit.h0 else self._fit(members, q_init=fit.q, h0=f.h0).chi2
                             cost[i, j] = f.chi2 - base
                 big = 1e9
