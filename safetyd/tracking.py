@@ -31,20 +31,23 @@ The third row (the height a multi-camera fit measured) informs b; for one
 camera B_h = 1 and the row carries nothing, so it is neutralised.
 
 Each detection's bias is relative to its own prior mean h0_d (the localiser
-lowers it where a blob's width bounds the range, safetyd.localisation "Width
-bound"); a track's b is relative to the h0 it was born with.  With
+lowers it where a blob's width bounds the range, or where two cameras agree
+with a short person better: safetyd.localisation "Width bound",
+"Short-person hypothesis"); a track's b is relative to the h0 it was born with.  With
 b_d = h0_d - h_true = b + (h0_d - h0), the detection is referred to the
 track's h0 before gating and updating:
 
     z - H[:, 4] (h0_d - h0)  =  H x + v
 
-(exact for the linear model above, to first order for the localiser's fits;
-zero shift when the two means agree).  A detection whose mean the width bound
-lowered under a track's height estimate, REBASE_DETECTIONS in a row, while the
+(exact for the linear model above, to first order for the localiser's fits:
+over a gap of 0.65 m between the two means that first order has run a
+short person's track 0.7-1 m nearer than they were, docs/campaign.md "Short
+people"; zero shift when the two means agree).  A detection whose mean was lowered
+(either way) under a track's height estimate, REBASE_DETECTIONS in a row, while the
 track's b is still mostly prior (P_bb >= REBASE_MIN_VAR_SHARE sigma_h^2: one
 camera has seen them), also re-bases the track, as if it had been born with
 the most lenient of those means (``_rebase``: b's mean moves, and the
-positions with it along P's b column: nearer the camera).  The width bound
+positions with it along P's b column: nearer the camera).  A lowered mean
 never lowers a track's reported height (``Track.height_m``, the capsule
 proximity and the zones use) while b is prior: what it took off
 (``cap_shift``) is added back in the share P_bb / sigma_h^2 (at most all of
@@ -142,7 +145,7 @@ class _Track:
     t_clear: float = -math.inf                  # coasting: when that whole reach was last seen, empty
     version: int = 0                            # bumped whenever kf.x, kf.P change (prediction memo)
     memo: tuple | None = None                   # (version, t, x, P) of the last _predicted
-    cap_shift: float = 0.0                      # how far the width bound has lowered the height estimate
+    cap_shift: float = 0.0                      # how far lowered prior means have lowered the height estimate
     cap_run: int = 0                            # detections in a row whose capped mean is under the estimate
     cap_run_max: float = -math.inf              # ... the most lenient (highest) of their means
 
@@ -359,7 +362,8 @@ class Tracker:
 
     def _rebase(self, tr: _Track, h0_d: float) -> None:
         """REBASE_DETECTIONS detections in a row whose prior mean the width
-        bound lowered under this track's height estimate (by REBASE_MARGIN_M)
+        bound or the short-person hypothesis lowered under this track's
+        height estimate (by REBASE_MARGIN_M)
         while the track's b is still mostly prior (one camera has seen them,
         or none measured their height): the track takes the most lenient of
         those means as if it had been born with it.  b's mean moves by
@@ -390,7 +394,8 @@ class Tracker:
         self.stats["rebased"] += 1
 
     def _cap_back(self, tr: _Track, P: FloatArray) -> float:
-        """The height the width bound took off a track, added back to its
+        """The height a lowered prior mean (width bound, short-person
+        hypothesis) took off a track, added back to its
         reported height (the capsule), in the share that b is still prior:
         once cameras measure the height (P_bb shrinks), the measurement
         stands."""
