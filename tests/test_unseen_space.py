@@ -11,6 +11,7 @@ from safetyd.camera.fisheye import FisheyeCamera
 from safetyd.config import load_zones
 from safetyd.types import LinkState, Reason, State, Track, TrackStatus
 from safetyd.unseen_space import UnseenSpace
+from sim.arm import make_task
 
 from helpers_supervisor import cfg_from, inputs
 
@@ -206,3 +207,58 @@ def test_a_seed_given_before_the_first_update_is_kept_in_a_closed_off_shadow():
     extra = {tuple(c) for c in seeded.occupied_xy().round(3)} - {tuple(c) for c in plain.occupied_xy().round(3)}
     assert extra and all(math.hypot(x - 0.5, y) <= 0.6 + 0.15 for x, y in extra)    # and only those
     assert all(x > 0.2 for x, _ in extra)                         # in the left camera's shadow
+
+
+def _called_seen_but_unreported(u, q, ready, height, within_m=2.5, radius_m=0.22):
+    """Of the watched cells within ``within_m`` of the base axis that the arm at q does not fill:
+    (how many ``u`` calls seen by a camera of ``ready`` though a person of ``height`` standing there is
+    reported by none of them, how many it calls unseen though one would report them, how many cells).
+    "Reported" is the detections fidelity's rule (sim/detections.py): 30 % of the 18 body points facing
+    a camera in its view and clear of the arm's links."""
+    from sim.detections import VISIBLE_FRACTION_MIN, SimDetections, _Lens
+    from sim.ground_truth import PersonTruth
+
+    links = ARM.link_states(q, np.zeros(ARM.n))
+    a, b, r = u._occluders(links, [])
+    every = np.arange(len(u._w))
+    cells = every[~u._inside_arm_cells(a, b, r - u.margin, every) & (u._cell_rho <= within_m)]
+    ks = np.array(sorted(u._cam_index[n] for n in ready))
+    seen = u._seen(ks, a, b, r, len(links), cells, np.arange(len(cells)))
+    xy = u._wxy[cells]
+    arm = (np.array([l.a for l in links]), np.array([l.b for l in links]), np.array([l.radius for l in links]))
+    lenses = [_Lens(c) for c in CAMS if c.name in ready]
+    reported = np.zeros(len(cells), bool)
+    for c0 in range(0, len(cells), 40):                     # 40 people at a time, none hiding another
+        ppl = [(i, PersonTruth(str(i), p, np.zeros(2), height, radius_m, np.r_[p, radius_m],
+                               np.r_[p, height - radius_m], np.r_[p, 0.0], np.r_[p, height], True))
+               for i, p in enumerate(xy[c0:c0 + 40])]
+        far = (np.full((len(ppl), 3), 1e3), np.full((len(ppl), 3), 1e3), np.full(len(ppl), 1e-3))
+        for sight in SimDetections._sights(SimDetections, lenses, (ppl, arm, far)):
+            reported[c0:c0 + len(ppl)] |= np.array(sight.vis) >= VISIBLE_FRACTION_MIN
+    return int((seen & ~reported).sum()), int((~seen & reported).sum()), len(cells)
+
+
+def test_no_place_called_seen_hides_a_short_or_a_standing_person_from_every_ready_camera():
+    """The unseen space samples a standing person's axis (0.3, 0.6, 0.9 of 1.75 m, two of three clear),
+    so a place whose upper points are clear might hide a child or someone crouching.  Checked against
+    the simulator's reporting rule, one camera ready (the other down: the case where the unseen space
+    decides), ten poses of the sweep and pick-and-place tasks, every cell within 2.5 m the arm does not
+    fill: no place it calls seen hides a 0.95 m or a 1.75 m person.  (A wider study, 45 poses, every
+    cell to 3.5 m, people 0.95, 1.1, 1.3, 1.5 and 1.75 m tall, one camera and both: 2 of 150,724
+    one-camera checks hid someone, both a 1.5 m person within 2.5 m; none with both cameras.)  The price of the rule is the other way: places called unseen where a person would be
+    reported (6 % of these cells).  With one clear point instead of two the same check finds places
+    that hide a short person: the count rule is what keeps them covered."""
+    poses = [np.asarray(make_task(t, ARM.n).q(s), float) for t in ("sweep", "pick_place") for s in (0, 3, 6, 9, 12)]
+    totals = {}
+    for need, heights in ((2, (0.95, 1.75)), (1, (0.95,))):
+        u = space(min_clear_points=need)
+        for q in poses:
+            for ready in (("left",), ("right",)):
+                for h in heights:
+                    hidden, cost, n = _called_seen_but_unreported(u, q, ready, h)
+                    t = totals.setdefault((need, h), [0, 0, 0])
+                    t[0] += hidden; t[1] += cost; t[2] += n
+    assert totals[(2, 0.95)][0] == 0 and totals[(2, 1.75)][0] == 0
+    assert totals[(2, 0.95)][2] > 10_000                                    # the cells checked
+    assert 0.01 < totals[(2, 0.95)][1] / totals[(2, 0.95)][2] < 0.08        # conservative, at a price
+    assert totals[(1, 0.95)][0] >= 5                                        # one clear point: hidden children
