@@ -8,6 +8,15 @@ shadow that opens to the outside counts as possibly occupied).  Where that
 floor comes within the warning distance of the arm, the arm slows or stops
 while that camera is down; if it does with every camera up, the layout has a
 blind spot.
+
+Seen is not yet ranged.  Where one camera alone sees a person, or two see
+them along the line through both (the lab's x axis, the door's), the
+cameras' azimuths do not fix how far away the person is: the range then
+rests on the height prior (and, near the arm, on the blob's width), which
+reads a child metres too far (README, Known limits).  Each case also reports
+that floor: the seen cells where the azimuths of the cameras that see them
+place a person no better than RANGE_SIGMA_M (one standard deviation in the
+worst direction, with the localiser's ``tracking.bearing_sigma_deg``).
 """
 
 from __future__ import annotations
@@ -25,6 +34,9 @@ from safetyd.types import FloatArray
 from safetyd.unseen_space import UnseenSpace
 
 
+RANGE_SIGMA_M = 0.5             # a seen cell whose azimuth-only position sigma is larger is "not ranged"
+
+
 @dataclass(frozen=True)
 class CoverageCase:
     name: str                    # "all cameras" or "<camera> down"
@@ -32,6 +44,35 @@ class CoverageCase:
     unseen_xy: FloatArray        # (K, 2) centres of the possibly occupied watched cells
     arm_xy: FloatArray           # (A, 2) cells the arm fills
     nearest_m: float             # distance of the nearest unseen cell from the base axis (inf: none)
+    unranged_xy: FloatArray      # (M, 2) seen cells the ready cameras' azimuths do not range (RANGE_SIGMA_M)
+    ranged_fraction: float       # of the seen watched floor, the share they do range (nan: nothing seen)
+
+    @property
+    def nearest_unranged_m(self) -> float:
+        """Distance of the nearest unranged seen cell from the base axis (inf: none)."""
+        xy = self.unranged_xy
+        return float(np.hypot(xy[:, 0], xy[:, 1]).min()) if len(xy) else math.inf
+
+
+def azimuth_range_sigma(cell_xy: FloatArray, camera_xy: FloatArray, seen: np.ndarray, sigma_rad: float
+                        ) -> FloatArray:
+    """(W,) one standard deviation, in the worst direction on the floor, of a
+    person's position from the azimuths alone of the cameras that see them:
+    camera k's azimuth constrains the position across its sight line with
+    sigma d_k sigma_rad (d_k the floor distance), so the information is
+    sum_k (I - u_k u_k^T) / (d_k sigma_rad)^2 and the sigma 1/sqrt of its
+    smaller eigenvalue (inf with one camera, or two on one line).
+    cell_xy (W, 2), camera_xy (K, 2), seen (K, W)."""
+    d = cell_xy[None, :, :] - camera_xy[:, None, :]                     # (K, W, 2)
+    dist = np.maximum(np.hypot(d[..., 0], d[..., 1]), 1e-9)
+    u = d / dist[..., None]
+    w = seen / (dist * sigma_rad) ** 2                                  # (K, W)
+    a = (w * (1.0 - u[..., 0] ** 2)).sum(axis=0)
+    c = (w * (1.0 - u[..., 1] ** 2)).sum(axis=0)
+    b = (w * (-u[..., 0] * u[..., 1])).sum(axis=0)
+    lam = 0.5 * (a + c) - np.sqrt((0.5 * (a - c)) ** 2 + b ** 2)
+    with np.errstate(divide="ignore"):
+        return np.where(lam > 1e-12 * np.maximum(a + c, 1e-300), 1.0 / np.sqrt(np.maximum(lam, 1e-300)), np.inf)
 
 
 def coverage_cases(cfg: ZoneConfig, q_deg=None) -> list[CoverageCase]:
@@ -44,6 +85,7 @@ def coverage_cases(cfg: ZoneConfig, q_deg=None) -> list[CoverageCase]:
     links = arm.link_states(q, np.zeros(len(q)))
     cov, tr = cfg.coverage, cfg.tracking
     names = [c.name for c in cams]
+    by_name = {c.name: c for c in cams}
     out = []
     for down in [None] + names:
         u = UnseenSpace(cams, tr.person_height_m, tr.person_radius_m, tr.coast_reach_speed_mps,
@@ -54,15 +96,32 @@ def coverage_cases(cfg: ZoneConfig, q_deg=None) -> list[CoverageCase]:
         a, b, r = u._occluders(links, [])
         arm_cells = u._xy[u._w][u._inside_arm(a, b, r - u.margin)]
         near = float(np.hypot(xy[:, 0], xy[:, 1]).min()) if len(xy) else math.inf
-        out.append(CoverageCase("all cameras" if down is None else f"{down} down", ready, xy, arm_cells, near))
+        seen = u.seen_by_each(links, ready)                               # (len(ready), W)
+        cam_xy = np.array([by_name[n].position_B[:2] for n in ready], float).reshape(-1, 2)
+        sigma = azimuth_range_sigma(u.watched_xy, cam_xy, seen, math.radians(tr.bearing_sigma_deg))
+        any_seen = seen.any(axis=0)
+        unranged = any_seen & ~(sigma <= RANGE_SIGMA_M)
+        frac = float((any_seen & ~unranged).sum() / any_seen.sum()) if any_seen.any() else math.nan
+        out.append(CoverageCase("all cameras" if down is None else f"{down} down", ready, xy, arm_cells, near,
+                                u.watched_xy[unranged], frac))
     return out
 
 
 def describe(case: CoverageCase, watch_radius_m: float) -> str:
     if not math.isfinite(case.nearest_m):
-        return f"{case.name}: every place within {watch_radius_m:g} m is seen"
-    return (f"{case.name}: floor no ready camera sees from {case.nearest_m:.2f} m of the base axis "
-            f"({len(case.unseen_xy)} cells); the arm slows or stops while it is near")
+        seen = f"{case.name}: every place within {watch_radius_m:g} m is seen"
+    else:
+        seen = (f"{case.name}: floor no ready camera sees from {case.nearest_m:.2f} m of the base axis "
+                f"({len(case.unseen_xy)} cells); the arm slows or stops while it is near")
+    if not math.isfinite(case.ranged_fraction):
+        return seen
+    if not len(case.unranged_xy):
+        return seen + f"; two cameras' azimuths range all of the seen floor (within {RANGE_SIGMA_M:g} m)"
+    if len(case.ready) < 2:
+        return seen + "; with one camera the range rests on the height prior and the blob's width everywhere"
+    return (seen + f"; two cameras' azimuths range {100 * case.ranged_fraction:.0f} % of the seen floor (within "
+            f"{RANGE_SIGMA_M:g} m); elsewhere, from {case.nearest_unranged_m:.2f} m of the base axis, the range "
+            f"rests on the height prior and the blob's width")
 
 
 def plot(cases: list[CoverageCase], cfg: ZoneConfig, path: Path) -> Path:
@@ -82,6 +141,9 @@ def plot(cases: list[CoverageCase], cfg: ZoneConfig, path: Path) -> Path:
         if len(case.unseen_xy):
             ax.scatter(case.unseen_xy[:, 0], case.unseen_xy[:, 1], s=(72 * cell * 2.2) ** 2 / 4, marker="s",
                        color="tab:red", lw=0, label="no ready camera sees")
+        if len(case.unranged_xy):
+            ax.scatter(case.unranged_xy[:, 0], case.unranged_xy[:, 1], s=(72 * cell * 2.2) ** 2 / 4, marker="s",
+                       color="tab:orange", alpha=0.55, lw=0, label="seen, not ranged by two cameras' azimuths")
         if len(case.arm_xy):
             ax.scatter(case.arm_xy[:, 0], case.arm_xy[:, 1], s=(72 * cell * 2.2) ** 2 / 4, marker="s",
                        color="0.3", lw=0, label="the arm")

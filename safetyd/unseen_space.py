@@ -265,6 +265,31 @@ class UnseenSpace:
                            pts[k].copy(), _ZERO2.copy(), cov, 0.0, z_d, self.person_radius, self.person_height)
                      for i, k in enumerate(sorted(chosen)))
 
+    @property
+    def watched_xy(self) -> FloatArray:
+        """(W, 2) centres of the watched cells, in the order ``seen_by_each`` uses."""
+        return self._wxy
+
+    def seen_by_each(self, links: Iterable[LinkState], camera_names: Sequence[str]) -> np.ndarray:
+        """(len(camera_names), W) bool: which watched cells each named camera
+        sees clear past the arm at ``links`` with nobody in the room (the test
+        ``update`` applies to its ready cameras, camera by camera); the cells
+        the arm itself fills are False for every camera.  For layout checks
+        (safetyd.coverage), not the cycle."""
+        links = tuple(links)
+        occ = self._occluders(links, [])
+        out = np.zeros((len(camera_names), len(self._w)), bool)
+        if occ is None:
+            return out
+        a, b, r = occ
+        every = np.arange(len(self._w))
+        free = every[~self._inside_arm_cells(a, b, r - self.margin, every)] if links else every
+        for i, name in enumerate(camera_names):
+            k = self._cam_index.get(name)
+            if k is not None and self._cam_finite[k] and len(free):
+                out[i, free] = self._seen(np.array([k]), a, b, r, len(links), free, np.arange(len(free)))
+        return out
+
     # ------------------------------------------------------------------
     def _occluders(self, links, people):
         a = [l.a for l in links] + [(p[0][0], p[0][1], 0.0) for p in people]

@@ -262,3 +262,54 @@ def test_no_place_called_seen_hides_a_short_or_a_standing_person_from_every_read
     assert totals[(2, 0.95)][2] > 10_000                                    # the cells checked
     assert 0.01 < totals[(2, 0.95)][1] / totals[(2, 0.95)][2] < 0.08        # conservative, at a price
     assert totals[(1, 0.95)][0] >= 5                                        # one clear point: hidden children
+
+
+def test_azimuth_range_sigma_is_the_worst_direction_of_the_bearings_information():
+    from safetyd.coverage import azimuth_range_sigma
+
+    s = math.radians(1.0)
+    cell = np.array([[0.0, 0.0]])
+    both = np.ones((2, 1), bool)
+    # two cameras at right angles, 2 m and 3 m away: each pins the position across its own line
+    assert azimuth_range_sigma(cell, np.array([[2.0, 0.0], [0.0, 3.0]]), both, s)[0] == pytest.approx(3.0 * s)
+    # one camera, or two on one line through the cell (either side): no range at all
+    assert azimuth_range_sigma(cell, np.array([[2.0, 0.0], [0.0, 3.0]]), np.array([[True], [False]]), s)[0] == math.inf
+    assert azimuth_range_sigma(cell, np.array([[2.0, 0.0], [-3.0, 0.0]]), both, s)[0] == math.inf
+    # 10 degrees apart at 3 m: sigma ~ d s / sin(5 deg) / sqrt(2) in the worst direction
+    cams = 3.0 * np.array([[math.cos(math.radians(a)), math.sin(math.radians(a))] for a in (-5.0, 5.0)])
+    expect = 3.0 * s / (math.sqrt(2.0) * math.sin(math.radians(5.0)))
+    assert azimuth_range_sigma(cell, cams, both, s)[0] == pytest.approx(expect, rel=1e-9)
+
+
+def test_coverage_marks_the_floor_two_cameras_do_not_range_and_a_child_there_is_read_too_far():
+    """The lab's two cameras are 0.7 m apart on the x axis: their azimuths range a person near the y
+    axis, not along the x axis (the door's line) or far out.  The map says so, and the localiser agrees:
+    a 1.0 m child 2.5-3.5 m out (both cameras seeing them, bearing noise 0.7 deg, one draw per cell) is
+    read 0.75 m off (median; 90th percentile 4.2 m) where the map says "not ranged", 0.16 m (0.41 m)
+    where it says ranged; a standing person, whose height the prior knows, 0.11-0.13 m in both."""
+    from blobsim import Person, observe
+    from safetyd.coverage import coverage_cases
+    from safetyd.localisation import Localiser
+
+    case = coverage_cases(CFG)[0]                                    # every camera up, the arm upright
+    assert case.name == "all cameras" and 0.5 < case.ranged_fraction < 0.75           # 0.61
+    unranged = {tuple(c) for c in case.unranged_xy.round(3)}
+    assert all((x, 0.0) in unranged for x in (-3.0, -1.95, 1.95, 3.0))            # the x axis
+    assert all((0.0, y) not in unranged for y in (-3.0, -1.95, 1.95, 3.0))        # the y axis
+    four = coverage_cases(load_zones("zones/four_cameras.yaml"))[0]
+    assert four.ranged_fraction > 0.9                                              # 0.93
+
+    loc = Localiser(CAMS, CFG.tracking)
+    rng = np.random.default_rng(0)
+    errors = {}
+    for xy in space().watched_xy:
+        if not 2.5 <= math.hypot(*xy) <= 3.5:
+            continue
+        where = "unranged" if tuple(xy.round(3)) in unranged else "ranged"
+        for h in (1.0, 1.75):
+            dets = loc.locate(observe(CAMS, [Person(tuple(xy), h, 0.22)], 0.0, rng=rng, sigma_deg=0.7, width=True))
+            errors.setdefault((where, h), []).append(min(float(np.hypot(*(np.asarray(d.xy)[:2] - xy))) for d in dets))
+    med = {k: float(np.median(v)) for k, v in errors.items()}
+    assert all(len(v) > 300 for v in errors.values())
+    assert med[("unranged", 1.0)] > 0.5 and med[("ranged", 1.0)] < 0.25
+    assert med[("unranged", 1.75)] < 0.2 and med[("ranged", 1.75)] < 0.2
