@@ -8,7 +8,6 @@ with ``file:line:col: key.path: message``.  Sections beyond SPEC section 4
 
 from __future__ import annotations
 
-import hashlib
 import math
 from pathlib import Path
 from typing import Annotated, Literal, Union
@@ -260,5 +259,4 @@ def load_zones(path: str | Path) -> ZoneConfig:
 def load_zones_with_hash(path: str | Path) -> LoadedZones:
     doc = load_yaml(path)
     cfg = validate(doc, ZoneConfig)
-    sha = hashlib.sha256(Path(path).read_bytes()).hexdigest()
-    return LoadedZones(str(path), cfg, sha)
+    return LoadedZones(str(path), cfg, doc.sha256)

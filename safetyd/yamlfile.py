@@ -9,6 +9,8 @@ errors can name ``file:line:col``.
 
 from __future__ import annotations
 
+import hashlib
+
 import re
 from pathlib import Path
 from typing import Any
@@ -27,10 +29,11 @@ class LocatedDocument:
     """A loaded YAML document: ``data`` as plain dicts/lists/scalars and
     ``where(path)`` giving the (line, col) of a key path (1-based)."""
 
-    def __init__(self, file: str, data: Any, locations: dict[Path_, tuple[int, int]]):
+    def __init__(self, file: str, data: Any, locations: dict[Path_, tuple[int, int]], sha256: str = ""):
         self.file = file
         self.data = data
         self._loc = locations
+        self.sha256 = sha256            # of the bytes that were parsed (the same read, not a second one)
 
     def where(self, path: Path_) -> tuple[int, int]:
         path = tuple(path)
@@ -90,9 +93,16 @@ def load_yaml(file: str | Path) -> LocatedDocument:
     syntax error, duplicate key, or unreadable file."""
     name = str(file)
     try:
-        text = Path(file).read_text(encoding="utf-8")
+        raw = Path(file).read_bytes()
     except OSError as e:
         raise ConfigError([ConfigIssue(name, 1, 1, "(file)", f"cannot read: {e.strerror or e}")]) from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:          # a Latin-1 comment, a binary file: bad input, located
+        before = raw[:e.start]
+        line, col = before.count(b"\n") + 1, e.start - (before.rfind(b"\n") + 1) + 1
+        raise ConfigError([ConfigIssue(name, line, col, "(file)",
+                                       f"not UTF-8 text: byte 0x{raw[e.start]:02x} ({e.reason})")]) from None
     yaml = YAML(typ="rt")
     yaml.allow_duplicate_keys = False
     try:
@@ -112,7 +122,7 @@ def load_yaml(file: str | Path) -> LocatedDocument:
     data = _plain(root, (), loc)
     if data is None:
         raise ConfigError([ConfigIssue(name, 1, 1, "(document)", "file is empty")])
-    return LocatedDocument(name, data, loc)
+    return LocatedDocument(name, data, loc, hashlib.sha256(raw).hexdigest())
 
 
 def _duplicate_path(text: str, key: str, mark) -> str:

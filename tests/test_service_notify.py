@@ -79,7 +79,12 @@ def test_watchdog_interval_is_half_of_watchdog_usec_and_only_for_this_pid():
     assert watchdog_interval({"WATCHDOG_USEC": "3000000", "WATCHDOG_PID": "42"}, pid=42) == pytest.approx(1.5)
     assert watchdog_interval({"WATCHDOG_USEC": "3000000", "WATCHDOG_PID": "41"}, pid=42) is None
     assert watchdog_interval({}, pid=42) is None
-    for bad in ({"WATCHDOG_USEC": "soon"}, {"WATCHDOG_USEC": "0"}, {"WATCHDOG_USEC": "5", "WATCHDOG_PID": "x"}):
+    # a malformed value is an error, never a watchdog silently off (review: WATCHDOG_PID=0 or -1 read as
+    # "another process"; int() took "3_000_000" and padded spaces)
+    for bad in ({"WATCHDOG_USEC": "soon"}, {"WATCHDOG_USEC": "0"}, {"WATCHDOG_USEC": "5", "WATCHDOG_PID": "x"},
+                {"WATCHDOG_USEC": "5", "WATCHDOG_PID": "0"}, {"WATCHDOG_USEC": "5", "WATCHDOG_PID": "-1"},
+                {"WATCHDOG_USEC": "3_000_000"}, {"WATCHDOG_USEC": " 3000000"}, {"WATCHDOG_USEC": "-5"},
+                {"WATCHDOG_USEC": "5", "WATCHDOG_PID": " 42"}):
         with pytest.raises(NotifyError):
             watchdog_interval(bad, pid=42)
 

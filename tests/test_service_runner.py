@@ -10,6 +10,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 from prometheus_client import CollectorRegistry
 
 from safetyd.arm_model import ArmModel
@@ -246,6 +247,44 @@ def test_journald_lines_carry_syslog_priorities():
 def test_test_hooks_are_off_unless_asked_for():
     assert HangTestHook.from_environ({}) == HangTestHook(False, None)
     assert HangTestHook.from_environ({"SAFETYD_TEST_HOOKS": "1", "SAFETYD_TEST_HANG_AFTER_S": "2.5"}) == HangTestHook(True, 2.5)
+    # a stray hang delay without SAFETYD_TEST_HOOKS=1 does nothing (review: it hung the production loop)
+    assert HangTestHook.from_environ({"SAFETYD_TEST_HANG_AFTER_S": "2.5"}) == HangTestHook(False, None)
+    for bad in ("soon", "nan", "-1", "inf"):
+        with pytest.raises(ValueError, match="SAFETYD_TEST_HANG_AFTER_S"):
+            HangTestHook.from_environ({"SAFETYD_TEST_HOOKS": "1", "SAFETYD_TEST_HANG_AFTER_S": bad})
+
+
+def test_a_reload_of_a_file_that_is_not_utf8_is_refused_at_its_line_and_column(tmp_path):
+    """Review finding: a Latin-1 byte made the reload raise UnicodeDecodeError out of the loop, which
+    ended with no stop sequence; it is bad input, refused like any other."""
+    holder = {}
+
+    def hup():
+        good = (ROOT / "zones" / "lab.yaml").read_bytes()
+        holder["h"].zpath.write_bytes(good + b"# caf\xe9\n")
+        holder["h"].signals.reload = True
+
+    h = holder["h"] = _runner(tmp_path, stop_after_s=1.0, script={5: hup})
+    first_sha = h.runner.zones.sha256
+    assert h.runner.run() == 0
+    assert h.daemon.reloads == [] and h.runner.zones.sha256 == first_sha
+    n_lines = (ROOT / "zones" / "lab.yaml").read_bytes().count(b"\n")
+    assert f"reload refused: {h.zpath}:{n_lines + 1}:6: (file): not UTF-8 text: byte 0xe9" in h.out.getvalue()
+    assert h.daemon.steps >= 29                    # kept cycling for the whole second
+
+
+def test_an_unexpected_error_outside_the_cycle_ends_in_the_stop_sequence(tmp_path):
+    """Only Daemon.step was guarded: anything else in the loop that raised (publishing the cycle, a
+    reload, a notification) left the process with no stop sequence."""
+    h = _runner(tmp_path, stop_after_s=30.0)
+
+    def broken(**kw):
+        raise KeyError("boom")
+
+    h.metrics.observe_cycle = broken
+    assert h.runner.run() == 1
+    assert h.daemon.shutdowns == 1 and h.notifier.times("stopping") and h.closed == [1]
+    assert "internal error in the control loop (KeyError: 'boom'); stopping" in h.out.getvalue()
 
 
 def test_sigusr2_asks_the_daemon_for_an_operator_reset_at_the_next_cycle(tmp_path):

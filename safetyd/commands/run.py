@@ -53,7 +53,11 @@ def run(args) -> int:
     from safetyd.service.notify import Notifier, NotifyError
     from safetyd.service.runner import LineLog, Runner, SignalFlags, HangTestHook
 
-    hooks = HangTestHook.from_environ()
+    try:
+        hooks = HangTestHook.from_environ()
+    except ValueError as e:
+        print(f"safetyd: run: {e}", file=sys.stderr)
+        return 2
     signals = SignalFlags().install(hooks)      # first: a SIGTERM while starting is honoured at the first cycle
     zones = load_zones_with_hash(args.config)   # ConfigError -> file:line:col lines, exit 2 (safetyd.cli)
     cfg = zones.config

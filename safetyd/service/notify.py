@@ -57,19 +57,18 @@ def watchdog_interval(environ: Mapping[str, str], pid: int) -> float | None:
     usec = environ.get("WATCHDOG_USEC")
     if not usec:
         return None
-    try:
-        n = int(usec)
-    except ValueError:
-        raise NotifyError(None, "", f"WATCHDOG_USEC={usec!r} is not an integer") from None
+    # digits only (int() would also take " 30", "3_000_000" or "+5": not what systemd writes)
+    if not (usec.isascii() and usec.isdigit()):
+        raise NotifyError(None, "", f"WATCHDOG_USEC={usec!r} is not an integer")
+    n = int(usec)
     if n <= 0:
         raise NotifyError(None, "", f"WATCHDOG_USEC={usec!r} must be positive")
     wpid = environ.get("WATCHDOG_PID")
     if wpid:
-        try:
-            if int(wpid) != pid:
-                return None          # the watchdog is meant for another process
-        except ValueError:
-            raise NotifyError(None, "", f"WATCHDOG_PID={wpid!r} is not an integer") from None
+        if not (wpid.isascii() and wpid.isdigit()) or int(wpid) <= 0:
+            raise NotifyError(None, "", f"WATCHDOG_PID={wpid!r} is not a process id")
+        if int(wpid) != pid:
+            return None          # the watchdog is meant for another process
     # ping at half the timeout, as sd_watchdog_enabled(3) recommends
     return n / 1e6 / 2.0
 

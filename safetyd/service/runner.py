@@ -133,10 +133,21 @@ class HangTestHook:
 
     @classmethod
     def from_environ(cls, environ: Mapping[str, str] | None = None) -> "HangTestHook":
+        """Both hooks need SAFETYD_TEST_HOOKS=1 (a stray SAFETYD_TEST_HANG_AFTER_S alone does nothing);
+        with it, a SAFETYD_TEST_HANG_AFTER_S that is not a finite number >= 0 raises ValueError."""
         env = os.environ if environ is None else environ
+        if env.get("SAFETYD_TEST_HOOKS") != "1":
+            return cls()
         after = env.get("SAFETYD_TEST_HANG_AFTER_S")
-        return cls(hang_on_sigusr1=env.get("SAFETYD_TEST_HOOKS") == "1",
-                   hang_after_s=float(after) if after else None)
+        if not after:
+            return cls(hang_on_sigusr1=True)
+        try:
+            s = float(after)
+        except ValueError:
+            s = math.nan
+        if not (math.isfinite(s) and s >= 0.0):
+            raise ValueError(f"SAFETYD_TEST_HANG_AFTER_S={after!r} is not a number of seconds >= 0")
+        return cls(hang_on_sigusr1=True, hang_after_s=s)
 
 
 class SignalFlags:
@@ -240,6 +251,14 @@ class Runner:
             return self._shutdown("event log not writable", 1)
         self._count_event(start)
         self.log.info(event_line(start))
+        try:
+            return self._loop()
+        except Exception as e:  # noqa: BLE001 - anything the loop did not expect ends in the stop sequence
+            self.log.error(f"internal error in the control loop ({type(e).__name__}: {e}); stopping")
+            return self._shutdown("internal error", 1)
+
+    def _loop(self) -> int:
+        """The cycles, until a stop signal or a failure (the exit code)."""
         next_t = self.mono()
         self._overran = False
         while True:
@@ -407,6 +426,10 @@ class Runner:
         except OSError as e:
             self.log.error(f"reload refused: {path}: {e.strerror or e}")
             self._refused(f"cannot read {path}")
+            return
+        except Exception as e:  # noqa: BLE001 - a reload that fails in any other way is refused too
+            self.log.error(f"reload refused: {path}: {type(e).__name__}: {e}")
+            self._refused(f"cannot load {path}")
             return
         old = self.zones.config.service
         for key in ("bind", "port", "event_log", "dead_man_s"):
