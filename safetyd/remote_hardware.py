@@ -49,6 +49,7 @@ from safetyd.types import Blob, CameraHealth, Command, CommandMode, Frame, Joint
 PROTOCOL_VERSION = 1
 _LEN = struct.Struct(">I")
 MAX_HEADER = 16 << 20
+MAX_PART = 256 << 20           # one binary part (an image); a larger size is a malformed header
 
 
 # --------------------------------------------------------------------------
@@ -60,9 +61,14 @@ def send_msg(sock: socket.socket, header: dict, parts: list[bytes] | tuple[bytes
     sock.sendall(b"".join([_LEN.pack(len(h)), h, *parts]))
 
 
-def _recv_exact(sock: socket.socket, n: int) -> bytes:
+def _recv_exact(sock: socket.socket, n: int, deadline: float | None = None) -> bytes:
     buf = bytearray()
     while len(buf) < n:
+        if deadline is not None:
+            left = deadline - time.monotonic()
+            if left <= 0.0:
+                raise TimeoutError(f"message incomplete at its deadline ({len(buf)} of {n} bytes)")
+            sock.settimeout(left)
         chunk = sock.recv(min(n - len(buf), 1 << 20))
         if not chunk:
             raise EOFError("peer closed the connection")
@@ -70,13 +76,30 @@ def _recv_exact(sock: socket.socket, n: int) -> bytes:
     return bytes(buf)
 
 
-def recv_msg(sock: socket.socket) -> tuple[dict, list[bytes]]:
-    (n,) = _LEN.unpack(_recv_exact(sock, _LEN.size))
-    if n > MAX_HEADER:
-        raise ValueError(f"message header of {n} bytes is too large")
-    header = json.loads(_recv_exact(sock, n))
-    parts = [_recv_exact(sock, k) for k in header.get("parts", [])]
-    return header, parts
+def recv_msg(sock: socket.socket, timeout_s: float | None = None) -> tuple[dict, list[bytes]]:
+    """One message.  timeout_s: the whole message must arrive within it (a
+    peer that trickles bytes is as late as one that sends none; the socket's
+    own timeout bounds each wait only), else TimeoutError; the socket's
+    timeout is restored afterwards.  A header that is not a JSON object with
+    a list of part sizes is a ValueError."""
+    deadline = None if timeout_s is None else time.monotonic() + timeout_s
+    saved = sock.gettimeout()
+    try:
+        (n,) = _LEN.unpack(_recv_exact(sock, _LEN.size, deadline))
+        if n > MAX_HEADER:
+            raise ValueError(f"message header of {n} bytes is too large")
+        header = json.loads(_recv_exact(sock, n, deadline))
+        if not isinstance(header, dict):
+            raise ValueError(f"a message header that is not an object: {type(header).__name__}")
+        sizes = header.get("parts", [])
+        if not (isinstance(sizes, list)
+                and all(type(k) is int and 0 <= k <= MAX_PART for k in sizes)):       # (bool is not a size)
+            raise ValueError(f"a message header whose parts are not a list of sizes: {sizes!r:.80}")
+        parts = [_recv_exact(sock, k, deadline) for k in sizes]
+        return header, parts
+    finally:
+        if deadline is not None:
+            sock.settimeout(saved)
 
 
 # --------------------------------------------------------------------------
@@ -208,16 +231,22 @@ class RemoteHardware:
         self._joints: JointState | None = None
         self._perception: list[PerceptionOutput] = []
         self._sock = self._connect(connect_timeout_s, is_alive)
-        send_msg(self._sock, {"op": "hello", "version": PROTOCOL_VERSION})
+        try:
+            send_msg(self._sock, {"op": "hello", "version": PROTOCOL_VERSION})
+        except OSError as e:
+            raise self._broken(e) from None
         hello, _ = self._recv()
         if hello.get("op") != "hello":
             raise HardwareError(f"simulator at {self.path} answered {hello.get('op')!r} to hello")
         if hello.get("version") != PROTOCOL_VERSION:
             raise HardwareError(f"simulator speaks protocol {hello.get('version')}, safetyd {PROTOCOL_VERSION}")
         self.hello = hello
-        self.camera_names: tuple[str, ...] = tuple(hello["cameras"])
-        self.fidelity: str = hello["fidelity"]
-        self.clock = RemoteClock(hello["t0_monotonic"])
+        try:
+            self.camera_names: tuple[str, ...] = tuple(str(c) for c in hello["cameras"])
+            self.fidelity: str = str(hello["fidelity"])
+            self.clock = RemoteClock(float(hello["t0_monotonic"]))
+        except (KeyError, TypeError, ValueError) as e:
+            raise self._broken(ValueError(f"a malformed hello: {type(e).__name__}: {e}")) from None
 
     def _connect(self, timeout_s: float, is_alive) -> socket.socket:
         deadline = time.monotonic() + timeout_s
@@ -247,22 +276,19 @@ class RemoteHardware:
         return HardwareError(f"simulator link: {self.last_error} (link closed)")
 
     def _recv(self) -> tuple[dict, list[bytes]]:
+        """The next message, whole within io_timeout_s; anything else closes the link."""
         try:
-            head, parts = recv_msg(self._sock)
-        except (OSError, EOFError, ValueError) as e:      # (a timeout is an OSError)
+            return recv_msg(self._sock, timeout_s=self.io_timeout_s)
+        except Exception as e:      # late (a timeout), cut off, malformed: out of step from here on
             raise self._broken(e) from None
-        if not isinstance(head, dict):
-            raise self._broken(ValueError(f"a message header that is not an object: {type(head).__name__}"))
-        return head, parts
 
     # Hardware -------------------------------------------------------------
     def read_frames(self) -> list[Frame]:
         try:
             t = self.clock.last if self.clock.last is not None else self.clock.now()
             send_msg(self._sock, {"op": "poll", "t": t})
-        except OSError as e:
-            self.last_error = f"{type(e).__name__}: {e}"
-            raise HardwareError(f"simulator link: {self.last_error}") from None
+        except Exception as e:      # a poll sent in part garbles the stream: the link is closed
+            raise self._broken(e) from None
         head, parts = self._recv()
         if head.get("op") != "poll":
             raise self._broken(ValueError(f"simulator answered {head.get('op')!r} to poll"))

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import socket
+import struct
 import threading
 import time
 
@@ -66,6 +68,8 @@ class FakeSim:
         self.poll_ts: list[float] = []
         self.conn = None
         self.bad_reply: dict | None = None       # answered to every poll after the first
+        self.raw_reply: bytes | None = None      # or these bytes, as they are
+        self.trickle_s: float | None = None      # or the good reply, one byte every trickle_s
         self.thread = threading.Thread(target=self._serve, daemon=True)
         self.thread.start()
 
@@ -83,6 +87,19 @@ class FakeSim:
             elif head["op"] == "poll" and self.bad_reply is not None and len(self.poll_ts) >= 1:
                 self.poll_ts.append(head["t"])
                 send_msg(self.conn, self.bad_reply)
+            elif head["op"] == "poll" and self.raw_reply is not None and len(self.poll_ts) >= 1:
+                self.poll_ts.append(head["t"])
+                self.conn.sendall(self.raw_reply)
+            elif head["op"] == "poll" and self.trickle_s is not None and len(self.poll_ts) >= 1:
+                self.poll_ts.append(head["t"])
+                body = json.dumps({"op": "poll", "t": head["t"], "frames": [], "perception": None, "parts": [],
+                                   "joints": encode_joints(JointState(head["t"], np.zeros(7), np.ones(7)))}).encode()
+                try:
+                    for b in struct.pack(">I", len(body)) + body:
+                        self.conn.sendall(bytes([b]))
+                        time.sleep(self.trickle_s)
+                except OSError:
+                    return
             elif head["op"] == "poll":
                 self.poll_ts.append(head["t"])
                 j = JointState(head["t"], np.zeros(7), np.ones(7))
@@ -156,6 +173,50 @@ def test_a_malformed_reply_is_a_link_error_and_closes_the_link(tmp_path, bad):
         hw.read_joints()                                  # closed: every read from now on fails
     hw.send(Command.hold(1.0))                            # and a send still never raises
     assert hw.send_errors >= 1
+    hw.close()
+    sim.close()
+
+
+def _framed(header: bytes) -> bytes:
+    return struct.pack(">I", len(header)) + header
+
+
+@pytest.mark.parametrize("raw", [_framed(b"[1, 2, 3]"),                            # not an object
+                                 _framed(b'{"op": "poll", "parts": 5}'),            # parts not a list
+                                 _framed(b'{"op": "poll", "parts": [true]}'),       # a bool is not a size
+                                 _framed(b'{"op": "poll", "parts": [-1]}'),
+                                 _framed(b"\xff\xfe")])                              # not UTF-8 JSON
+def test_a_malformed_header_closes_the_link(tmp_path, raw):
+    """Review finding: a list header raised AttributeError, "parts": 5 TypeError, and the link stayed
+    open (after a reset the daemon carried on over a link that had sent garbage)."""
+    path = str(tmp_path / "s.sock")
+    sim = FakeSim(path, t0=time.monotonic())
+    sim.raw_reply = raw
+    hw = RemoteHardware(path, connect_timeout_s=5)
+    hw.clock.now()
+    hw.read_frames()
+    with pytest.raises(HardwareError, match=r"simulator link: (ValueError|JSONDecodeError): .*\(link closed\)"):
+        hw.read_frames()
+    with pytest.raises(HardwareError, match="simulator link"):
+        hw.read_joints()
+    hw.close()
+    sim.close()
+
+
+def test_a_reply_that_trickles_in_is_late_as_a_whole_and_closes_the_link(tmp_path):
+    """The deadline is the whole reply's, not each byte's (review finding: a peer sending a byte every
+    half second, under the 1 s socket timeout, kept read_frames and so the loop in one cycle for as
+    long as it liked: no commands, no watchdog pings)."""
+    path = str(tmp_path / "s.sock")
+    sim = FakeSim(path, t0=time.monotonic())
+    sim.trickle_s = 0.1                          # the whole reply would take ~30 s
+    hw = RemoteHardware(path, connect_timeout_s=5, io_timeout_s=0.5)
+    hw.clock.now()
+    hw.read_frames()
+    t0 = time.monotonic()
+    with pytest.raises(HardwareError, match=r"simulator link: .*(timed out|deadline).*\(link closed\)"):
+        hw.read_frames()
+    assert time.monotonic() - t0 < 5.0           # the reply's deadline (0.5 s), not the ~30 s it takes
     hw.close()
     sim.close()
 
