@@ -366,12 +366,14 @@ class Daemon:
         self.log.write(ev)
         return ev
 
-    def shutdown(self, reason: Reason = Reason.SHUTDOWN) -> None:
-        """Protective stop, logged and flushed, then the command (SIGTERM path)."""
+    def shutdown(self, reason: Reason = Reason.SHUTDOWN) -> Event:
+        """Protective stop, logged and flushed, then the command (SIGTERM path).
+        Returns the event written (the log's last line)."""
         now = self.clock.now()
         st = self.sup_state.state.name
+        ev = Event(now, "transition", st, State.STOP.name, reason.value)
         try:
-            self.log.write(Event(now, "transition", st, State.STOP.name, reason.value))
+            self.log.write(ev)
         except Exception:
             # an unloggable stop is still a stop: hold the arm, then fail loudly (as in step)
             self.hw.send(Command.hold(now))
@@ -379,6 +381,7 @@ class Daemon:
             raise
         self.hw.send(Command.hold(now))
         self.close()
+        return ev
 
     def close(self) -> None:
         """Stop the perception workers (threads or processes), if any."""

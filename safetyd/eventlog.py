@@ -110,7 +110,10 @@ class EventLog:
         self.repaired_bytes = size - keep
 
     def _still_at_path(self) -> bool:
-        """False once the file was deleted or renamed away (logrotate): its events would be lost."""
+        """False once the file was deleted or renamed away (logrotate): its events would be lost;
+        False too while no file is open (a re-creation that failed: the next write tries again)."""
+        if self._fd < 0:
+            return False
         try:
             st = os.stat(self.path)
         except FileNotFoundError:
@@ -131,7 +134,7 @@ class EventLog:
         if not data:
             return 0
         if not self._still_at_path():
-            os.close(self._fd)
+            self.close()                # the descriptor is released before anything can fail
             self._open()
         size = os.fstat(self._fd).st_size
         try:
@@ -149,9 +152,14 @@ class EventLog:
         return data.count(b"\n")
 
     def close(self) -> None:
-        if self._fd >= 0:
-            os.close(self._fd)
-            self._fd = -1
+        """Close the file (again: a no-op).  The descriptor is forgotten first, so that no later call
+        closes a number the process has since given to another file or socket."""
+        fd, self._fd = self._fd, -1
+        if fd >= 0:
+            try:
+                os.close(fd)
+            except OSError:
+                pass                    # closed either way; every event was fsync'ed when written
 
     def __enter__(self) -> "EventLog":
         return self

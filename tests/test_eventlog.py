@@ -142,6 +142,36 @@ def test_a_log_deleted_or_renamed_away_is_created_again_at_its_path(tmp_path, ho
         assert [e["terms"]["seq"] for e in read_log(tmp_path / "events.jsonl.1").events] == [1]
 
 
+def test_a_log_that_cannot_be_created_again_never_touches_a_descriptor_it_no_longer_owns(tmp_path):
+    """Review finding: with the log's directory gone, the write closed the old descriptor but kept its
+    number; the next write (the shutdown's stop, at once) closed whatever the process had opened with
+    that number since: the simulator's socket, an HTTP client, a worker's pipe."""
+    import shutil
+    import socket
+
+    state = tmp_path / "state"
+    state.mkdir()
+    log = EventLog(state / "events.jsonl")
+    log.write(ev(1))
+    shutil.rmtree(state)                                    # the service's state directory removed
+    with pytest.raises(FileNotFoundError):
+        log.write(ev(2))                                    # cannot be written: the caller holds the arm
+    a, b = socket.socketpair()                              # the next descriptors the process opens
+    try:
+        with pytest.raises(FileNotFoundError):
+            log.write(ev(3))
+        a.sendall(b"x")                                     # still ours: not closed by the log
+        assert b.recv(1) == b"x"
+        log.close()                                         # and closing raises nothing
+        state.mkdir()
+        with EventLog(state / "events.jsonl") as again:     # a directory back: a new log works
+            again.write(ev(4))
+        assert [e["terms"]["seq"] for e in read_log(state / "events.jsonl").events] == [4]
+    finally:
+        a.close()
+        b.close()
+
+
 def test_reader_refuses_damage_before_the_last_line(tmp_path):
     path = tmp_path / "events.jsonl"
     path.write_bytes(encode(ev(1)) + b"{not json\n" + encode(ev(3)))

@@ -18,7 +18,7 @@ from safetyd.config import load_zones_with_hash
 from safetyd.daemon import CycleResult
 from safetyd.service.http import ServiceMetrics
 from safetyd.service.runner import LineLog, Runner, SignalFlags, HangTestHook, event_line
-from safetyd.types import CameraHealth, Command, Event, JointState, Reason, State
+from safetyd.types import CameraHealth, Command, CommandMode, Event, JointState, Reason, State
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -92,8 +92,9 @@ class FakeDaemon:
     def request_reset(self) -> None:
         self.resets.append(self.steps)
 
-    def shutdown(self) -> None:
+    def shutdown(self) -> Event:
         self.shutdowns += 1
+        return Event(self.clock.now(), "transition", self.sup_state.state.name, "STOP", Reason.SHUTDOWN.value)
 
     def log_start(self, detail: str) -> Event:
         self.started = detail
@@ -357,3 +358,38 @@ def test_the_start_event_names_the_version_process_time_and_configuration(tmp_pa
     assert detail.startswith("safetyd 0.") and f"pid {os.getpid()} started 20" in detail
     assert detail.endswith(f"config {h.zpath} sha256={hashlib.sha256(h.zpath.read_bytes()).hexdigest()}")
     assert "event t=0.000000 kind=start from=STARTUP to=STARTUP reason=startup detail=" in h.out.getvalue()
+
+
+def test_a_nan_velocity_while_stopping_is_not_at_rest_and_hold_is_sent_until_the_deadline(tmp_path):
+    """Review finding: Python's max() skipped the NaN of one joint's velocity, so the stop sequence
+    read "at rest (0.0000 m/s)" while the other joints moved at 1 rad/s and sent no more HOLDs."""
+    h = _runner(tmp_path, stop_after_s=0.3)
+
+    class MovingWithNaN(FakeHardware):
+        def read_joints(self) -> JointState:
+            qd = np.full(7, 1.0)
+            qd[1] = math.nan
+            return JointState(0.0, np.zeros(7), qd)
+
+    h.runner.hw = hw = MovingWithNaN()
+    assert h.runner.run() == 0
+    stop = h.runner.zones.config
+    period = 1.0 / stop.service.cycle_hz
+    # HOLD every period from the stop to its deadline (2 x stopping time + 0.5 s), not zero times
+    assert len(hw.commands) >= int((2.0 * stop.robot.stopping_time_s + 0.5) / period) - 1
+    assert all(c.mode == CommandMode.HOLD for c in hw.commands)
+    text = h.out.getvalue()
+    assert "arm at rest" not in text and "arm speed unknown (no finite reading)" in text
+
+
+def test_after_the_stop_the_status_last_event_is_the_event_the_log_ends_with(tmp_path):
+    """Review finding: the runner counted an Event of its own, stamped with an earlier clock reading,
+    not the one Daemon.shutdown wrote."""
+    h = _runner(tmp_path, stop_after_s=0.3)
+    ticks = iter(range(10**6))
+    h.daemon.clock = SimpleNamespace(now=lambda: next(ticks) * 0.001)      # every reading later
+    written = []
+    shutdown = h.daemon.shutdown
+    h.daemon.shutdown = lambda: written.append(shutdown()) or written[-1]
+    h.runner.run()
+    assert h.runner.status_document()["last_event"] == written[0].to_json_dict()

@@ -473,13 +473,14 @@ class Runner:
         before = d.sup_state.state.name
         t_stop = d.clock.now()
         try:
-            d.shutdown()              # logged, then HOLD; HOLD even when the log cannot be written
+            stop = d.shutdown()       # logged, then HOLD; HOLD even when the log cannot be written
         except Exception as e:        # noqa: BLE001 - the arm is held below all the same
             self.log.error(f"{why}: the shutdown stop could not be logged ({type(e).__name__}: {e}); "
                            "the arm is held all the same")
             code = code or 1
         else:
-            self._count_event(Event(t_stop, "transition", before, State.STOP.name, Reason.SHUTDOWN.value))
+            self._count_event(stop)   # the very event the log ends with (/status last_event)
+            t_stop = stop.t
         self.log.info(f"{why}: protective stop ({before} -> STOP, reason shutdown)")
         self._notify("stopping", "stopping: protective stop")
         cfg = self.zones.config
@@ -490,8 +491,9 @@ class Runner:
             try:
                 j = self.hw.read_joints()
                 links = d.arm.link_states(j.positions, j.velocities)
-                speed = max((max(float(np.linalg.norm(l.va)), float(np.linalg.norm(l.vb))) for l in links),
-                            default=0.0)
+                ends = np.array([(np.linalg.norm(l.va), np.linalg.norm(l.vb)) for l in links], float)
+                # a NaN reading is not "at rest" (Python's max() skips a NaN that does not come first)
+                speed = float(ends.max(initial=0.0)) if np.isfinite(ends).all() else math.inf
             except Exception as e:      # noqa: BLE001 - whatever it is, the stop sequence goes on
                 self.log.warning(f"cannot read the arm while stopping ({type(e).__name__}: {e}); "
                                  "its dead-man timeout holds it")
@@ -505,9 +507,16 @@ class Runner:
             self.log.info(f"arm at rest ({speed:.4f} m/s) {d.clock.now() - t_stop:.3f} s after the stop")
         elif math.isfinite(speed):
             self.log.warning(f"arm still at {speed:.3f} m/s {d.clock.now() - t_stop:.3f} s after the stop")
+        else:
+            self.log.warning(f"arm speed unknown (no finite reading) {d.clock.now() - t_stop:.3f} s after the stop; "
+                             "HOLD was sent throughout")
         close = getattr(self.event_log, "close", None)
         if close is not None:
-            close()
+            try:
+                close()
+            except Exception as e:  # noqa: BLE001 - every event was fsync'ed as it was written
+                self.log.error(f"closing the event log: {type(e).__name__}: {e}")
+                code = code or 1
         self.log.info(f"event log closed ({self.events_total} events this run); exit {code}")
         self._status = dict(self._status, state=State.STOP.name, reason=Reason.SHUTDOWN.value,
                             events_total=self.events_total, last_event=_jsonable(self.last_event))
