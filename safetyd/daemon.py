@@ -55,6 +55,7 @@ class CycleResult:
     terms: dict = field(default_factory=dict)
     reset_requested: bool = False
     command_s: float = 0.0                 # wall-clock time from reading the inputs to sending the command
+    reconfigure_s: float = 0.0             # of compute_s, rebuilding the stages for a reload (the arm held)
 
 
 class LatencyHold:
@@ -196,8 +197,13 @@ class Daemon:
         t_wall = time.perf_counter()
         now = self.clock.now()
         events: list[Event] = []
+        reconfigure_s = 0.0
         if self._pending_cfg is not None:
             cfg, self._pending_cfg = self._pending_cfg, None
+            # the arm is held while the stages are rebuilt: starting perception worker processes takes a
+            # second or more, and the last command must not stand unsupervised that long
+            self.hw.send(Command.hold(now))
+            t_cfg = time.perf_counter()
             try:
                 cameras_changed = self._configure(cfg)
                 events.append(Event(now, "config", self.sup_state.state.name, self.sup_state.state.name,
@@ -217,6 +223,7 @@ class Daemon:
             except Exception as e:  # a reload that cannot be applied keeps the old wiring
                 events.append(Event(now, "config", self.sup_state.state.name, self.sup_state.state.name,
                                     Reason.INTERNAL_ERROR.value, detail=f"reload failed: {e}"))
+            reconfigure_s = time.perf_counter() - t_cfg
         frames: list[Frame] = []
         outputs: list[PerceptionOutput] = []
         joints: JointState | None = None
@@ -312,7 +319,7 @@ class Daemon:
             command=command, tracks=tracks, separation_m=decision.separation_m,
             protective_distance_m=decision.protective_distance_m, warning_distance_m=decision.warning_distance_m,
             speed_scale=decision.speed_scale, latency_s=latency, pose_error_m=pose_error, compute_s=compute,
-            command_s=command_s,
+            command_s=command_s, reconfigure_s=reconfigure_s,
             events=tuple(events), outputs=tuple(outputs), frames=tuple(frames) if self.keep_frames else (),
             joints=joints, terms=dict(decision.terms), reset_requested=reset)
         return res

@@ -209,6 +209,43 @@ def test_a_reload_that_changes_the_cameras_restarts_them_in_startup_not_in_fault
     assert len(restart) == 1 and restart[0].reason == "config_reloaded"
 
 
+def test_a_reload_holds_the_arm_before_it_rebuilds_the_stages_and_reports_the_time_it_took():
+    """Review finding: with --perception-processes a reload that changes the cameras starts workers
+    inside the cycle (1.2-1.4 s measured), while the last command (RUN) stood; the runner then latched
+    a cycle_overrun FAULT.  Now HOLD goes first, and the rebuild's time is reported apart."""
+    import time as _time
+
+    from safetyd.types import CommandMode, State
+
+    d, world, clock, _ = _short_daemon()
+    order = []
+    send, configure = d.hw.send, d._configure
+    d.hw.send = lambda c: (order.append(c.mode), send(c))[1]
+
+    def slow_configure(cfg):
+        order.append("configure")
+        _time.sleep(0.2)                                   # a rebuild longer than health.max_cycle_s
+        return configure(cfg)
+
+    d._configure = slow_configure
+    k = 0
+    while True:                                            # to a cycle that commands motion
+        res = _advance(d, world, clock, k)
+        assert res.reconfigure_s == 0.0
+        k += 1
+        if res.command.mode == CommandMode.MOVE:
+            break
+        assert k < 10 * 30
+    order.clear()
+    perception = d.cfg.perception.model_copy(update={"k_sigma": d.cfg.perception.k_sigma + 0.5})
+    d.request_reload(d.cfg.model_copy(update={"perception": perception}))
+    res = _advance(d, world, clock, k)
+    world.close()
+    assert order[:2] == [CommandMode.HOLD, "configure"]      # held before the rebuild, not after
+    assert 0.2 <= res.reconfigure_s <= res.compute_s
+    assert res.state == State.STARTUP                      # new cameras: the arm stays held while they start
+
+
 @pytest.mark.parametrize("held", ["FAULT", "STOP awaiting reset"])
 def test_a_camera_reload_does_not_release_a_latched_fault_or_a_stop_that_awaits_reset(held):
     from dataclasses import replace

@@ -322,6 +322,30 @@ def test_a_cycle_that_raises_ends_in_the_stop_sequence_not_a_crash(tmp_path):
     assert "the cycle failed (OSError: [Errno 28] No space left on device)" in text and "arm at rest" in text
 
 
+def test_a_reload_whose_rebuild_held_the_arm_is_not_an_overrun(tmp_path):
+    """Daemon.step sends HOLD before rebuilding the stages for a reload and reports the rebuild's time
+    apart (reconfigure_s): the cycle that decided on inputs read after it is no overrun, and the
+    schedule starts again from there (the "loop late" check would otherwise latch a FAULT)."""
+    from dataclasses import replace as _replace
+
+    h = _runner(tmp_path, stop_after_s=2.0)
+    step = h.daemon.step
+
+    def reload_cycle(cycle_overrun=False):
+        res = step(cycle_overrun)
+        if h.daemon.steps == 10:                     # this cycle rebuilt the stages in 1.3 s
+            h.time.t += 1.3
+            return _replace(res, compute_s=1.302, reconfigure_s=1.3)
+        return res
+
+    h.daemon.step = reload_cycle
+    h.runner.run()
+    assert not any(h.daemon.overrun_inputs)
+    text = h.out.getvalue()
+    assert "cycle overrun" not in text and "loop late" not in text
+    assert "reload: the stages took 1300 ms to rebuild, the arm held meanwhile" in text
+
+
 def test_time_lost_outside_the_cycle_is_an_overrun_too(tmp_path):
     """A stall between cycles (the process stopped or preempted, a slow reload) delays the next decision
     as a slow cycle does: the next step gets cycle_overrun (review finding: only step() was timed)."""

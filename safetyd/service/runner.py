@@ -282,9 +282,17 @@ class Runner:
                 self.log.error(f"the cycle failed ({type(e).__name__}: {e}); the arm was held: stopping")
                 return self._shutdown("cycle failure", 1)
             max_cycle = self.zones.config.health.max_cycle_s
-            self._overran = res.compute_s > max_cycle
+            # a reload's rebuild held the arm (Daemon.step sent HOLD first) and the cycle then decided on
+            # inputs read after it: only the rest of the cycle counts, and the schedule starts again here
+            busy = res.compute_s - res.reconfigure_s
+            self._overran = busy > max_cycle
             if self._overran:
-                self.log.warning(f"cycle overrun: {res.compute_s * 1e3:.0f} ms > health.max_cycle_s")
+                self.log.warning(f"cycle overrun: {busy * 1e3:.0f} ms > health.max_cycle_s")
+            if res.reconfigure_s > 0.0:
+                next_t = self.mono()
+                if res.reconfigure_s > max_cycle:
+                    self.log.info(f"reload: the stages took {res.reconfigure_s * 1e3:.0f} ms to rebuild, "
+                                  "the arm held meanwhile")
             self._publish(res)
             self._watchdog()
             if self.child is not None and not self.child.alive():
