@@ -52,6 +52,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # the reader went away (`| head`): no "internal error", the shell's code for it
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())   # no second error at exit
+        except (OSError, ValueError, AttributeError):
+            pass
+        return 141
     except Exception as e:  # never a traceback for the user; SAFETYD_DEBUG=1 shows it
         if os.environ.get("SAFETYD_DEBUG"):
             raise

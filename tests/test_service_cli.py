@@ -39,3 +39,27 @@ def test_run_with_a_missing_scenario_exits_2(tmp_path, capsys):
     assert main(["run", "--config", str(ROOT / "zones" / "lab.yaml"), "--sim", str(tmp_path / "nope.yaml")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "nope.yaml" in err[0]
+
+
+def test_a_reader_that_goes_away_is_not_an_internal_error(monkeypatch, capsys):
+    """`safetyd check ... | head -1`: the closed pipe made every later print raise BrokenPipeError,
+    reported as "internal error"; it exits 141 (the shell's code for SIGPIPE), quietly."""
+    import sys
+
+    class Closed:
+        def write(self, text):
+            raise BrokenPipeError(32, "Broken pipe")
+
+        def flush(self):
+            pass
+
+    monkeypatch.setattr(sys, "stdout", Closed())
+    assert main(["check", "zones/lab.yaml"]) == 141
+    assert "internal error" not in capsys.readouterr().err
+
+
+def test_a_zone_file_that_is_not_utf8_is_bad_input_at_its_line_and_column(tmp_path, capsys):
+    bad = tmp_path / "latin1.yaml"
+    bad.write_bytes(b"version: 1\n# caf\xe9\n")
+    assert main(["check", str(bad)]) == 2
+    assert f"{bad}:2:6: (file): not UTF-8 text: byte 0xe9" in capsys.readouterr().err
