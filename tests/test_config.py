@@ -3,6 +3,7 @@
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 
@@ -31,7 +32,7 @@ def _issues(tmp_path, text):
     return [str(i) for i in e.value.issues]
 
 
-@pytest.mark.parametrize("f", ["zones/lab.yaml", "zones/one_camera.yaml", "zones/four_cameras.yaml"])
+@pytest.mark.parametrize("f", sorted(str(p) for p in Path("zones").glob("*.yaml")))
 def test_example_zone_files_are_valid(f):
     cfg = load_zones(f)
     assert cfg.cameras and all(c.fov_deg == 185 for c in cfg.cameras)
