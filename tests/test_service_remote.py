@@ -67,8 +67,7 @@ class FakeSim:
         self.commands: list[Command] = []
         self.poll_ts: list[float] = []
         self.conn = None
-        self.bad_reply: dict | None = None       # answered to every poll after the first
-        self.raw_reply: bytes | None = None      # or these bytes, as they are
+        self.bad_reply: dict | bytes | None = None   # answered to every poll after the first (bytes: as they are)
         self.trickle_s: float | None = None      # or the good reply, one byte every trickle_s
         self.thread = threading.Thread(target=self._serve, daemon=True)
         self.thread.start()
@@ -86,10 +85,10 @@ class FakeSim:
                                      "scenario": "fake"})
             elif head["op"] == "poll" and self.bad_reply is not None and len(self.poll_ts) >= 1:
                 self.poll_ts.append(head["t"])
-                send_msg(self.conn, self.bad_reply)
-            elif head["op"] == "poll" and self.raw_reply is not None and len(self.poll_ts) >= 1:
-                self.poll_ts.append(head["t"])
-                self.conn.sendall(self.raw_reply)
+                if isinstance(self.bad_reply, bytes):
+                    self.conn.sendall(self.bad_reply)
+                else:
+                    send_msg(self.conn, self.bad_reply)
             elif head["op"] == "poll" and self.trickle_s is not None and len(self.poll_ts) >= 1:
                 self.poll_ts.append(head["t"])
                 body = json.dumps({"op": "poll", "t": head["t"], "frames": [], "perception": None, "parts": [],
@@ -156,8 +155,18 @@ def test_a_lost_link_raises_on_read_and_never_on_send(tmp_path):
     hw.close()
 
 
-@pytest.mark.parametrize("bad", [{"op": "poll", "t": 0.0, "frames": []},          # no joints
-                                 {"op": "status"}])                                 # not an answer to poll
+def _framed(header: bytes) -> bytes:
+    return struct.pack(">I", len(header)) + header
+
+
+@pytest.mark.parametrize("bad", [{"op": "poll", "t": 0.0, "frames": []},                  # no joints
+                                 {"op": "status"},                                         # not an answer to poll
+                                 # headers that are not an object with a list of part sizes (review: a
+                                 # list header or "parts": 5 raised past the link, which stayed open)
+                                 _framed(b"[1, 2, 3]"), _framed(b'{"op": "poll", "parts": 5}'),
+                                 _framed(b'{"op": "poll", "parts": [true]}'),
+                                 _framed(b'{"op": "poll", "parts": [-1]}'), _framed(b"\xff\xfe")],
+                         ids=["no joints", "not poll", "list", "parts 5", "parts bool", "parts -1", "not utf-8"])
 def test_a_malformed_reply_is_a_link_error_and_closes_the_link(tmp_path, bad):
     """Decoding errors are HardwareError (a held arm, FAULT), never another exception that escapes the
     stop sequence; and the link is closed, so that no later reply can be taken for another poll's."""
@@ -173,32 +182,6 @@ def test_a_malformed_reply_is_a_link_error_and_closes_the_link(tmp_path, bad):
         hw.read_joints()                                  # closed: every read from now on fails
     hw.send(Command.hold(1.0))                            # and a send still never raises
     assert hw.send_errors >= 1
-    hw.close()
-    sim.close()
-
-
-def _framed(header: bytes) -> bytes:
-    return struct.pack(">I", len(header)) + header
-
-
-@pytest.mark.parametrize("raw", [_framed(b"[1, 2, 3]"),                            # not an object
-                                 _framed(b'{"op": "poll", "parts": 5}'),            # parts not a list
-                                 _framed(b'{"op": "poll", "parts": [true]}'),       # a bool is not a size
-                                 _framed(b'{"op": "poll", "parts": [-1]}'),
-                                 _framed(b"\xff\xfe")])                              # not UTF-8 JSON
-def test_a_malformed_header_closes_the_link(tmp_path, raw):
-    """Review finding: a list header raised AttributeError, "parts": 5 TypeError, and the link stayed
-    open (after a reset the daemon carried on over a link that had sent garbage)."""
-    path = str(tmp_path / "s.sock")
-    sim = FakeSim(path, t0=time.monotonic())
-    sim.raw_reply = raw
-    hw = RemoteHardware(path, connect_timeout_s=5)
-    hw.clock.now()
-    hw.read_frames()
-    with pytest.raises(HardwareError, match=r"simulator link: (ValueError|JSONDecodeError): .*\(link closed\)"):
-        hw.read_frames()
-    with pytest.raises(HardwareError, match="simulator link"):
-        hw.read_joints()
     hw.close()
     sim.close()
 
