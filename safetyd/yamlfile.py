@@ -10,7 +10,6 @@ errors can name ``file:line:col``.
 from __future__ import annotations
 
 import hashlib
-
 import re
 from pathlib import Path
 from typing import Any
