@@ -242,7 +242,39 @@ def test_journald_lines_carry_syslog_priorities():
     log.info("a")
     log.warning("b")
     log.error("c\nd")
+    assert log.flush()
     assert out.getvalue() == "<6>a\n<4>warning: b\n<3>error: c d\n"
+
+
+def test_a_stalled_log_stream_never_stalls_the_caller_and_what_it_drops_is_counted():
+    """Review note: a journal that stalls (a full stderr pipe) blocked every log call in the control
+    loop.  Lines are queued for a writer thread; a full queue drops and counts, and says so."""
+    import threading as _threading
+    import time as _time
+
+    release = _threading.Event()
+
+    class Stalled(io.StringIO):
+        def write(self, text):
+            release.wait()                           # the journal stops reading
+            return super().write(text)
+
+    out = Stalled()
+    log = LineLog(out, journald=False)
+    log.QUEUE_LINES = 50
+    t0 = _time.perf_counter()
+    for i in range(200):
+        log.info(f"line {i}")
+    assert _time.perf_counter() - t0 < 1.0           # 200 calls did not wait for the stream
+    assert not log.flush(timeout_s=0.2)              # nothing written yet: flush gives up in time
+    release.set()
+    assert log.flush(timeout_s=5.0)
+    lines = out.getvalue().splitlines()
+    assert lines[0] == "line 0"                      # the writer's first batch (taken before the stall)
+    # the queue holds 50, and the writer's first batch (taken before it stalled) at most 50 more
+    assert 100 <= log.dropped_total <= 150
+    assert f"warning: {log.dropped_total} log line(s) dropped: the log stream did not take them in time" in lines
+    assert len(lines) == 200 - log.dropped_total + 1
 
 
 def test_test_hooks_are_off_unless_asked_for():

@@ -132,3 +132,4 @@ def run(args) -> int:
         log.info(f"simulator exited with code {code}")
         if tmpdir is not None:
             shutil.rmtree(tmpdir, ignore_errors=True)
+        log.flush()                                 # the writer thread's last lines, before the process exits

@@ -27,6 +27,7 @@ import math
 import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -55,23 +56,73 @@ class LineLog:
     stamps (the journal adds them).  When stderr is connected to the journal
     (``$JOURNAL_STREAM``), every line starts with its syslog priority
     (``<6>`` info, ``<4>`` warning, ``<3>`` error), which journald strips and
-    records as the priority."""
+    records as the priority.
+
+    The control loop never waits for the stream: lines go to a queue that a
+    writer thread empties, so a journal that stalls (a full stderr pipe
+    blocks its writer) cannot stall the cycles.  A line that finds the queue
+    full (QUEUE_LINES) is dropped and counted, and the next line written says
+    how many were.  These are diagnostics: the record is the event log, whose
+    every line is fsync'ed before its command.  ``flush`` waits, for a
+    bounded time, until what was queued is written (the end of a run)."""
 
     PRIORITY = {"info": 6, "warning": 4, "error": 3}
+    QUEUE_LINES = 10_000
 
     def __init__(self, stream: TextIO | None = None, journald: bool | None = None):
         self.stream = stream if stream is not None else sys.stderr
         self.journald = bool(os.environ.get("JOURNAL_STREAM")) if journald is None else journald
+        self.dropped_total = 0
+        self._queue: list[str] = []
+        self._dropped = 0
+        self._unwritten = 0                  # queued, or taken by the writer and not yet written
+        self._cv = threading.Condition()
+        self._writer = threading.Thread(target=self._write_loop, name="safetyd-log", daemon=True)
+        self._writer.start()
 
     def _line(self, level: str, msg: str) -> None:
         text = " ".join(str(msg).split("\n"))
         prefix = f"<{self.PRIORITY[level]}>" if self.journald else ""
         word = "" if level == "info" else f"{level}: "
-        try:
-            self.stream.write(f"{prefix}{word}{text}\n")
-            self.stream.flush()
-        except (OSError, ValueError):
-            pass   # a closed stderr must not stop the control loop
+        with self._cv:
+            if len(self._queue) >= self.QUEUE_LINES:
+                self._dropped += 1
+                self.dropped_total += 1
+                return
+            self._queue.append(f"{prefix}{word}{text}\n")
+            self._unwritten += 1
+            self._cv.notify_all()
+
+    def _write_loop(self) -> None:
+        while True:
+            with self._cv:
+                while not self._queue:
+                    self._cv.wait()
+                lines, self._queue = self._queue, []
+                dropped, self._dropped = self._dropped, 0
+            text = "".join(lines)
+            if dropped:
+                prefix = f"<{self.PRIORITY['warning']}>" if self.journald else ""
+                text += f"{prefix}warning: {dropped} log line(s) dropped: the log stream did not take them in time\n"
+            try:
+                self.stream.write(text)
+                self.stream.flush()
+            except (OSError, ValueError):
+                pass   # a closed stderr must not stop the control loop
+            with self._cv:
+                self._unwritten -= len(lines)
+                self._cv.notify_all()
+
+    def flush(self, timeout_s: float = 2.0) -> bool:
+        """Wait until every line queued so far is written, at most timeout_s; whether it was."""
+        deadline = time.monotonic() + timeout_s
+        with self._cv:
+            while self._unwritten > 0:
+                left = deadline - time.monotonic()
+                if left <= 0.0:
+                    return False
+                self._cv.wait(left)
+        return True
 
     def info(self, msg: str) -> None:
         self._line("info", msg)
@@ -526,6 +577,7 @@ class Runner:
                 self.log.error(f"closing the event log: {type(e).__name__}: {e}")
                 code = code or 1
         self.log.info(f"event log closed ({self.events_total} events this run); exit {code}")
+        self.log.flush()
         self._status = dict(self._status, state=State.STOP.name, reason=Reason.SHUTDOWN.value,
                             events_total=self.events_total, last_event=_jsonable(self.last_event))
         return code
