@@ -107,8 +107,8 @@ class LineLog:
             try:
                 self.stream.write(text)
                 self.stream.flush()
-            except (OSError, ValueError):
-                pass   # a closed stderr must not stop the control loop
+            except Exception:  # noqa: BLE001 - a closed or broken stderr: these lines are lost, the writer lives on
+                pass
             with self._cv:
                 self._unwritten -= len(lines)
                 self._cv.notify_all()
