@@ -50,9 +50,16 @@ class JointHistory:
 
 class PoseCheck:
     """Reports the *smallest* disagreement of the last ``confirm`` estimates:
-    a biased encoder disagrees in every frame and still shows (after
-    ``confirm`` frames, 0.2 s at 15 fps), while one frame's outlier (a mark
-    point half hidden by a hand) cannot latch a FAULT on its own."""
+    a biased encoder disagrees in every check and still shows (after
+    ``confirm`` checks: the daemon checks every third frame set, so about
+    0.6 s at 15 fps), while one frame's outlier (a mark point half hidden by
+    a hand) cannot latch a FAULT on its own.
+
+    Known limit: the mark is looked for near where the encoder pose puts it,
+    so an encoder error large enough to move the mark's image out of that
+    window (joint 1 off by about 40 degrees or more in the lab) gives no
+    estimate at all, and the last agreeing check stands (docs/supervisor.md
+    "Encoder and vision")."""
 
     def __init__(self, cameras: list[FisheyeCamera], arm: ArmModel, confirm: int = 3):
         from safetyd.servo.mark import MarkDetector

@@ -422,7 +422,9 @@ class Supervisor:
     def _decide(self, st: SupervisorState, world: _World, events: tuple[Event, ...], detail: str) -> Decision:
         now = st.last_now
         p = self.params
-        if st.state == State.REORIENT and world.target is not None:
+        # the turn needs its own worst-case SSM pass (computed only with interaction enabled): without it
+        # (a reload that turned interaction off while in REORIENT) s_turn would default to full speed
+        if st.state == State.REORIENT and world.target is not None and world.worst is not None:
             s = world.s_turn
             reach = world.reach
             cap = math.radians(self.cfg.interaction.max_joint_speed_dps)
@@ -440,7 +442,8 @@ class Supervisor:
             cmd = Command.hold(now)
             res = world.task
             if st.state == State.REORIENT:
-                detail = detail or "target lost inside the stop hysteresis band: task paused, held"
+                detail = detail or ("target lost inside the stop hysteresis band: task paused, held"
+                                    if world.target is None else "no turn allowed (interaction disabled): held")
         k = self._binding(res)
         if k is None:
             T_r = world.T_r

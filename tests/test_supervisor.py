@@ -406,6 +406,32 @@ def test_interaction_disabled_never_reorients():
     assert r.step(tracks=(person(2.0),)).state.state == State.SLOW
 
 
+def test_a_reload_that_disables_interaction_while_reorienting_holds_instead_of_turning_at_full_speed():
+    """Review finding: the turn's speed comes from a worst-case SSM pass computed only with interaction
+    enabled; a reload that turned it off while the state stayed REORIENT (a person inside STOP's release
+    band) sent a REORIENT command at scale 1.0 and the full 30 deg/s cap, next to that person."""
+    from safetyd.types import LinkState
+
+    z = np.zeros(3)
+    fore = LinkState("fore", np.array([0.6, 0.0, 1.0]), np.array([1.5, 0.0, 1.0]), 0.10, z, z.copy())
+    on = cfg_from("zones/lab_interaction.yaml")
+    off = cfg_from("zones/lab_interaction.yaml", interaction={"enabled": False, "range_m": 3.0,
+                                                              "max_joint_speed_dps": 30})
+    sup_on, sup_off = Supervisor(on), Supervisor(off)
+    st, t = sup_on.initial_state(0.0), 0.0
+    for _ in range(5):
+        d = sup_on.step(st, inputs(on, t, (person(2.6, 0.0),), links=(fore,)))
+        st, t = d.state, t + 1 / 30
+    assert st.state == State.REORIENT
+    x = 1.5 + 0.10 + 0.25 + 0.38               # separation 0.38 m: inside STOP's release band, not beyond
+    d = sup_on.step(st, inputs(on, t, (person(x, 0.0),), links=(fore,)))
+    assert d.state.state == State.REORIENT and d.command.mode == CommandMode.REORIENT
+    assert d.command.speed_scale < 0.2                         # the worst-case pass slows the turn (0.084)
+    d = sup_off.step(st, inputs(off, t, (person(x, 0.0),), links=(fore,)))
+    assert d.state.state == State.REORIENT                     # the band holds the state...
+    assert d.command.mode == CommandMode.HOLD and d.speed_scale == 0.0      # ...but nothing turns (was 1.0)
+
+
 # ---------------------------------------------------------------- purity
 def test_step_is_pure_and_the_supervisor_immutable():
     r = started()
