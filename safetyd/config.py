@@ -130,6 +130,7 @@ class HealthConfig(Strict):
     encoder_timeout_s: Pos = 0.10
     max_cycle_s: Pos = 0.10
     startup_settle_s: NonNeg = 0.5     # every input healthy this long before STARTUP is left
+    max_pose_check_age_s: NonNeg = 2.0  # no pose estimate for longer (after one): STOP pose_unverified; 0: off
 
 
 class PerceptionConfig(Strict):

@@ -84,13 +84,17 @@ class Fault:
 @dataclass(frozen=True)
 class HealthVerdict:
     """faults: every problem found, in FAULT_ORDER.  blind: fewer than
-    min_cameras ready.  all_ready: every required camera ready (STARTUP exit)."""
+    min_cameras ready.  all_ready: every required camera ready (STARTUP exit).
+    pose_unverified_s: the age of the newest pose estimate when it is older
+    than ``health.max_pose_check_age_s`` (the cameras stopped confirming the
+    encoders: a STOP, not a latch), else None."""
 
     faults: tuple[Fault, ...]
     blind: bool
     ready_cameras: tuple[str, ...]
     all_ready: bool
     memory: HealthMemory
+    pose_unverified_s: float | None = None
 
     @property
     def healthy(self) -> bool:
@@ -184,7 +188,14 @@ def assess(cfg: ZoneConfig, inp: "SupervisorInputs", memory: HealthMemory, last_
     order = {r: i for i, r in enumerate(FAULT_ORDER)}
     found.sort(key=lambda f: order.get(f.reason, len(order)))
     blind = len(ready) < hc.min_cameras
-    return HealthVerdict(tuple(found), blind, tuple(ready), all_ready and not blind, HealthMemory(tuple(mem_out), pose))
+    # once the cameras have confirmed the encoders, they must keep doing so: the mark is looked for near
+    # where the encoders put it, so a gross encoder error gives no estimate at all, never a mismatch, and
+    # the last agreeing check would stand for ever (docs/supervisor.md "Encoder and vision")
+    unverified = None
+    if pose is not None and hc.max_pose_check_age_s > 0.0 and now - pose[1] > hc.max_pose_check_age_s:
+        unverified = float(now - pose[1])
+    return HealthVerdict(tuple(found), blind, tuple(ready), all_ready and not blind, HealthMemory(tuple(mem_out), pose),
+                         unverified)
 
 
 def _check_seq(name: str, report: CameraHealth, mem: CameraMemory | None, now: float,

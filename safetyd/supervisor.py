@@ -361,6 +361,9 @@ class Supervisor:
         if verdict.blind:
             return _Level(State.STOP, Reason.BLIND, detail="ready: " + ", ".join(verdict.ready_cameras)), \
                 person_stop is not None
+        if verdict.pose_unverified_s is not None:
+            return _Level(State.STOP, Reason.POSE_UNVERIFIED,
+                          detail=f"newest pose estimate {verdict.pose_unverified_s:.2f} s old"), person_stop is not None
         if person_stop is not None:
             return person_stop, person_stop.reason != Reason.UNSEEN_SPACE
         ic = self.cfg.interaction

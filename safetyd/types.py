@@ -64,6 +64,7 @@ class Reason(str, enum.Enum):
     DARK_CAMERA = "dark_camera"
     STALE_ENCODER = "stale_encoder"
     POSE_MISMATCH = "pose_mismatch"
+    POSE_UNVERIFIED = "pose_unverified"
     INVALID_INPUT = "invalid_input"
     CYCLE_OVERRUN = "cycle_overrun"
     INTERNAL_ERROR = "internal_error"
