@@ -122,6 +122,22 @@ def test_pose_mismatch_above_max_pose_error():
     assert reasons(verdict(inputs(CFG, 5.0, pose_error_m=float("nan")))) == [Reason.INVALID_INPUT]
 
 
+def test_a_pose_estimate_older_than_max_pose_check_age_leaves_the_encoders_unverified():
+    """A gross encoder error moves the mark out of the window it is looked for in: no estimate, never a
+    mismatch.  Once the cameras have confirmed the encoders, an estimate older than
+    health.max_pose_check_age_s (2 s) is reported (the supervisor stops: not a fault)."""
+    v0 = verdict(inputs(CFG, 1.0, pose_error_m=0.01))               # confirmed at t = 1.0
+    assert v0.healthy and v0.pose_unverified_s is None
+    mem = v0.memory
+    assert verdict(inputs(CFG, 1.0 + 1.99), mem).pose_unverified_s is None
+    late = verdict(inputs(CFG, 3.5), mem)
+    assert late.healthy and late.pose_unverified_s == pytest.approx(2.5)
+    assert verdict(inputs(CFG, 3.5, pose_error_m=0.02), mem).pose_unverified_s is None      # confirmed again
+    assert verdict(inputs(CFG, 99.0)).pose_unverified_s is None       # never confirmed (detections: no frames)
+    off = cfg_from(health={**CFG.health.model_dump(), "max_pose_check_age_s": 0})
+    assert verdict(inputs(off, 3.5), mem, cfg=off).pose_unverified_s is None
+
+
 def test_nan_and_out_of_range_inputs_are_invalid():
     bad_track = person(float("nan"))
     assert reasons(verdict(inputs(CFG, 5.0, [bad_track]))) == [Reason.INVALID_INPUT]

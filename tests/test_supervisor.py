@@ -432,6 +432,18 @@ def test_a_reload_that_disables_interaction_while_reorienting_holds_instead_of_t
     assert d.command.mode == CommandMode.HOLD and d.speed_scale == 0.0      # ...but nothing turns (was 1.0)
 
 
+def test_unverified_encoders_stop_the_arm_until_an_estimate_agrees_again():
+    r = started()
+    d = r.step(pose_error_m=0.01)                         # the cameras confirm the encoders
+    assert d.state.state == State.RUN
+    d = r.hold(2.1)                                       # then no estimate for longer than 2 s
+    assert d.state.state == State.STOP and d.reason == Reason.POSE_UNVERIFIED and d.command.mode == CommandMode.HOLD
+    assert not d.state.needs_reset
+    d = r.step(pose_error_m=0.01)                         # an estimate that agrees: released after the dwell
+    d = r.hold(1.2)
+    assert d.state.state == State.RUN
+
+
 # ---------------------------------------------------------------- purity
 def test_step_is_pure_and_the_supervisor_immutable():
     r = started()
