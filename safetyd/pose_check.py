@@ -58,8 +58,9 @@ class PoseCheck:
     Known limit: the mark is looked for near where the encoder pose puts it,
     so an encoder error large enough to move the mark's image out of that
     window (joint 1 off by about 40 degrees or more in the lab) gives no
-    estimate at all, and the last agreeing check stands (docs/supervisor.md
-    "Encoder and vision")."""
+    estimate at all, never a mismatch; health then stops the arm once the
+    newest estimate is ``health.max_pose_check_age_s`` old (reason
+    ``pose_unverified``; docs/supervisor.md "Encoder and vision")."""
 
     def __init__(self, cameras: list[FisheyeCamera], arm: ArmModel, confirm: int = 3):
         from safetyd.servo.mark import MarkDetector
