@@ -98,8 +98,9 @@ def load_yaml(file: str | Path) -> LocatedDocument:
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as e:          # a Latin-1 comment, a binary file: bad input, located
-        before = raw[:e.start]
-        line, col = before.count(b"\n") + 1, e.start - (before.rfind(b"\n") + 1) + 1
+        before = raw[:e.start]                           # valid UTF-8: the first bad byte is at e.start
+        line = before.count(b"\n") + 1
+        col = len(before[before.rfind(b"\n") + 1:].decode("utf-8")) + 1      # in characters, as YAML marks are
         raise ConfigError([ConfigIssue(name, line, col, "(file)",
                                        f"not UTF-8 text: byte 0x{raw[e.start]:02x} ({e.reason})")]) from None
     yaml = YAML(typ="rt")

@@ -63,3 +63,6 @@ def test_a_zone_file_that_is_not_utf8_is_bad_input_at_its_line_and_column(tmp_pa
     bad.write_bytes(b"version: 1\n# caf\xe9\n")
     assert main(["check", str(bad)]) == 2
     assert f"{bad}:2:6: (file): not UTF-8 text: byte 0xe9" in capsys.readouterr().err
+    bad.write_bytes(b"version: 1\n# \xc3\xa9 \xe9\n")          # a UTF-8 "é" before the bad byte
+    assert main(["check", str(bad)]) == 2                 # the column counts characters: "# é " is 4
+    assert f"{bad}:2:5: (file): not UTF-8 text: byte 0xe9" in capsys.readouterr().err

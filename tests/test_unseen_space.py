@@ -216,7 +216,7 @@ def _called_seen_but_unreported(u, q, ready, height, within_m=2.5, radius_m=0.22
     "Reported" is the detections fidelity's rule (sim/detections.py): 30 % of the 18 body points facing
     a camera in its view and clear of the arm's links."""
     from sim.detections import VISIBLE_FRACTION_MIN, SimDetections, _Lens
-    from sim.ground_truth import PersonTruth
+    from sim.ground_truth import person_truth
 
     links = ARM.link_states(q, np.zeros(ARM.n))
     a, b, r = u._occluders(links, [])
@@ -229,9 +229,7 @@ def _called_seen_but_unreported(u, q, ready, height, within_m=2.5, radius_m=0.22
     lenses = [_Lens(c) for c in CAMS if c.name in ready]
     reported = np.zeros(len(cells), bool)
     for c0 in range(0, len(cells), 40):                     # 40 people at a time, none hiding another
-        ppl = [(i, PersonTruth(str(i), p, np.zeros(2), height, radius_m, np.r_[p, radius_m],
-                               np.r_[p, height - radius_m], np.r_[p, 0.0], np.r_[p, height], True))
-               for i, p in enumerate(xy[c0:c0 + 40])]
+        ppl = [(i, person_truth(str(i), p, np.zeros(2), height, radius_m, True)) for i, p in enumerate(xy[c0:c0 + 40])]
         far = (np.full((len(ppl), 3), 1e3), np.full((len(ppl), 3), 1e3), np.full(len(ppl), 1e-3))
         for sight in SimDetections._sights(SimDetections, lenses, (ppl, arm, far)):
             reported[c0:c0 + len(ppl)] |= np.array(sight.vis) >= VISIBLE_FRACTION_MIN
