@@ -117,6 +117,7 @@ class Daemon:
         self._frame_sets = 0
         self._servo_error: str | None = None
         self._pose_error_next: float | None = None    # the pose check run after the last command
+        self._pose_checks_since: float | None = None  # the first cycle with frames for the pose check
         self._configure(cfg)
         self.sup_state = self.supervisor.initial_state(clock.now())
 
@@ -309,6 +310,8 @@ class Daemon:
         command_s = time.perf_counter() - t_wall
         self.sup_state = decision.state
         if frames and error is None:
+            if self._pose_checks_since is None:
+                self._pose_checks_since = now
             try:
                 self._pose_error_next = self._check_pose(frames)
             except Exception as e:      # the next cycle's supervisor latches the FAULT
@@ -331,7 +334,7 @@ class Daemon:
             now=now, tracks=tracks, links=tuple(links), camera_health=dict(self.camera_health),
             camera_last_stamp=dict(self.camera_last_stamp), joints=joints, pose_error_m=pose_error,
             latency_s=latency, cycle_overrun=overrun, reset_requested=reset, internal_error=error,
-            unseen=tuple(unseen))
+            unseen=tuple(unseen), pose_checks_since=self._pose_checks_since)
         return self.supervisor.step(self.sup_state, inp)
 
     # ------------------------------------------------------------------
@@ -355,6 +358,7 @@ class Daemon:
         if self._pose_check is None:
             from safetyd.pose_check import PoseCheck
             self._pose_check = PoseCheck(self.cameras, self.arm)
+        self._pose_check.agree_m = self.cfg.health.max_pose_error_m    # (a reload may change it)
         return self._pose_check.error_m(frames, self._joint_history)
 
     def _reorient_servo(self):

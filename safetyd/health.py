@@ -85,9 +85,10 @@ class Fault:
 class HealthVerdict:
     """faults: every problem found, in FAULT_ORDER.  blind: fewer than
     min_cameras ready.  all_ready: every required camera ready (STARTUP exit).
-    pose_unverified_s: the age of the newest pose estimate when it is older
-    than ``health.max_pose_check_age_s`` (the cameras stopped confirming the
-    encoders: a STOP, not a latch), else None."""
+    pose_unverified_s: the age of the newest pose estimate (or, before the
+    first, the time since the pose check got its first frames) when it is
+    older than ``health.max_pose_check_age_s`` (the cameras have not
+    confirmed the encoders: a STOP, not a latch), else None."""
 
     faults: tuple[Fault, ...]
     blind: bool
@@ -188,12 +189,13 @@ def assess(cfg: ZoneConfig, inp: "SupervisorInputs", memory: HealthMemory, last_
     order = {r: i for i, r in enumerate(FAULT_ORDER)}
     found.sort(key=lambda f: order.get(f.reason, len(order)))
     blind = len(ready) < hc.min_cameras
-    # once the cameras have confirmed the encoders, they must keep doing so: the mark is looked for near
-    # where the encoders put it, so a gross encoder error gives no estimate at all, never a mismatch, and
-    # the last agreeing check would stand for ever (docs/supervisor.md "Encoder and vision")
+    # the cameras must confirm the encoders and keep doing so: without an estimate (the mark hidden, or
+    # not found) the last agreeing check would stand for ever, and an offset present from the start would
+    # never be judged (docs/supervisor.md "Encoder and vision")
     unverified = None
-    if pose is not None and hc.max_pose_check_age_s > 0.0 and now - pose[1] > hc.max_pose_check_age_s:
-        unverified = float(now - pose[1])
+    since = pose[1] if pose is not None else inp.pose_checks_since
+    if since is not None and hc.max_pose_check_age_s > 0.0 and now - since > hc.max_pose_check_age_s:
+        unverified = float(now - since)
     return HealthVerdict(tuple(found), blind, tuple(ready), all_ready and not blind, HealthMemory(tuple(mem_out), pose),
                          unverified)
 

@@ -55,21 +55,34 @@ class PoseCheck:
     0.6 s at 15 fps), while one frame's outlier (a mark point half hidden by
     a hand) cannot latch a FAULT on its own.
 
-    Known limit: the mark is looked for near where the encoder pose puts it,
-    so an encoder error large enough to move the mark's image out of that
-    window (joint 1 off by about 40 degrees or more in the lab) gives no
-    estimate at all, never a mismatch; health then stops the arm once the
-    newest estimate is ``health.max_pose_check_age_s`` old (reason
-    ``pose_unverified``; docs/supervisor.md "Encoder and vision")."""
+    The mark is looked for near where the encoder pose puts it (the window
+    keeps clothing of a mark colour from being taken for it).  An encoder
+    error large enough to move the mark's image out of that window (joint 1
+    off by about 40 degrees or more in the lab) leaves that search empty;
+    then the mark is searched for anywhere in the frames without the
+    encoders (``safetyd.servo.mark_search``).  That estimate counts only
+    when it agrees with the encoders (within ``agree_m``) or disagrees
+    grossly (by ``gross_m`` or more): in between, a partly hidden sphere
+    (no arm occlusion model without trusted joint angles) could bias it by
+    a few centimetres, and the window search is the judge there.  With no
+    estimate at all, health stops the arm once the newest estimate is
+    ``health.max_pose_check_age_s`` old (reason ``pose_unverified``;
+    docs/supervisor.md "Encoder and vision")."""
 
-    def __init__(self, cameras: list[FisheyeCamera], arm: ArmModel, confirm: int = 3):
+    def __init__(self, cameras: list[FisheyeCamera], arm: ArmModel, confirm: int = 3,
+                 agree_m: float = 0.05, gross_m: float = 0.15, search_anywhere: bool = True):
         from safetyd.servo.mark import MarkDetector
+        from safetyd.servo.mark_search import MarkSearch
         from safetyd.servo.occlusion import MarkOcclusion
         self.cameras = cameras
         self.arm = arm
         self.detector = MarkDetector()
         self.occlusion = MarkOcclusion(arm)
+        self.search = MarkSearch(self.detector, points_tool=arm.mark_points_tool()) if search_anywhere else None
+        self.agree_m = agree_m
+        self.gross_m = gross_m
         self.last_rms_px: float | None = None
+        self.last_searched = False          # the last estimate came from the search anywhere
         self._recent: deque[float] = deque(maxlen=confirm)
 
     def error_m(self, frames: list[Frame], history: JointHistory) -> float | None:
@@ -91,11 +104,12 @@ class PoseCheck:
         poses = self.arm.link_poses(q)
         mark_B = {n: poses[n][:3, 3].copy() for n in MARK_LINKS if n in poses}
         shapes = self.occlusion.posed_shapes(q, poses)
-        cams, obs, weights = [], [], []
+        cams, obs, weights, images = [], [], [], []
         for cam in self.cameras:
             f = newest.get(cam.name)
             if f is None or abs(f.stamp - stamp) > 1e-3:
                 continue
+            images.append(f.image)
             # the occlusion prediction only for the blobs that show part of a sphere
             o, w = observe_weighted(cam, f.image, mark_B, self.detector,
                                     occlusion=lambda names, cam=cam: self.occlusion.predict_posed(cam, shapes, names))
@@ -105,9 +119,18 @@ class PoseCheck:
         X_enc = poses["tool"]
         X, rms, ok = estimate_tool_pose(cams, obs, X_enc, weights=weights)
         self.last_rms_px = rms
-        if not ok:
-            return None
-        dp, _ = pose_disagreement(X, X_enc)
+        self.last_searched = False
+        if ok:
+            dp, _ = pose_disagreement(X, X_enc)
+        else:
+            found = self.search.estimate(cams, images) if self.search is not None and cams else None
+            if found is None:
+                return None
+            dp, _ = pose_disagreement(found[0], X_enc)
+            if self.agree_m < dp < self.gross_m:
+                return None
+            self.last_rms_px = found[1]
+            self.last_searched = True
         self._recent.append(dp)
         if len(self._recent) < self._recent.maxlen:
             return None

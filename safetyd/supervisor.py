@@ -58,6 +58,10 @@ class SupervisorInputs:
         (``safetyd.unseen_space``; negative ids): the SSM acts on them, with
         reason ``unseen_space``; zones and REORIENT look at real tracks only.
     latency_s: measured pipeline latency (frame capture to now), added to T_r.
+    pose_checks_since: when the pose cross-check got its first frames (None:
+        it never did, e.g. the ``detections`` fidelity): from then on, no
+        estimate at all for ``health.max_pose_check_age_s`` leaves the
+        encoders unverified, as an estimate that old does.
     """
 
     now: float
@@ -72,6 +76,7 @@ class SupervisorInputs:
     reset_requested: bool
     internal_error: str | None = None
     unseen: tuple[Track, ...] = ()
+    pose_checks_since: float | None = None
 
 
 @dataclass(frozen=True)
@@ -363,7 +368,7 @@ class Supervisor:
                 person_stop is not None
         if verdict.pose_unverified_s is not None:
             return _Level(State.STOP, Reason.POSE_UNVERIFIED,
-                          detail=f"newest pose estimate {verdict.pose_unverified_s:.2f} s old"), person_stop is not None
+                          detail=f"no pose estimate for {verdict.pose_unverified_s:.2f} s"), person_stop is not None
         if person_stop is not None:
             return person_stop, person_stop.reason != Reason.UNSEEN_SPACE
         ic = self.cfg.interaction

@@ -57,7 +57,8 @@ def x_for_separation(S: float) -> float:
 
 def inputs(cfg: ZoneConfig, now: float, tracks=(), *, links=None, seq: int | None = None, cams=None,
            stamps=None, joints="ok", pose_error_m=None, latency_s: float = 0.0, overrun: bool = False,
-           reset: bool = False, internal_error=None, nominal="given", unseen=()) -> SupervisorInputs:
+           reset: bool = False, internal_error=None, nominal="given", unseen=(),
+           pose_checks_since: float | None = None) -> SupervisorInputs:
     """Healthy inputs at time now unless told otherwise.
 
     cams: {name: CameraHealth | None} overrides; stamps: {name: stamp | None} overrides.
@@ -73,4 +74,4 @@ def inputs(cfg: ZoneConfig, now: float, tracks=(), *, links=None, seq: int | Non
     else:
         js = joints
     return SupervisorInputs(now, tuple(tracks), tuple(links if links is not None else (pole_link(),)), ch, st, js,
-                            pose_error_m, latency_s, overrun, reset, internal_error, tuple(unseen))
+                            pose_error_m, latency_s, overrun, reset, internal_error, tuple(unseen), pose_checks_since)

@@ -133,9 +133,23 @@ def test_a_pose_estimate_older_than_max_pose_check_age_leaves_the_encoders_unver
     late = verdict(inputs(CFG, 3.5), mem)
     assert late.healthy and late.pose_unverified_s == pytest.approx(2.5)
     assert verdict(inputs(CFG, 3.5, pose_error_m=0.02), mem).pose_unverified_s is None      # confirmed again
-    assert verdict(inputs(CFG, 99.0)).pose_unverified_s is None       # never confirmed (detections: no frames)
+    assert verdict(inputs(CFG, 99.0)).pose_unverified_s is None       # no pose check (detections: no frames)
     off = cfg_from(health={**CFG.health.model_dump(), "max_pose_check_age_s": 0})
     assert verdict(inputs(off, 3.5), mem, cfg=off).pose_unverified_s is None
+
+
+def test_encoders_never_confirmed_since_the_first_frames_are_unverified():
+    """An encoder offset present from power-on: the pose check has had frames since t = 0.5 and no
+    estimate yet.  After health.max_pose_check_age_s of that the encoders are unverified, as after an
+    estimate that old; the first estimate ends it."""
+    assert verdict(inputs(CFG, 2.49, pose_checks_since=0.5)).pose_unverified_s is None
+    late = verdict(inputs(CFG, 2.6, pose_checks_since=0.5))
+    assert late.healthy and late.pose_unverified_s == pytest.approx(2.1)
+    confirmed = verdict(inputs(CFG, 2.6, pose_error_m=0.01, pose_checks_since=0.5))
+    assert confirmed.pose_unverified_s is None
+    # from then on the estimate's age counts, not the first frames'
+    assert verdict(inputs(CFG, 4.5, pose_checks_since=0.5), confirmed.memory).pose_unverified_s is None
+    assert verdict(inputs(CFG, 4.7, pose_checks_since=0.5), confirmed.memory).pose_unverified_s == pytest.approx(2.1)
 
 
 def test_nan_and_out_of_range_inputs_are_invalid():

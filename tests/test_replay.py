@@ -324,6 +324,38 @@ def test_the_pose_check_runs_after_the_command_and_its_mismatch_faults_the_next_
             assert fault.pose_error_m == 0.5 and states[3 * 30 - 1].pose_error_m == 0.001
 
 
+def test_the_arm_does_not_start_before_the_cameras_have_confirmed_the_encoders():
+    """An encoder offset present from power-on, with the mark never found: before, the pose check gave no
+    estimate, nothing aged out (no estimate had ever agreed) and the arm ran on wrong joint angles.  Now,
+    once the pose check has had frames for health.max_pose_check_age_s (2 s) without an estimate, the
+    arm is held (STOP pose_unverified); the first agreeing estimate releases it."""
+    import numpy as np
+
+    from safetyd.types import CommandMode, Frame, State
+
+    for first_estimate_k in (None, 6 * 30):
+        d, world, clock, log = _short_daemon()
+        d.hw.read_frames = lambda: [Frame("left", 0, clock.t, np.zeros((4, 4, 3), np.uint8))]
+        sent = []
+        send = d.hw.send
+        d.hw.send = lambda c: (sent.append(c), send(c))
+        checks = []
+        d._check_pose = lambda frames: (checks.append(1), None if first_estimate_k is None
+                                        or len(checks) < first_estimate_k else 0.001)[1]
+        states = [_advance(d, world, clock, k) for k in range(9 * 30)]
+        world.close()
+        moving = [k for k, c in enumerate(sent) if c.mode == CommandMode.MOVE and c.speed_scale > 0]
+        held = [r for r in states if r.reason == "pose_unverified"]
+        assert held and held[0].now == pytest.approx(2.0 + 1 / 30, abs=0.05)   # 2 s after the first frames
+        assert all(r.state in (State.STARTUP, State.STOP) for r in held)
+        if first_estimate_k is None:
+            assert moving == [] and states[-1].state == State.STOP and states[-1].reason == "pose_unverified"
+        else:                       # released after the first estimate and the release dwell
+            release = first_estimate_k / 30 + d.cfg.restart.release_dwell_s
+            assert moving and moving[0] > first_estimate_k
+            assert max(r.now for r in held) == pytest.approx(release, abs=0.1)
+
+
 def test_a_shutdown_whose_event_cannot_be_logged_still_holds_the_arm():
     """SIGTERM's protective stop is logged before the HOLD, like every transition; a log that cannot be
     written must not leave the arm on its last MOVE (review finding: shutdown raised before the HOLD)."""

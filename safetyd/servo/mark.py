@@ -152,20 +152,57 @@ class MarkDetector:
                     best, best_score = i, score
             if best == 0:
                 continue
-            # the blob's bounding box, grown by the centroid's margin (it may reach past the colour's box)
-            x, y, w, h, area = stats[best].tolist()
-            m = 3
-            wx0, wy0 = max(-c0, x - m), max(-r0, y - m)
-            wx1, wy1 = min(W - c0, x + w + m), min(H - r0, y + h + m)
-            blob = np.zeros((wy1 - wy0, wx1 - wx0), np.uint8)
-            ly0, lx0 = max(0, wy0), max(0, wx0)
-            ly1, lx1 = min(bh, wy1), min(bw, wx1)
-            blob[ly0 - wy0:ly1 - wy0, lx0 - wx0:lx1 - wx0] = labels[ly0:ly1, lx0:lx1] == best
-            ry0, ry1, rx0, rx1 = r0 + wy0, r0 + wy1, c0 + wx0, c0 + wx1
-            near_hue = _hue_band(hue[ry0:ry1, rx0:rx1], h0, 2 * self.hue_tol)
-            cx, cy, cov = self._centroid(box[ry0:ry1, rx0:rx1], blob, near_hue)
-            out[name] = MarkBlob(np.array([cx + C0 + rx0, cy + R0 + ry0]), int(area), cov)
+            out[name] = self._blob(box, hue, h0, labels, stats, best, r0, c0, bh, bw, R0, C0)
         return out
+
+    def candidates(self, image_bgr: np.ndarray, valid: np.ndarray | None = None, per_colour: int = 2,
+                   max_area_px: float = math.inf) -> dict[str, list[MarkBlob]]:
+        """{point name: up to ``per_colour`` blobs of its colour anywhere in the
+        image, largest first}, each between ``min_area_px`` and ``max_area_px``
+        pixels: the candidates of a search that does not lean on a prediction
+        (``safetyd.servo.mark_search``; clothing of a mark colour is among them)."""
+        img = np.ascontiguousarray(image_bgr)
+        H, W = img.shape[:2]
+        hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
+        hue = np.ascontiguousarray(hsv[:, :, 0])
+        strong = cv2.inRange(hsv, (0, self.min_saturation, self.min_value), (255, 255, 255))
+        if valid is not None:
+            strong[~valid] = 0
+        out: dict[str, list[MarkBlob]] = {}
+        for name, bgr in self.colours().items():
+            h0 = _hue_of(bgr)
+            mask = cv2.bitwise_and(_hue_band(hue, h0, self.hue_tol), strong)
+            bx, by, bw, bh = cv2.boundingRect(mask)
+            if bw == 0:
+                continue
+            n, labels, stats, _ = cv2.connectedComponentsWithStats(
+                np.ascontiguousarray(mask[by:by + bh, bx:bx + bw]), connectivity=8)
+            areas = stats[1:, 4]
+            keep = np.flatnonzero((areas >= self.min_area_px) & (areas <= max_area_px)) + 1
+            keep = keep[np.argsort(-stats[keep, 4], kind="stable")][:per_colour]
+            if len(keep):
+                out[name] = [self._blob(img, hue, h0, labels, stats, int(i), by, bx, bh, bw, 0, 0)
+                             for i in keep]
+        return out
+
+    def _blob(self, box, hue, h0, labels, stats, i, r0, c0, bh, bw, R0, C0) -> MarkBlob:
+        """The MarkBlob of component i of ``labels`` (the colour mask's
+        components in the box whose corner is (r0, c0) of the working box
+        ``box``, itself at (R0, C0) of the image)."""
+        H, W = hue.shape
+        # the blob's bounding box, grown by the centroid's margin (it may reach past the colour's box)
+        x, y, w, h, area = stats[i].tolist()
+        m = 3
+        wx0, wy0 = max(-c0, x - m), max(-r0, y - m)
+        wx1, wy1 = min(W - c0, x + w + m), min(H - r0, y + h + m)
+        blob = np.zeros((wy1 - wy0, wx1 - wx0), np.uint8)
+        ly0, lx0 = max(0, wy0), max(0, wx0)
+        ly1, lx1 = min(bh, wy1), min(bw, wx1)
+        blob[ly0 - wy0:ly1 - wy0, lx0 - wx0:lx1 - wx0] = labels[ly0:ly1, lx0:lx1] == i
+        ry0, ry1, rx0, rx1 = r0 + wy0, r0 + wy1, c0 + wx0, c0 + wx1
+        near_hue = _hue_band(hue[ry0:ry1, rx0:rx1], h0, 2 * self.hue_tol)
+        cx, cy, cov = self._centroid(box[ry0:ry1, rx0:rx1], blob, near_hue)
+        return MarkBlob(np.array([cx + C0 + rx0, cy + R0 + ry0]), int(area), cov)
 
     @staticmethod
     def _centroid(roi_bgr: np.ndarray, blob: np.ndarray, near_hue: np.ndarray) -> tuple[float, float, FloatArray]:

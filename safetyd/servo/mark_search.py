@@ -1,0 +1,179 @@
+"""The tool pose from the mark found anywhere in the frames, without the encoders.
+
+The pose cross-check (``safetyd.pose_check``) looks for the mark near where
+the encoder pose puts it, which is what keeps a person's clothing of a mark
+colour from being taken for the mark; but an encoder error large enough to
+move the mark's image out of that window gives no estimate at all.  This
+search does not lean on the encoders:
+
+1. **Candidates.** In every camera's lens circle, the three largest blobs of
+   each of the mark's five colours (``MarkDetector.candidates``), no larger
+   than a whole sphere at ``min_range_m`` from the camera.
+2. **Hypotheses.** In each camera, every choice of at most one candidate per
+   colour with at least ``min_points`` colours: the tool pose that projects
+   the mark's points onto them (PnP on the rays, ``cv2.SOLVEPNP_SQPNP``), kept
+   when its reprojection error is under ``max_rms_px`` and the tool is within
+   the arm's reach: most colours and largest candidates first, the first
+   that fits is the camera's hypothesis, the best of all cameras the search's.
+3. **Estimate.** In every camera, the candidate nearest each point's
+   projection from the hypothesis (within 15 px) that shows 0.6-1.5 of a
+   whole sphere's area (there is no arm occlusion model without trusted
+   joint angles: partly hidden spheres are left out); the pose check's
+   estimator (``safetyd.servo.pose_estimate``: virtual visual servoing over
+   all cameras, its own acceptance test) from there; once more with the
+   candidates within 4 px of that estimate's projection.
+
+What can fool it is four or more blobs of four different mark colours that
+a rigid mark could project onto within a pixel or two: clothing does not
+line up like that by chance.  ``tests/test_servo_mark_search.py`` measures
+it on rendered frames: gross encoder errors found, people in every mark
+colour not taken for the mark.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+from safetyd.servo.mark import MARK_SPHERE_RADIUS_M, MarkBlob, MarkDetector, expected_areas_px
+from safetyd.servo.pose_estimate import default_points_tool, estimate_tool_pose
+from safetyd.types import FloatArray
+
+
+@dataclass(frozen=True)
+class SearchSettings:
+    per_colour: int = 3            # candidates per colour and camera
+    min_points: int = 4            # colours a hypothesis needs in one camera
+    max_rms_px: float = 2.5        # a hypothesis' reprojection error (its PnP)
+    max_incidence_deg: float = 80.0    # rays beyond this leave PnP's plane (z -> 0)
+    min_range_m: float = 0.15      # the nearest a mark sphere comes to a camera (bounds a candidate's area)
+    reach_m: float = 1.6           # the tool's farthest distance from the base origin (PA10: ~1.3 m)
+
+
+class MarkSearch:
+    """``estimate(cameras, images)``: the tool pose (X_B_tool) or None."""
+
+    def __init__(self, detector: MarkDetector | None = None, settings: SearchSettings = SearchSettings(),
+                 points_tool: dict[str, FloatArray] | None = None):
+        self.detector = detector or MarkDetector()
+        self.settings = settings
+        self.points_tool = default_points_tool() if points_tool is None else points_tool
+        self._valid: dict[tuple, np.ndarray] = {}
+
+    def _lens(self, cam, shape) -> np.ndarray:
+        key = (cam.name, shape[:2], cam.cx, cam.cy, cam.radius_px, cam.fov)
+        if key not in self._valid:
+            self._valid[key] = cam.circle_mask()
+        return self._valid[key]
+
+    def candidates(self, cameras: Sequence, images: Sequence[np.ndarray]) -> list[dict[str, list[MarkBlob]]]:
+        """Per camera, {point name: its colour's blobs, largest first}."""
+        st = self.settings
+        k_max = max(float(c.radius_px) for c in cameras) * 2.0 / math.pi
+        beta = math.asin(min(1.0, MARK_SPHERE_RADIUS_M / st.min_range_m))
+        # a whole sphere at min_range_m, stretched as at 90 deg incidence (pi/2): the largest a mark blob gets
+        max_area = math.pi * (k_max * beta) ** 2 * (math.pi / 2) * 1.5
+        return [{n: b for n, b in self.detector.candidates(img, self._lens(cam, img.shape), st.per_colour,
+                                                             max_area).items() if n in self.points_tool}
+                for cam, img in zip(cameras, images)]
+
+    def hypothesis(self, cameras: Sequence, images: Sequence[np.ndarray],
+                   candidates: list[dict[str, list[MarkBlob]]] | None = None) -> tuple[FloatArray, float] | None:
+        """(X_B_tool, rms px) of the best single-camera hypothesis, or None.
+
+        In each camera the choices are tried most colours first, then by the
+        candidates' ranks (the largest first), and the first whose PnP fits
+        within ``max_rms_px`` is that camera's hypothesis."""
+        st = self.settings
+        cands_all = self.candidates(cameras, images) if candidates is None else candidates
+        a_max = math.cos(math.radians(st.max_incidence_deg))
+        best: tuple[FloatArray, float] | None = None
+        for cam, cands in zip(cameras, cands_all):
+            names = list(cands)
+            if len(names) < st.min_points:
+                continue
+            rays = {n: cam.unproject(np.array([b.px for b in cands[n]])) for n in names}
+            found = None
+            for r in range(len(names), st.min_points - 1, -1):
+                picks = [(subset, pick) for subset in itertools.combinations(names, r)
+                         for pick in itertools.product(*(range(len(cands[n])) for n in subset))]
+                picks.sort(key=lambda sp: sum(sp[1]))             # stable: ties keep their order
+                for subset, pick in picks:
+                    R_ = np.array([rays[n][i] for n, i in zip(subset, pick)])
+                    if (R_[:, 2] < a_max).any():
+                        continue
+                    got = self._pnp(cam, np.array([self.points_tool[n] for n in subset]), R_)
+                    if got is not None and got[1] <= st.max_rms_px \
+                            and float(np.linalg.norm(got[0][:3, 3])) <= st.reach_m:
+                        found = got
+                        break
+                if found is not None:
+                    break
+            if found is not None and (best is None or found[1] < best[1]):
+                best = found
+        return best
+
+    @staticmethod
+    def _pnp(cam, P_T: FloatArray, rays_C: FloatArray) -> tuple[FloatArray, float] | None:
+        """X_B_tool from tool-frame points and their unit rays in the camera
+        frame, and the RMS reprojection error in fisheye pixels."""
+        img = (rays_C[:, :2] / rays_C[:, 2:3]).astype(np.float64)
+        try:
+            ok, rvec, tvec = cv2.solvePnP(P_T.astype(np.float64), img, np.eye(3), None, flags=cv2.SOLVEPNP_SQPNP)
+        except cv2.error:
+            return None
+        if not ok:
+            return None
+        R, _ = cv2.Rodrigues(rvec)
+        X_CT = np.eye(4)
+        X_CT[:3, :3], X_CT[:3, 3] = R, tvec.ravel()
+        p_C = P_T @ R.T + tvec.ravel()
+        if (p_C[:, 2] <= 0).any():
+            return None
+        px, _ = cam.project_camera(p_C)
+        obs = cam.bearing_to_pixel(*cam.ray_to_bearing(rays_C))
+        rms = float(np.sqrt(np.mean(np.sum((px - obs) ** 2, axis=1))))
+        return cam.X_BC @ X_CT, rms
+
+    def _associate(self, cameras, cands_all, X_BT, tol_px) -> list[dict[str, FloatArray]]:
+        """Per camera, {name: px} of the candidate nearest each mark point's
+        projection from X_BT, within tol_px and showing 0.6-1.5 of a whole
+        sphere's area there (no arm occlusion model: partly hidden spheres out)."""
+        names = list(self.points_tool)
+        P_B = np.stack([X_BT[:3, :3] @ self.points_tool[n] + X_BT[:3, 3] for n in names])
+        out = []
+        for cam, cands in zip(cameras, cands_all):
+            px, inside = cam.project_base(P_B)
+            areas = expected_areas_px(cam, P_B)
+            ob = {}
+            for i, n in enumerate(names):
+                if not inside[i] or n not in cands:
+                    continue
+                d = [float(np.hypot(*(b.px - px[i]))) for b in cands[n]]
+                j = int(np.argmin(d))
+                if d[j] <= tol_px and 0.6 <= cands[n][j].area_px / areas[i] <= 1.5:
+                    ob[n] = cands[n][j].px
+            out.append(ob)
+        return out
+
+    def estimate(self, cameras: Sequence, images: Sequence[np.ndarray]) -> tuple[FloatArray, float] | None:
+        """(X_B_tool, rms px) refined over every camera, or None when no
+        hypothesis or the estimator does not accept the refinement.  The
+        candidates nearest the hypothesis' projection (within 15 px) give a
+        first estimate, those nearest that estimate's (within 4 px) the final one."""
+        cands = self.candidates(cameras, images)
+        h = self.hypothesis(cameras, images, cands)
+        if h is None:
+            return None
+        X, rms, ok = h[0], h[1], False
+        for tol in (15.0, 4.0):
+            obs = self._associate(cameras, cands, X, tol)
+            X, rms, ok = estimate_tool_pose(list(cameras), obs, X, points_tool=self.points_tool)
+            if not ok:
+                return None
+        return X, rms

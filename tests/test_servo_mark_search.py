@@ -1,0 +1,119 @@
+"""The mark searched for anywhere in the frames, without the encoders
+(safetyd.servo.mark_search), and what it adds to the pose cross-check: a
+gross encoder error, which moves the mark's image out of the window the
+check searches, is a mismatch instead of no estimate at all; people dressed
+in the mark's colours are not taken for the mark."""
+
+import math
+
+import numpy as np
+import pytest
+
+from safetyd.config import load_zones
+from safetyd.pose_check import JointHistory, PoseCheck
+from safetyd.servo.mark_search import MarkSearch
+from safetyd.servo.pose_estimate import pose_disagreement
+from safetyd.types import Frame
+
+sim_world = pytest.importorskip("sim.world")
+from sim.spec import HumanSpec, WorldSpec  # noqa: E402
+
+ZONES = load_zones("zones/lab.yaml")
+# pure mark colours as clothing (RGB): green, magenta, cyan, yellow, blue
+MARK_RGB = [(0, 255, 0), (255, 0, 255), (0, 255, 255), (255, 255, 0), (0, 0, 255)]
+POSES = [(-134, 20, 8, 32, -28, 85, -77), (-106, 22, -1, 55, 7, 36, 54), (132, 5, -3, 49, -33, 83, -13),
+         (179, 18, 15, 34, -37, 79, 16), (-69, 13, -33, 42, -38, 79, -6), (22, 39, 33, 79, -35, 76, 33),
+         (0, 30, 0, 60, 0, 60, 0), (90, 25, 10, 70, 20, 50, -30)]
+
+
+def dressed_people(n=5, radius=1.3):
+    """n people in the mark's colours standing around the arm."""
+    return tuple(HumanSpec(id=f"p{i}", rgb=MARK_RGB[i % 5],
+                           path=((0.0, radius * math.cos(2 * math.pi * i / n + 0.3),
+                                  radius * math.sin(2 * math.pi * i / n + 0.3)),))
+                 for i in range(n))
+
+
+def render(qd, humans=()):
+    w = sim_world.World(WorldSpec(zones=ZONES, arm_task=[(0.0, tuple(qd))], sensor_noise_sigma=2.0,
+                                  face_px=192, supersample=2, humans=humans))
+    w.step_to(0.05)
+    q = np.array(w.joint_state().positions, float)
+    cams = list(w.cameras.values())
+    imgs = [w.render(c.name) for c in cams]
+    model = w.model
+    w.close()
+    return model, cams, imgs, q
+
+
+@pytest.fixture(scope="module")
+def scenes():
+    return [render(qd, dressed_people()) for qd in POSES]
+
+
+def check(model, cams, imgs, q_enc, **kw):
+    """PoseCheck.error_m (confirm=1) on these frames with the encoders reading q_enc."""
+    pc = PoseCheck(cams, model, confirm=1, **kw)
+    h = JointHistory()
+    h.add(0.0, q_enc)
+    return pc.error_m([Frame(camera=c.name, seq=0, stamp=0.0, image=im) for c, im in zip(cams, imgs)], h), pc
+
+
+def test_the_search_finds_the_tool_among_people_dressed_in_the_mark_colours(scenes):
+    """No encoders: the tool within 3 cm on at least 6 of the 8 poses, and never a wrong pose
+    (whole spheres only: a partly hidden one pulls the estimate by up to ~2 cm)."""
+    ms = MarkSearch()
+    errs = []
+    for model, cams, imgs, q in scenes:
+        got = ms.estimate(cams, imgs)
+        if got is not None:
+            errs.append(pose_disagreement(got[0], model.tool_pose(q))[0])
+    assert len(errs) >= 6, errs
+    assert max(errs) < 0.03, errs
+
+
+@pytest.mark.parametrize("offset_deg", [40, 90, 180])
+def test_a_gross_joint_1_error_is_a_mismatch_not_a_missing_estimate(scenes, offset_deg):
+    """Joint 1's encoder off by 40, 90, 180 degrees: where the window search finds nothing (None
+    without the search anywhere: what the check did before), the search reports the true
+    disagreement."""
+    blind, found = 0, 0
+    for model, cams, imgs, q in scenes:
+        q_enc = q.copy()
+        q_enc[0] += math.radians(offset_deg)
+        truth = pose_disagreement(model.tool_pose(q), model.tool_pose(q_enc))[0]
+        assert truth > 0.3
+        window_only, _ = check(model, cams, imgs, q_enc, search_anywhere=False)
+        err, pc = check(model, cams, imgs, q_enc)
+        if window_only is not None:          # the window still caught the mark: the search is not asked
+            assert err == window_only and not pc.last_searched
+            continue
+        blind += 1
+        if err is not None:
+            found += 1
+            assert pc.last_searched
+            assert abs(err - truth) < 0.03, (err, truth)
+    assert blind >= (4 if offset_deg == 40 else 8)
+    assert found >= blind - 2
+
+
+def test_with_the_mark_painted_out_people_in_its_colours_give_no_estimate(scenes):
+    """The mark's spheres painted over with the grey of the ceiling: the five people in the mark's
+    colours are the only candidates, and no pose is made of them, with right or wrong encoders."""
+    ms = MarkSearch()
+    for model, cams, imgs, q in scenes:
+        painted = []
+        for cam, im in zip(cams, imgs):
+            im = im.copy()
+            px, inside = cam.project_base(np.stack(list(model.mark_points(q).values())))
+            rows, cols = np.mgrid[0:im.shape[0], 0:im.shape[1]]
+            for (cx, cy), ok in zip(px, inside):
+                if ok:
+                    im[(cols - cx) ** 2 + (rows - cy) ** 2 <= 18 ** 2] = (128, 128, 128)
+            painted.append(im)
+        # the clothing is there to be found: four or more of the colours in some camera
+        assert max(len(ms.detector.candidates(im, cam.circle_mask())) for cam, im in zip(cams, painted)) >= 4
+        assert ms.hypothesis(cams, painted) is None
+        q_enc = q.copy()
+        q_enc[0] += math.radians(90)
+        assert check(model, cams, painted, q_enc)[0] is None
