@@ -5,8 +5,12 @@ from joint encoder readings with this model, and builds FCL shapes from the
 URDF's capsule collision elements (see safetyd.proximity).
 
 Supported URDF subset: one serial chain of revolute and fixed joints, joint
-origins with xyz/rpy, capsule/cylinder/sphere collision geometry.  That is
-what a manipulator's URDF is; anything else is refused with a clear error.
+origins with xyz/rpy, capsule/cylinder/sphere collision geometry on every
+moving link (the base and links fixed to it may have any shape: they are
+skipped, nothing there moves).  That is what a manipulator's URDF is;
+anything else is refused with a clear error.  Every collision shape is
+part of the arm the distance checks see: the PA10 model's mark spheres
+have collision spheres for that reason.
 """
 
 from __future__ import annotations
@@ -153,10 +157,23 @@ class ArmModel:
                     if jt not in order:
                         order.append(jt)
                         pending.append(jt.child)
+        # links that move with a joint (everything but the root and what is fixed to it)
+        moving: set[str] = set()
+        for jt in order:
+            if jt.kind == "revolute" or jt.parent in moving:
+                moving.add(jt.child)
         capsules = []
         for name, l in links.items():
             for c in l.findall("collision"):
                 g = c.find("geometry")
+                known = [t for t in ("capsule", "cylinder", "sphere") if g is not None and g.find(t) is not None]
+                if not known:
+                    if name not in moving:       # the base and what is fixed to it: nothing there moves
+                        continue
+                    kinds = [e.tag for e in g] if g is not None else []
+                    raise ValueError(f"{path}: link {name}: collision geometry {', '.join(kinds) or '(none)'} "
+                                     "is not supported on a moving link (use capsules, cylinders or spheres: "
+                                     "a shape left out would be invisible to the distance checks)")
                 o = c.find("origin")
                 xyz = np.array([float(v) for v in (o.get("xyz", "0 0 0") if o is not None else "0 0 0").split()])
                 rpy = [float(v) for v in (o.get("rpy", "0 0 0") if o is not None else "0 0 0").split()]

@@ -54,6 +54,14 @@ class RobotConfig(Strict):
     def _known_model(cls, v: str) -> str:
         if v not in KNOWN_ARM_MODELS and not v.endswith(".urdf"):
             raise ValueError(f"unknown arm model {v!r} (known: {', '.join(KNOWN_ARM_MODELS)}, or a .urdf path)")
+        if v.endswith(".urdf"):     # read it now: a file the daemon cannot model is bad input, not a crash later
+            import xml.etree.ElementTree as ET
+
+            from safetyd.arm_model import ArmModel
+            try:
+                ArmModel.load(v)
+            except (OSError, ValueError, ET.ParseError) as e:
+                raise ValueError(f"cannot use arm model {v!r}: {e}") from None
         return v
 
 

@@ -20,4 +20,4 @@ expect:
   - {state_at: 4.9, in: [RUN, SLOW]}
   - {state_at: 6.5, in: [STOP]}
   - {never_state: FAULT}
-  - {final_state: RUN}
+  - {state_at: 9.9, in: [RUN, SLOW]}      # moving again (SLOW: the person at 3.5 m is within the warning distance until about 10 s)

@@ -62,3 +62,25 @@ def test_mark_has_five_points_on_the_tool(arm):
     assert set(pts) == set(MARK_LINKS)
     tool = arm.tool_pose(np.zeros(7))[:3, 3]
     assert all(0.02 < np.linalg.norm(v - tool) < 0.15 for v in pts.values())
+
+
+def test_the_marks_spheres_are_part_of_the_arm_the_distances_see(arm):
+    """The mark's five spheres (radius 3 cm) stand up to 5.5 cm out of the wrist's capsule; they had
+    visual shapes only, so a person touching them was, for FCL and for the ground truth, 4-5 cm away
+    (review finding).  Each is now a collision sphere: a zero-length capsule of the arm."""
+    q = np.radians([20, 30, -10, 60, 15, 40, 30])
+    states = {s.name: s for s in arm.link_states(q, np.zeros(7))}
+    marks = arm.mark_points(q)
+    for name in MARK_LINKS:
+        s = states[name]
+        assert np.allclose(s.a, marks[name]) and np.allclose(s.b, marks[name]) and s.radius == 0.03
+    # mark1 reaches past every other capsule: the point 3 cm beyond its centre, away from the tool axis
+    tool = arm.tool_pose(q)
+    out = marks["mark1"] + 0.03 * tool[:3, 0]
+    def dist(s, p):
+        ab = s.b - s.a
+        t = 0.0 if not ab.any() else float(np.clip((p - s.a) @ ab / (ab @ ab), 0, 1))
+        return float(np.linalg.norm(p - (s.a + t * ab))) - s.radius
+    others = min(dist(s, out) for n, s in states.items() if n not in MARK_LINKS)
+    assert others > 0.04 and abs(dist(states["mark1"], out)) < 1e-9
+

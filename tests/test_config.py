@@ -107,3 +107,21 @@ def test_check_command_exit_codes_and_one_line_per_error(tmp_path):
     assert r.returncode == 2
     assert "Traceback" not in r.stderr
     assert r.stderr.strip().startswith(f"{bad}:2:1: version: duplicate key")
+
+
+def test_an_arm_model_the_daemon_cannot_model_is_refused_at_robot_model(tmp_path):
+    """A box on a moving link (a gripper, say) used to be dropped without a word: no capsule, so the
+    distance checks and the ground truth never saw it.  The zone file is now refused at robot.model,
+    as is a URDF that is not there; the base's own box (it does not move) is fine."""
+    from importlib import resources
+    pa10 = (resources.files("safetyd") / "models" / "pa10.urdf").read_text()
+    assert "<box" in pa10                                     # the mobile base: accepted
+    boxed = tmp_path / "gripper.urdf"
+    boxed.write_text(pa10.replace('<link name="tool">', '<link name="tool">\n    <collision><geometry>'
+                                  '<box size="0.1 0.2 0.12"/></geometry></collision>'))
+    issues = _issues(tmp_path, "robot:\n  model: " + str(boxed) + "\n" + GOOD)
+    assert len(issues) == 1 and ":2:3: robot.model: cannot use arm model" in issues[0], issues
+    assert "link tool: collision geometry box is not supported on a moving link" in issues[0]
+    missing = _issues(tmp_path, "robot:\n  model: " + str(tmp_path / "nowhere.urdf") + "\n" + GOOD)
+    assert len(missing) == 1 and "No such file" in missing[0], missing
+

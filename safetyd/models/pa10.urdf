@@ -90,25 +90,30 @@
   <link name="mark0">
     <inertial><mass value="0.01"/><inertia ixx="0.0001" ixy="0" ixz="0" iyy="0.0001" iyz="0" izz="0.0001"/></inertial>
     <visual><geometry><sphere radius="0.03"/></geometry><material name="m_mark0"><color rgba="0 1 0 1"/></material></visual>
+    <collision><geometry><sphere radius="0.03"/></geometry></collision>
   </link>
   <joint name="mark1_joint" type="fixed"><parent link="tool"/><child link="mark1"/><origin xyz="0.07 0.0 -0.04"/></joint>
   <link name="mark1">
     <inertial><mass value="0.01"/><inertia ixx="0.0001" ixy="0" ixz="0" iyy="0.0001" iyz="0" izz="0.0001"/></inertial>
     <visual><geometry><sphere radius="0.03"/></geometry><material name="m_mark1"><color rgba="1 0 1 1"/></material></visual>
+    <collision><geometry><sphere radius="0.03"/></geometry></collision>
   </link>
   <joint name="mark2_joint" type="fixed"><parent link="tool"/><child link="mark2"/><origin xyz="-0.07 0.0 -0.04"/></joint>
   <link name="mark2">
     <inertial><mass value="0.01"/><inertia ixx="0.0001" ixy="0" ixz="0" iyy="0.0001" iyz="0" izz="0.0001"/></inertial>
     <visual><geometry><sphere radius="0.03"/></geometry><material name="m_mark2"><color rgba="0 1 1 1"/></material></visual>
+    <collision><geometry><sphere radius="0.03"/></geometry></collision>
   </link>
   <joint name="mark3_joint" type="fixed"><parent link="tool"/><child link="mark3"/><origin xyz="0.0 0.07 -0.07"/></joint>
   <link name="mark3">
     <inertial><mass value="0.01"/><inertia ixx="0.0001" ixy="0" ixz="0" iyy="0.0001" iyz="0" izz="0.0001"/></inertial>
     <visual><geometry><sphere radius="0.03"/></geometry><material name="m_mark3"><color rgba="1 1 0 1"/></material></visual>
+    <collision><geometry><sphere radius="0.03"/></geometry></collision>
   </link>
   <joint name="mark4_joint" type="fixed"><parent link="tool"/><child link="mark4"/><origin xyz="0.0 -0.07 -0.1"/></joint>
   <link name="mark4">
     <inertial><mass value="0.01"/><inertia ixx="0.0001" ixy="0" ixz="0" iyy="0.0001" iyz="0" izz="0.0001"/></inertial>
     <visual><geometry><sphere radius="0.03"/></geometry><material name="m_mark4"><color rgba="0 0 1 1"/></material></visual>
+    <collision><geometry><sphere radius="0.03"/></geometry></collision>
   </link>
 </robot>
