@@ -2,7 +2,8 @@
 
 A person of height h and radius r is drawn as legs (a capsule in a darker
 shade of the clothing colour), a torso (a capsule in the clothing colour) and
-a head (a skin-coloured sphere), total height h.  The bodies are visual only
+a head (a skin-coloured sphere), total height h, all inside the ground
+truth's capsule (``body_parts``).  The bodies are visual only
 (no collision with the arm), and exist only in a world that renders (the
 ``detections`` fidelity never creates them).  A person outside the room is
 parked far away and not rendered.
@@ -69,28 +70,64 @@ def _check(spec: HumanSpec) -> tuple[float, float, float]:
     return h, r, min(0.115, 0.6 * r, h / 8)
 
 
-def create_person_body(client: int, spec: HumanSpec, index: int) -> int:
-    """The person's visual multibody in ``client`` (parked), its unique id."""
+@dataclass(frozen=True)
+class BodyParts:
+    """The rendered body of a person of height h, radius r, standing at the origin: legs and torso
+    are capsules on the z axis ('length' the cylinder part, centred at *_z), the head a sphere."""
+
+    r_legs: float
+    legs_len: float
+    legs_z: float
+    r_torso: float
+    torso_len: float
+    torso_z: float
+    r_head: float
+    head_z: float
+
+
+MIN_CAPSULE_LEN = 1e-3
+
+
+def body_parts(spec: HumanSpec) -> BodyParts:
+    """The body's shapes, all inside the ground truth's capsule (segment (0, 0, r)-(0, 0, h - r),
+    radius r; tests/test_sim_people.py checks it over the generator's and the scenario validator's
+    ranges).  A capsule of radius rt <= r on the axis, segment z0-z1, is inside iff rt <= z0 and
+    z1 <= h - rt.
+
+    The torso, radius r, spans z_split - 0.05 up to the head's bottom (the neck) when that span holds
+    it (people of about 1.2 m and more at r 0.22), else is a minimal-length capsule from the same
+    bottom, which overlaps the head.  For short wide people that capsule stood up to 8 cm above the
+    head top, outside the truth capsule (a review found it): there, and only there, its radius is
+    shrunk until its top meets h (every body that was inside renders exactly as before)."""
     h, r, r_head = _check(spec)
     neck = h - 2 * r_head
     r_legs = 0.8 * r
     z_split = 0.48 * h
     # capsule visual: 'length' is the cylinder part, along the shape's z
-    legs_len = max(z_split - 2 * r_legs, 1e-3)
-    torso_len = max(neck - z_split + 0.05 - 2 * r, 1e-3)
+    legs_len = max(z_split - 2 * r_legs, MIN_CAPSULE_LEN)
+    torso_len = max(neck - z_split + 0.05 - 2 * r, MIN_CAPSULE_LEN)
+    r_torso = r
+    if z_split - 0.05 + 2 * r + torso_len > h:       # its top above the head top: outside the truth
+        r_torso = (h - z_split + 0.05 - torso_len) / 2    # > 0: z_split = 0.48 h
+    torso_z = z_split - 0.05 + r_torso + torso_len / 2
+    return BodyParts(r_legs, legs_len, r_legs + legs_len / 2, r_torso, torso_len, torso_z, r_head, h - r_head)
+
+
+def create_person_body(client: int, spec: HumanSpec, index: int) -> int:
+    """The person's visual multibody in ``client`` (parked), its unique id."""
+    b = body_parts(spec)
     skin = [(224, 172, 138), (198, 134, 96), (141, 85, 54), (236, 192, 160)][index % 4]
-    vis_legs = p.createVisualShape(p.GEOM_CAPSULE, radius=r_legs, length=legs_len,
-                                   visualFramePosition=[0, 0, r_legs + legs_len / 2],
+    vis_legs = p.createVisualShape(p.GEOM_CAPSULE, radius=b.r_legs, length=b.legs_len,
+                                   visualFramePosition=[0, 0, b.legs_z],
                                    rgbaColor=_shade(spec.rgb, 0.55), physicsClientId=client)
-    vis_torso = p.createVisualShape(p.GEOM_CAPSULE, radius=r, length=torso_len,
+    vis_torso = p.createVisualShape(p.GEOM_CAPSULE, radius=b.r_torso, length=b.torso_len,
                                     rgbaColor=_shade(spec.rgb, 1.0), physicsClientId=client)
-    vis_head = p.createVisualShape(p.GEOM_SPHERE, radius=r_head, rgbaColor=_shade(skin, 1.0),
+    vis_head = p.createVisualShape(p.GEOM_SPHERE, radius=b.r_head, rgbaColor=_shade(skin, 1.0),
                                    physicsClientId=client)
-    torso_z = z_split - 0.05 + r + torso_len / 2
     return p.createMultiBody(
         baseMass=0, baseVisualShapeIndex=vis_legs, basePosition=list(PARK_POSITION),
         linkMasses=[0, 0], linkCollisionShapeIndices=[-1, -1], linkVisualShapeIndices=[vis_torso, vis_head],
-        linkPositions=[[0, 0, torso_z], [0, 0, h - r_head]], linkOrientations=[[0, 0, 0, 1]] * 2,
+        linkPositions=[[0, 0, b.torso_z], [0, 0, b.head_z]], linkOrientations=[[0, 0, 0, 1]] * 2,
         linkInertialFramePositions=[[0, 0, 0]] * 2, linkInertialFrameOrientations=[[0, 0, 0, 1]] * 2,
         linkParentIndices=[0, 0], linkJointTypes=[p.JOINT_FIXED] * 2, linkJointAxis=[[0, 0, 1]] * 2,
         physicsClientId=client)
