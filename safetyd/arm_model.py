@@ -289,3 +289,22 @@ class ArmModel:
 
     def clip(self, q) -> FloatArray:
         return np.clip(np.asarray(q, dtype=float), self.lower, self.upper)
+
+
+def capsule_angular_speeds(model: ArmModel, q, qdot) -> FloatArray:
+    """(C,) |omega| (rad/s) of the link of each capsule, in the order of ``model.link_states(q, qdot)``:
+    omega_link = sum of z_i qdot_i over the revolute joints that move the link (z_i: joint axis in the
+    base frame).  A NaN or inf in qdot (or q) propagates to every link: nothing is read as at rest."""
+    _, _, Z, _ = model._kinematics(q)
+    M = _CAPSULE_MOVES.get(model._signature)
+    if M is None:
+        M = np.array([model._moves[c.link] for c, _ in model._capsule_rows], dtype=float).reshape(-1, model.n)
+        _CAPSULE_MOVES[model._signature] = M
+    W = Z * np.asarray(qdot, dtype=float)[:, None]                        # (n, 3)
+    if not np.isfinite(W).all():
+        return np.full(len(M), np.nan)
+    Om = M @ W                                                           # (C, 3)
+    return np.sqrt((Om * Om).sum(axis=1))
+
+
+_CAPSULE_MOVES: dict = {}           # model signature -> (C, n) 1.0 where joint i moves capsule c's link

@@ -2,8 +2,21 @@
 
 People are upright capsules (segment a-b, radius) from the floor to the
 head top; arm links are the URDF's capsules at the *true* joint positions
-and velocities (``ArmModel.link_states``), with each link's speed: the
-largest end-point speed (a rigid segment's fastest point is an end point).
+and velocities (``ArmModel.link_states``).
+
+A link's speed has two figures here.  ``GroundTruth.link_speeds`` (what
+``sim.world`` fills in) is the largest end-point speed of the capsule's
+*segment*.  The scoring's speed, ``surface_speeds`` / ``arm_speed``, adds
+``|omega_link| * radius``: the segment's end points miss the surface's speed
+of rotation, all of it for a link turning about its own axis (a wrist roll
+moves the wrist's surface at 0.28 m/s with end points at rest; a review found
+it scored "not moving").  For a rigid body the velocity of a surface point
+p = c + d (c on the segment, |d| <= radius) is v(c) + omega x d, so
+|v(p)| <= max end-point speed + |omega| radius (v is affine along the
+segment): a sound upper bound on every surface point's speed.
+
+Non-finite values propagate (NaN speed, NaN link positions): nothing here
+turns a NaN into "at rest" or "far"; ``safetyd.scoring`` counts them.
 """
 
 from __future__ import annotations
@@ -18,6 +31,7 @@ try:                         # the ufunc behind np.clip, without its per-call wr
 except ImportError:          # numpy < 2
     from numpy.core.umath import clip as _clip
 
+from safetyd.arm_model import capsule_angular_speeds
 from safetyd.scoring import segment_distance  # noqa: F401  (one closed form for all ground truth)
 from safetyd.types import FloatArray, LinkState
 
@@ -46,7 +60,9 @@ class PersonTruth:
 @dataclass(frozen=True)
 class GroundTruth:
     """q, qdot: (n,) true joint positions and velocities (no encoder faults).
-    links: true capsules with true end-point velocities; link_speeds: m/s per link."""
+    links: true capsules with true end-point velocities; link_speeds: m/s per link, the
+    largest *end-point* speed (no rotation about the link's axis: the scoring uses
+    ``arm_speed``, which adds it)."""
 
     t: float
     people: tuple[PersonTruth, ...]
@@ -64,7 +80,7 @@ class GroundTruth:
 
     @property
     def max_link_speed(self) -> float:
-        return max(self.link_speeds.values()) if self.link_speeds else 0.0
+        return _nanmax(self.link_speeds.values())
 
 
 def person_truth(pid: str, xy, v, height: float, radius: float, in_room: bool) -> PersonTruth:
@@ -74,13 +90,39 @@ def person_truth(pid: str, xy, v, height: float, radius: float, in_room: bool) -
                        np.array([x, y, 0.0]), np.array([x, y, height]), bool(in_room))
 
 
-def link_speeds(links) -> dict:
+def _nanmax(values) -> float:
+    """max of the values (0.0 when none); NaN when any is NaN, wherever it sits."""
+    best = 0.0
+    for v in values:
+        if v != v:
+            return math.nan
+        best = v if v > best else best
+    return best
+
+
+def link_speeds(links, angular_speeds=None) -> dict:
+    """{link name: m/s}: the largest end-point speed of the link's capsules, plus
+    ``angular_speeds[k] * radius`` for capsule k when given (``surface_speeds``).  NaN propagates."""
     out: dict[str, float] = {}
-    for l in links:
+    for k, l in enumerate(links):
         # |v| as np.linalg.norm computes it for a vector (sqrt of v . v), without its overhead
-        s = max(math.sqrt(float(l.va.dot(l.va))), math.sqrt(float(l.vb.dot(l.vb))))
-        out[l.name] = max(out.get(l.name, 0.0), s)
+        s = _nanmax((math.sqrt(float(l.va.dot(l.va))), math.sqrt(float(l.vb.dot(l.vb)))))
+        if angular_speeds is not None:
+            s = s + float(angular_speeds[k]) * l.radius
+        out[l.name] = _nanmax((out.get(l.name, 0.0), s))
     return out
+
+
+def surface_speeds(model, truth: "GroundTruth") -> dict:
+    """{link name: m/s}: an upper bound on the speed of every point of the link's capsule surfaces,
+    max end-point speed + |omega_link| radius (module docstring)."""
+    return link_speeds(truth.links, capsule_angular_speeds(model, truth.q, truth.qdot))
+
+
+def arm_speed(model, truth: "GroundTruth") -> float:
+    """The scoring's true arm speed (m/s): the fastest surface point of any link, bounded as in
+    ``surface_speeds``; NaN when any link's is."""
+    return _nanmax(surface_speeds(model, truth).values())
 
 
 def segment_distances(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
@@ -133,12 +175,14 @@ def segment_distances(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.nda
 
 def min_separation(truth: GroundTruth) -> float:
     """Smallest true surface distance between any person and any arm link (m);
-    inf without people in the room."""
+    inf without people in the room; NaN when any distance is NaN."""
     best = np.inf
     for person in truth.people:
         if not person.in_room:
             continue
         for l in truth.links:
             d = segment_distance(l.a, l.b, person.a, person.b) - l.radius - person.radius_m
+            if d != d:
+                return math.nan           # not "far": safetyd.scoring counts a NaN separation
             best = min(best, max(d, 0.0))
     return float(best)

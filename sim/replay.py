@@ -25,6 +25,7 @@ from safetyd.scenario import FinalStateExpect, LoadedScenario, MetricExpect, Nev
 from safetyd.scoring import MOVING_MPS, RECENT_EVENT_S, TruthSample, capsule_distance, score
 from safetyd.types import CommandMode, Event
 from safetyd.zones import footprint_overlaps, vertical_overlaps
+from sim.ground_truth import arm_speed
 from sim.spec import FaultSpec, HumanSpec, LightEvent, WorldSpec
 
 FIDELITIES = ("pixels", "detections")
@@ -141,10 +142,13 @@ def truth_sample(world, cfg, res: CycleResult, windows) -> TruthSample:
         if plan is None:
             plan = [(l, float(l.a[0]), float(l.a[1]), float(l.b[0]), float(l.b[1])) for l in links]
         d = _person_separation(p, plan, sep)
-        if d < sep:
+        if d < sep or d != d:
             sep = d
             nearest_az = math.atan2(p.xy[1], p.xy[0])
-    speed = gt.max_link_speed
+        if sep != sep:
+            break                 # NaN: not "far" (safetyd.scoring counts it), whatever the others
+    # the fastest surface point: end points plus rotation about the link's own axis (sim.ground_truth)
+    speed = arm_speed(world.model, gt)
     sp_now, warn = _sp_truth(cfg, speed)
     tracks = {t.id: np.asarray(t.xy, float) for t in res.tracks if t.status.value != "tentative"}
     return TruthSample(
@@ -198,7 +202,8 @@ class BetweenCycles:
 
     def __call__(self) -> None:
         w = self.world
-        if not self.may_move or not self.last_sep - self.bound * (w.t - self.last_t) < self.s_min:
+        # (a NaN separation known is within reach of anything: the comparison is written so)
+        if not self.may_move or self.last_sep - self.bound * (w.t - self.last_t) >= self.s_min:
             return
         w.people.update(w.t)
         gt = w.ground_truth()
@@ -206,11 +211,19 @@ class BetweenCycles:
         sep = math.inf
         for p in gt.people:
             if p.in_room:
-                sep = min(sep, _person_separation(p, plan, sep))
+                sep = _nanmin(sep, _person_separation(p, plan, sep))
         self.last_t, self.last_sep = w.t, sep
-        self.min_sep = min(self.min_sep, sep)
-        if gt.max_link_speed > MOVING_MPS:
-            self.min_moving = min(self.min_moving, sep)
+        self.min_sep = _nanmin(self.min_sep, sep)
+        speed = arm_speed(w.model, gt)
+        if speed != speed or math.isinf(speed):
+            self.min_moving = math.nan        # the arm's speed unknown: safetyd.scoring counts it
+        elif speed > MOVING_MPS:
+            self.min_moving = _nanmin(self.min_moving, sep)
+
+
+def _nanmin(a: float, b: float) -> float:
+    """min(a, b), NaN when either is NaN (whatever the order)."""
+    return math.nan if a != a or b != b else min(a, b)
 
 
 def _person_separation(p, plan, sep: float) -> float:
@@ -230,12 +243,17 @@ def _person_separation(p, plan, sep: float) -> float:
         L2 = dx * dx + dy * dy
         t = min(max(((x - ax) * dx + (y - ay) * dy) / L2, 0.0), 1.0) if L2 > 0.0 else 0.0
         bounds.append((math.hypot(x - (ax + t * dx), y - (ay + t * dy)) - l.radius - rp, l))
+    if any(lb != lb for lb, _ in bounds):
+        return math.nan               # a NaN link or person: the separation is unknown, not "far"
     bounds.sort(key=lambda bl: bl[0])
     best = math.inf
     for lb, l in bounds:
         if lb - _BOUND_SLACK_M > min(best, sep):
             break
-        best = min(best, capsule_distance(l.a, l.b, l.radius, p.a, p.b, p.radius_m))
+        d = capsule_distance(l.a, l.b, l.radius, p.a, p.b, p.radius_m)
+        if d != d:
+            return math.nan
+        best = min(best, d)
     return best
 
 
@@ -324,8 +342,8 @@ def run_scenario(loaded: LoadedScenario, *, fidelity: str | None = None, seed: i
         if between.min_sep < math.inf:
             sample = replace(sample, between_min_separation_m=between.min_sep,
                              between_min_moving_separation_m=between.min_moving)
-        between.note(sample.t, sample.min_separation_m,
-                     sample.arm_speed_mps > MOVING_MPS or res.command.mode != CommandMode.HOLD, sample.arm_speed_mps)
+        between.note(sample.t, sample.min_separation_m,   # (a NaN speed is not "at rest")
+                     not sample.arm_speed_mps <= MOVING_MPS or res.command.mode != CommandMode.HOLD, sample.arm_speed_mps)
         between.reset()
         samples.append(sample)
         if recorder is not None:

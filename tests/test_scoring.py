@@ -184,3 +184,84 @@ def test_full_speed_is_not_owed_while_a_person_is_in_a_fixed_zone():
     s[2] = s[2].__class__(**{**s[2].__dict__, "in_zone": True})
     assert score(s, S_MIN)["full_speed_fraction"] == pytest.approx(1.0)
     assert score(tl(["RUN", "SLOW", "SLOW", "RUN"], [9] * 4, [0.5] * 4), S_MIN)["full_speed_fraction"] == pytest.approx(0.5)
+
+
+# ----------------------------------------------------------------------
+# The truth's arm speed includes rotation about a link's own axis (a review: a wrist roll "at rest")
+# ----------------------------------------------------------------------
+def _surface_speed_fd(model, q, qd, dt=1e-7):
+    """The fastest point on any capsule's surface, by finite differences of the link poses."""
+    P0, P1 = model.link_poses(q), model.link_poses(q + qd * dt)
+    best = 0.0
+    for c in model.capsules:
+        if c.link == model.root:
+            continue
+        ax = c.b_L - c.a_L
+        L = np.linalg.norm(ax)
+        u = ax / L if L > 0 else np.array([0.0, 0.0, 1.0])
+        e1 = np.cross(u, [1.0, 0.0, 0.0])
+        e1 = e1 if np.linalg.norm(e1) > 1e-6 else np.cross(u, [0.0, 1.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(u, e1)
+        for s in np.linspace(0, 1, 5):
+            for th in np.linspace(0, 2 * np.pi, 24, endpoint=False):
+                pL = np.r_[c.a_L + s * ax + c.radius * (np.cos(th) * e1 + np.sin(th) * e2), 1.0]
+                best = max(best, np.linalg.norm((P1[c.link] @ pL - P0[c.link] @ pL)[:3]) / dt)
+    return best
+
+
+def test_truth_arm_speed_bounds_the_surface_speed_of_a_link_turning_about_its_axis():
+    from safetyd.arm_model import ArmModel, capsule_angular_speeds
+    from sim.arm import HOME_DEG
+    from sim.ground_truth import GroundTruth, arm_speed, link_speeds
+
+    m = ArmModel.load("pa10")
+    q = np.radians(HOME_DEG)
+
+    def truth(qd):
+        links = tuple(m.link_states(q, qd))
+        return GroundTruth(0.0, (), q, qd, links, link_speeds(links), np.zeros(3), 0.0, 1.0)
+
+    qd = np.zeros(7)
+    qd[6] = 6.28                                       # wrist roll only: the segment's end points are at rest
+    gt = truth(qd)
+    assert gt.max_link_speed < 1e-12                   # the end-point figure, as before
+    fd = _surface_speed_fd(m, q, qd)
+    assert fd == pytest.approx(6.28 * 0.045, rel=1e-3)    # w2's surface, radius 0.045
+    v = arm_speed(m, gt)
+    assert v >= fd - 1e-6 and v > MOVING_MPS_
+    assert v == pytest.approx(fd, rel=1e-3)            # about its axis the bound is the surface speed
+    # an ordinary motion: the bound holds, and is not far above the surface's fastest point
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        qd = rng.uniform(-1, 1, 7) * m.max_velocity
+        gt = truth(qd)
+        fd, v = _surface_speed_fd(m, q, qd), arm_speed(m, gt)
+        assert fd - 1e-5 <= v <= fd * 1.6
+        assert v >= gt.max_link_speed
+    # omega_link = sum of z_i qdot_i over the joints that move it: the base link's first capsule turns with j1
+    w = capsule_angular_speeds(m, q, np.r_[0.5, np.zeros(6)])
+    assert np.allclose(w, 0.5)
+
+
+MOVING_MPS_ = 0.01
+
+
+def test_a_wrist_roll_next_to_a_person_is_a_violation_in_the_replay(monkeypatch):
+    """The review's s03c: only joint 7 turns (the wrist's end points at rest), a person stands 3 cm
+    from the wrist; the arm is made to ignore the daemon (always MOVE 1.0) so that the scoring alone is
+    under test.  Before the fix: 0 violations and no motion at all in result.json."""
+    import sim.hardware as H
+    from safetyd.scenario import load_scenario
+    from safetyd.scoring import MOVING_MPS
+    from safetyd.types import Command, CommandMode
+    from sim.replay import run_scenario
+
+    assert MOVING_MPS == MOVING_MPS_
+    monkeypatch.setattr(H.SimHardware, "send", lambda self, c: self.world.apply(Command(c.stamp, CommandMode.MOVE, 1.0)))
+    ls = load_scenario("tests/data/wrist-roll-person.yaml")
+    res = run_scenario(ls, keep_cycles=False)
+    m = res.metrics
+    assert m["protective_violations"] >= 1
+    assert m["min_separation_while_moving_m"] == pytest.approx(m["min_separation_m"], abs=0.01)
+    assert max(s.arm_speed_mps for s in res.samples) == pytest.approx(6.28 * 0.045, rel=0.05)
