@@ -30,7 +30,7 @@ class TruthSample:
     reason: str
     speed_scale: float
     min_separation_m: float               # true: smallest person-link distance (inf when nobody)
-    arm_speed_mps: float                  # true: fastest point of any arm link
+    arm_speed_mps: float                  # true: fastest surface point of any arm link (upper bound: sim.ground_truth)
     protective_distance_m: float          # true S_p at the arm's current speed (no track uncertainty)
     warning_distance_m: float             # true S_p at full speed + warning margin
     recent_disturbance: bool              # a fault or light step injected in the last 2 s
@@ -61,13 +61,47 @@ def _episodes(samples: list[TruthSample], pred) -> list[tuple[int, int]]:
     return out
 
 
+def arm_moving(s: TruthSample) -> bool:
+    """The arm moves faster than MOVING_MPS at this sample; a NaN speed is not "at rest"."""
+    return not s.arm_speed_mps <= MOVING_MPS
+
+
+def truth_invalid(s: TruthSample) -> bool:
+    """The truth at this sample cannot show the arm safe: a NaN or infinite arm speed, or a NaN
+    separation at the sample or between it and the previous one (inf separation is legitimate:
+    nobody in the room).  Counted as a protective violation (``is_violation``)."""
+    return (not math.isfinite(s.arm_speed_mps) or math.isnan(s.min_separation_m)
+            or math.isnan(s.between_min_separation_m) or math.isnan(s.between_min_moving_separation_m))
+
+
+def _sep(d: float) -> float:
+    """A separation for the minima: NaN (unknown) taken as 0.0 (touching), so that no minimum
+    depends on where in the timeline a NaN sits, and none reads as "far"."""
+    return 0.0 if d != d else d
+
+
+def is_violation(s: TruthSample, s_min_m: float) -> bool:
+    """The one test of a protective violation at a sample (``score`` and the campaign's diagnosis):
+    the arm moving while the true separation is below S_min at the sample, or at a simulator step
+    between the previous sample and this one, or truth that cannot show it safe (``truth_invalid``)."""
+    return ((arm_moving(s) and s.min_separation_m < s_min_m) or s.between_min_moving_separation_m < s_min_m
+            or truth_invalid(s))
+
+
+def violation_separation(s: TruthSample) -> float:
+    """The smallest true separation while moving that this sample stands for: at the sample (if the
+    arm moves then) or between it and the previous one; NaN as 0.0 (``_sep``)."""
+    at = _sep(s.min_separation_m) if arm_moving(s) else math.inf
+    return min(at, _sep(s.between_min_moving_separation_m))
+
+
 def stop_times(samples: list[TruthSample]) -> list[float]:
     """Time to stop (s) from each true protective-distance entry while moving: each start of "the arm
     moves (> MOVING_MPS) with someone within the true S_p", whether the person came in or the arm
     started moving with them already there (a review found the second never measured), to the first
     sample with the arm at rest (the run's end if it never stops: then a lower bound)."""
     out = []
-    for a, _ in _episodes(samples, lambda s: s.arm_speed_mps > MOVING_MPS and s.min_separation_m <= s.protective_distance_m):
+    for a, _ in _episodes(samples, lambda s: arm_moving(s) and _sep(s.min_separation_m) <= s.protective_distance_m):
         stop_t = next((s.t for s in samples[a:] if s.arm_speed_mps <= MOVING_MPS), samples[-1].t)
         out.append(stop_t - samples[a].t)
     return out
@@ -176,19 +210,25 @@ def _assign(D: list, o_done: list, h_done: list) -> list[tuple[int, int]]:
     return [(int(i), int(j)) for i, j in zip(rids, cids) if np.isfinite(C[i, j])]
 
 
+def violation_episodes(samples: list[TruthSample], s_min_m: float) -> list[tuple[int, int]]:
+    """[(first, last)] sample indices of each protective-violation episode (``is_violation``)."""
+    return _episodes(samples, lambda s: is_violation(s, s_min_m))
+
+
 def score(samples: list[TruthSample], s_min_m: float) -> dict:
     """Every metric of SPEC section 6.  s_min_m = C + Z_r."""
     if not samples:
         return {}
-    moving = [s for s in samples if s.arm_speed_mps > MOVING_MPS]
+    moving = [s for s in samples if arm_moving(s)]
     m: dict = {}
     # the cycle's samples, and between them the simulator's steps wherever S_min was within reach
-    m["min_separation_m"] = min(min(s.min_separation_m, s.between_min_separation_m) for s in samples)
-    m["min_separation_while_moving_m"] = min(min((s.min_separation_m for s in moving), default=math.inf),
-                                             min(s.between_min_moving_separation_m for s in samples))
-    # protective violations: moving while closer than S_min, at a sample or between two
-    m["protective_violations"] = len(_episodes(samples, lambda s: (s.arm_speed_mps > MOVING_MPS and s.min_separation_m < s_min_m)
-                                               or s.between_min_moving_separation_m < s_min_m))
+    # (a NaN separation as 0.0: _sep)
+    m["min_separation_m"] = min(min(_sep(s.min_separation_m), _sep(s.between_min_separation_m)) for s in samples)
+    m["min_separation_while_moving_m"] = min(min((_sep(s.min_separation_m) for s in moving), default=math.inf),
+                                             min(_sep(s.between_min_moving_separation_m) for s in samples))
+    # protective violations: moving while closer than S_min, at a sample or between two, or truth
+    # that cannot show the arm safe (NaN / inf): is_violation
+    m["protective_violations"] = len(violation_episodes(samples, s_min_m))
     m["max_time_to_stop_s"] = max(stop_times(samples), default=0.0)
     # stop episodes and their causes
     stops = _episodes(samples, lambda s: s.state == "STOP")
@@ -259,5 +299,6 @@ def segment_distance(p0, p1, q0, q1) -> float:
 
 
 def capsule_distance(a0, a1, ra: float, b0, b1, rb: float) -> float:
-    """Surface distance between two capsules; 0 when they touch or overlap."""
-    return max(0.0, segment_distance(a0, a1, b0, b1) - ra - rb)
+    """Surface distance between two capsules; 0 when they touch or overlap; NaN for NaN input."""
+    d = segment_distance(a0, a1, b0, b1) - ra - rb
+    return d if d != d else max(0.0, d)

@@ -187,6 +187,74 @@ def test_full_speed_is_not_owed_while_a_person_is_in_a_fixed_zone():
 
 
 # ----------------------------------------------------------------------
+# Non-finite truth (a review: NaN read as "at rest, not close")
+# ----------------------------------------------------------------------
+def test_a_nan_arm_speed_or_separation_counts_as_a_violation():
+    """Every comparison with NaN is false, so a NaN speed read as "at rest" and a NaN separation as
+    "not close".  The choice: count them as protective violations rather than fail the run by an
+    exception -- score() is a pure function of a recorded timeline, and a violation fails the safety
+    goal every test and campaign checks, keeps the other metrics, and is diagnosed per run (a raise
+    would stop a whole campaign at the first broken run)."""
+    nan = math.nan
+    touching_nan_speed = score(tl(["RUN"] * 3, [0.0] * 3, [nan] * 3), S_MIN)
+    assert touching_nan_speed["protective_violations"] == 1
+    assert touching_nan_speed["min_separation_while_moving_m"] == 0.0     # a NaN speed is not "at rest"
+    nan_sep = score(tl(["RUN"] * 3, [nan] * 3, [1.0] * 3), S_MIN)
+    assert nan_sep["protective_violations"] == 1 and nan_sep["min_separation_m"] == 0.0
+    # non-finite truth cannot show the arm safe, far or at rest alike
+    assert score(tl(["RUN"] * 3, [3.0, nan, 3.0], [0.0] * 3), S_MIN)["protective_violations"] == 1
+    assert score(tl(["RUN"] * 3, [3.0] * 3, [0.0, math.inf, 0.0]), S_MIN)["protective_violations"] == 1
+    # nobody in the room (inf) and an arm at rest stay legitimate
+    assert score(tl(["RUN"] * 3, [math.inf] * 3, [0.0] * 3), S_MIN)["protective_violations"] == 0
+
+
+def test_a_nan_between_two_samples_counts_too():
+    from dataclasses import replace
+
+    s = tl(["RUN"] * 3, [3.0] * 3, [0.5] * 3)
+    s[1] = replace(s[1], between_min_separation_m=math.nan, between_min_moving_separation_m=math.nan)
+    m = score(s, S_MIN)
+    assert m["protective_violations"] == 1
+    assert m["min_separation_m"] == 0.0 and m["min_separation_while_moving_m"] == 0.0
+
+
+@pytest.mark.parametrize("key", ["min_separation_m", "min_separation_while_moving_m"])
+def test_minima_do_not_depend_on_where_a_nan_sits(key):
+    a = score(tl(["RUN"] * 2, [math.nan, 0.05], [1.0, 1.0]), S_MIN)[key]
+    b = score(tl(["RUN"] * 2, [0.05, math.nan], [1.0, 1.0]), S_MIN)[key]
+    assert a == b == 0.0
+
+
+def test_nan_truth_from_the_simulator_is_not_an_arm_at_rest():
+    """A NaN speed scale reaching the simulated arm makes its joints NaN (the review's s11b): the
+    truth's speed and separation must stay NaN, not 0.0 m/s / far."""
+    from safetyd.scenario import load_scenario
+    from safetyd.types import Command, CommandMode
+    from sim.ground_truth import arm_speed, min_separation
+    from sim.replay import _person_separation, world_spec
+    from sim.world import World
+
+    w = World(world_spec(load_scenario("scenarios/approach-front.yaml")))
+    try:
+        w.step_to(1.0)
+        w.apply(Command(1.0, CommandMode.MOVE, float("nan")))
+        w.step_to(1.5)
+        gt = w.ground_truth()
+        assert np.isnan(gt.q).all()
+        assert math.isnan(gt.max_link_speed) and math.isnan(arm_speed(w.model, gt))
+        people = [p for p in gt.people if p.in_room]
+        assert people and math.isnan(min_separation(gt))
+        plan = [(l, float(l.a[0]), float(l.a[1]), float(l.b[0]), float(l.b[1])) for l in gt.links]
+        assert math.isnan(_person_separation(people[0], plan, math.inf))
+    finally:
+        w.close()
+
+
+def test_capsule_distance_keeps_nan():
+    assert math.isnan(capsule_distance((0, 0, math.nan), (0, 0, 1), 0.1, (1, 0, 0), (1, 0, 1), 0.1))
+
+
+# ----------------------------------------------------------------------
 # The truth's arm speed includes rotation about a link's own axis (a review: a wrist roll "at rest")
 # ----------------------------------------------------------------------
 def _surface_speed_fd(model, q, qd, dt=1e-7):
