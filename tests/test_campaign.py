@@ -166,6 +166,74 @@ def test_a_run_owes_full_speed_exactly_as_result_json_does():
     assert [(e["t"], e["duration_s"]) for e in rec.lost_episodes] == [(0.9, 0.2)]
 
 
+def _record_of_samples(samples, name="c9-0001"):
+    from types import SimpleNamespace
+
+    from safetyd.campaign.run import record_of
+    from safetyd.config import load_zones
+    from safetyd.scoring import score
+
+    cfg = load_zones(LAB)
+    metrics = score(samples, cfg.ssm.intrusion_distance_m + cfg.robot.position_uncertainty_m)
+    res = SimpleNamespace(samples=samples, cycles=[], metrics=metrics, seed=1,
+                          passed=metrics["protective_violations"] == 0,
+                          expectations=[{"expect": "protective_violations == 0",
+                                         "passed": metrics["protective_violations"] == 0}], transitions=[])
+    loaded = SimpleNamespace(zones=cfg, scenario=SimpleNamespace(name=name, duration_s=2.0, description=""))
+    return record_of(1, f"scenarios/{name}.yaml", loaded, res, 0.0), metrics
+
+
+def test_a_violation_found_between_cycles_is_diagnosed_and_a_worst_case():
+    """The review's s07: a fast link passes a person between two samples (BetweenCycles finds 0.05 m
+    while moving, both samples show 0.20 m).  result.json counted it; the campaign's diagnosis (and
+    so the summary's worst cases and the report's failing runs) did not: they now use the same test
+    (safetyd.scoring.is_violation), and its separation is the one between the samples."""
+    from safetyd.campaign.summary import summarise
+    from safetyd.scoring import TruthSample
+
+    def smp(k, between=math.inf):
+        return TruthSample(t=k / 30, state="SLOW", reason="warning_distance", speed_scale=0.5, min_separation_m=0.20,
+                           arm_speed_mps=0.8, protective_distance_m=0.9, warning_distance_m=2.06,
+                           recent_disturbance=False, between_min_separation_m=between,
+                           between_min_moving_separation_m=between)
+
+    samples = [smp(k, 0.05 if k == 31 else math.inf) for k in range(60)]
+    rec, metrics = _record_of_samples(samples)
+    assert metrics["protective_violations"] == 1
+    assert len(rec.violations) == metrics["protective_violations"]
+    v = rec.violations[0]
+    assert v["min_separation_m"] == pytest.approx(0.05) and v["between_cycles"]
+    # between samples 30 and 31: diagnosed from the cycle whose decision was in force over those steps
+    assert v["t"] == pytest.approx(30 / 30, abs=1e-4) and v["t_end"] == pytest.approx(31 / 30, abs=1e-4)
+    s = summarise([rec])
+    assert [c["why"] for c in s["worst_cases"]][0] == "protective-violation"
+    assert s["failed_runs"][0]["violations"] == rec.violations
+
+
+def test_the_campaign_counts_the_violations_result_json_counts():
+    """Episodes at a sample, between samples and of non-finite truth: the record's diagnoses are
+    result.json's episodes one for one, and a violation's separation is the smallest while moving."""
+    from safetyd.scoring import TruthSample
+
+    def smp(k, sep=0.5, v=0.5, between=math.inf):
+        return TruthSample(t=k / 30, state="RUN", reason="clear", speed_scale=1.0, min_separation_m=sep,
+                           arm_speed_mps=v, protective_distance_m=0.9, warning_distance_m=2.06,
+                           recent_disturbance=False, between_min_separation_m=between,
+                           between_min_moving_separation_m=between)
+
+    samples = [smp(k) for k in range(40)]
+    samples[5] = smp(5, sep=0.08)                                # at a sample
+    samples[6] = smp(6, sep=0.02, v=0.0)                         # at rest and close: no violation, no minimum
+    samples[15] = smp(15, between=0.07)                          # between two
+    samples[25] = smp(25, v=math.nan)                            # NaN arm speed
+    samples[26] = smp(26, sep=math.nan)                          # NaN separation (the same episode)
+    rec, metrics = _record_of_samples(samples)
+    assert metrics["protective_violations"] == 3 == len(rec.violations)
+    assert [v["min_separation_m"] for v in rec.violations] == [0.08, 0.07, 0.0]
+    assert [v["between_cycles"] for v in rec.violations] == [False, True, False]
+    assert rec.violations[2]["stage"] == "ground truth"
+
+
 # ----------------------------------------------------------------------
 # A small closed-loop campaign
 # ----------------------------------------------------------------------

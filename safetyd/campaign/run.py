@@ -82,18 +82,32 @@ def _f(v) -> float | None:
     return None if v is None or (isinstance(v, float) and not math.isfinite(v)) else round(float(v), 4)
 
 
-def diagnose_violation(samples, cycles, a: int, b: int) -> dict:
-    """What happened in violation episode samples[a..b] (arm moving while a
-    person is within S_min), and which stage looks wrong."""
-    worst = min(range(a, b + 1), key=lambda i: samples[i].min_separation_m)
-    s, c = samples[a], cycles[a] if cycles else None
+def diagnose_violation(samples, cycles, a: int, b: int, s_min_m: float = math.inf) -> dict:
+    """What happened in violation episode samples[a..b] (safetyd.scoring.is_violation: the arm
+    moving while a person is within S_min, at a sample or between two; or non-finite truth), and
+    which stage looks wrong.  An episode that begins between two samples (the sample itself not
+    violating; s_min_m = C + Z_r) is diagnosed from the cycle before: its decision was in force
+    over those steps."""
+    from safetyd.scoring import arm_moving, truth_invalid, violation_separation
+
+    worst = min(range(a, b + 1), key=lambda i: violation_separation(samples[i]))
+    first = samples[a]
+    between_only = (first.between_min_moving_separation_m < s_min_m
+                    and not (arm_moving(first) and first.min_separation_m < s_min_m))
+    i0 = a - 1 if between_only and a > 0 else a
+    s, c = samples[i0], cycles[i0] if cycles else None
     pid, pxy = _nearest_person(s)
     d_track, txy = _nearest_track(s.tracks_xy, pxy) if pxy else (math.inf, None)
     # when did the supervisor last decide to stop, and was the arm then still fast?
     stop_i = next((i for i in range(a, -1, -1) if samples[i].state not in ("STOP", "FAULT", "STARTUP")), None)
     stop_since = samples[stop_i + 1].t if stop_i is not None and stop_i + 1 <= a else samples[0].t
     held = s.state in ("STOP", "FAULT", "STARTUP")
-    if held:
+    bad = next((samples[i] for i in range(a, b + 1) if truth_invalid(samples[i])), None)
+    if bad is not None:
+        stage = "ground truth"
+        why = (f"non-finite truth at t={bad.t:.2f} s (arm speed {bad.arm_speed_mps}, separation "
+               f"{bad.min_separation_m}): the simulator's state is broken, nothing shows the arm safe")
+    elif held:
         stage = "arm/braking"
         why = (f"supervisor already in {s.state} ({s.reason}) since t={stop_since:.2f} s, "
                f"but the arm still moves at {s.arm_speed_mps:.3f} m/s")
@@ -109,7 +123,10 @@ def diagnose_violation(samples, cycles, a: int, b: int) -> dict:
         stage = "ssm/supervisor"
         why = (f"person tracked ({d_track:.2f} m off) and separation estimated {c.separation_m if c else float('nan'):.2f} m "
                f"(true {s.min_separation_m:.2f} m) but the supervisor kept {s.state} at scale {s.speed_scale:.2f}")
-    return {"t": round(s.t, 4), "t_end": round(samples[b].t, 4), "min_separation_m": _f(samples[worst].min_separation_m),
+    if between_only:
+        why = f"between the samples at t={s.t:.2f} s and t={first.t:.2f} s (true {first.between_min_moving_separation_m:.3f} m): {why}"
+    return {"t": round(s.t, 4), "t_end": round(samples[b].t, 4), "min_separation_m": _f(violation_separation(samples[worst])),
+            "between_cycles": bool(between_only),
             "arm_speed_mps": _f(max(samples[i].arm_speed_mps for i in range(a, b + 1))), "state": s.state,
             "reason": s.reason, "person": pid, "person_xy": pxy, "nearest_track_m": _f(d_track),
             "supervisor_separation_m": _f(c.separation_m if c else None),
@@ -192,7 +209,7 @@ def _dt_of(samples) -> float:
 
 def record_of(index: int, file: str, loaded, res, wall_s: float) -> RunRecord:
     """Turn a ReplayResult (with samples and cycles) into a RunRecord."""
-    from safetyd.scoring import _dt, _episodes, owes_full_speed
+    from safetyd.scoring import _dt, _episodes, arm_moving, owes_full_speed, violation_episodes
     from safetyd.scoring import stop_times as scoring_stop_times
 
     samples, cycles = res.samples, res.cycles
@@ -222,11 +239,12 @@ def record_of(index: int, file: str, loaded, res, wall_s: float) -> RunRecord:
     stop_times = [round(t, 4) for t in scoring_stop_times(samples)]
     brake_times = []           # from each STOP/FAULT decision taken while the arm moved to the arm at rest
     for a, _ in _episodes(samples, lambda s: s.state in ("STOP", "FAULT")):
-        if a > 0 and samples[a - 1].arm_speed_mps > MOVING_MPS:
+        if a > 0 and arm_moving(samples[a - 1]):
             rest = next((s.t for s in samples[a:] if s.arm_speed_mps <= MOVING_MPS), samples[-1].t)
             brake_times.append(round(rest - samples[a].t, 4))
-    violations = [diagnose_violation(samples, cycles, a, b) for a, b in
-                  _episodes(samples, lambda s: s.arm_speed_mps > MOVING_MPS and s.min_separation_m < s_min)]
+    # the same episodes as result.json's protective_violations (a review found those found between
+    # two cycles counted there and missing here)
+    violations = [diagnose_violation(samples, cycles, a, b, s_min) for a, b in violation_episodes(samples, s_min)]
     false_stops = [diagnose_false_stop(samples, cycles, a) for a, _ in _episodes(samples, lambda s: s.state == "STOP")
                    if samples[a].reason not in BLIND_REASONS and samples[a].min_separation_m > samples[a].warning_distance_m]
     metrics = {k: v for k, v in res.metrics.items() if k not in TIMING_KEYS}

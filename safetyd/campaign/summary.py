@@ -124,9 +124,12 @@ def worst_cases(records) -> list[dict]:
                       "file": f"cases/{why}__{r.name}.yaml"})
 
     for r in records:
-        if r.violations:
+        # the record's diagnosed episodes are result.json's (safetyd.scoring.violation_episodes); the
+        # metric as well, so that a record without diagnoses (an older one) still shows its violation
+        if r.violations or (r.metrics.get("protective_violations") or 0) > 0:
             add("protective-violation", r, r.metrics.get("protective_violations"),
-                "; ".join(f"t={v['t']:.2f} s sep {v['min_separation_m']} m [{v['stage']}] {v['why']}" for v in r.violations))
+                "; ".join(f"t={v['t']:.2f} s sep {v['min_separation_m']} m [{v['stage']}] {v['why']}" for v in r.violations)
+                or "not diagnosed")
     r = _pick(records, "min_separation_while_moving_m", smallest=True)
     if r is not None:
         add("worst-min-separation-while-moving", r, r.metrics["min_separation_while_moving_m"])
@@ -138,7 +141,7 @@ def worst_cases(records) -> list[dict]:
             add("false-stop" if len(r.false_stops) == 1 else f"false-stop-{k + 1}", r, fs["t"],
                 f"t={fs['t']:.2f} s {fs['reason']} [{fs['stage']}] {fs['why']}")
     for r in records:
-        if not r.passed and not r.violations and not r.false_stops:
+        if not r.passed and not r.violations and not (r.metrics.get("protective_violations") or 0) and not r.false_stops:
             add("failed", r, None, "; ".join(r.failed_expectations))
     return cases
 
