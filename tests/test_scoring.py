@@ -291,11 +291,14 @@ def test_truth_arm_speed_bounds_the_surface_speed_of_a_link_turning_about_its_ax
         return GroundTruth(0.0, (), q, qd, links, link_speeds(links), np.zeros(3), 0.0, 1.0)
 
     qd = np.zeros(7)
-    qd[6] = 6.28                                       # wrist roll only: the segment's end points are at rest
+    qd[6] = 6.28                                       # wrist roll only: w2's segment end points are at rest
     gt = truth(qd)
-    assert gt.max_link_speed < 1e-12                   # the end-point figure, as before
+    assert gt.link_speeds["w2"] < 1e-12                # the end-point figure, as before
+    # the fastest surface: the mark's spheres (collision spheres since 7864328), centres 0.07 m off the
+    # roll axis, radius 0.03: their centres orbit (end-point speed 0.44 m/s), their surfaces spin on top
     fd = _surface_speed_fd(m, q, qd)
-    assert fd == pytest.approx(6.28 * 0.045, rel=1e-3)    # w2's surface, radius 0.045
+    assert fd == pytest.approx(6.28 * (0.07 + 0.03), rel=1e-3)
+    assert gt.max_link_speed == pytest.approx(6.28 * 0.07, rel=1e-3)
     v = arm_speed(m, gt)
     assert v >= fd - 1e-6 and v > MOVING_MPS_
     assert v == pytest.approx(fd, rel=1e-3)            # about its axis the bound is the surface speed
@@ -318,7 +321,8 @@ MOVING_MPS_ = 0.01
 def test_a_wrist_roll_next_to_a_person_is_a_violation_in_the_replay(monkeypatch):
     """The review's s03c: only joint 7 turns (the wrist's end points at rest), a person stands 3 cm
     from the wrist; the arm is made to ignore the daemon (always MOVE 1.0) so that the scoring alone is
-    under test.  Before the fix: 0 violations and no motion at all in result.json."""
+    under test.  Before the fix (and before the mark's spheres were collision shapes): 0 violations and no
+    motion at all in result.json."""
     import sim.hardware as H
     from safetyd.scenario import load_scenario
     from safetyd.scoring import MOVING_MPS
@@ -332,4 +336,5 @@ def test_a_wrist_roll_next_to_a_person_is_a_violation_in_the_replay(monkeypatch)
     m = res.metrics
     assert m["protective_violations"] >= 1
     assert m["min_separation_while_moving_m"] == pytest.approx(m["min_separation_m"], abs=0.01)
-    assert max(s.arm_speed_mps for s in res.samples) == pytest.approx(6.28 * 0.045, rel=0.05)
+    # the fastest surface is the mark's (0.07 m off the roll axis, radius 0.03; w2's own surface: 0.28 m/s)
+    assert max(s.arm_speed_mps for s in res.samples) == pytest.approx(6.28 * (0.07 + 0.03), rel=0.05)
