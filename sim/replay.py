@@ -337,7 +337,9 @@ def run_scenario(loaded: LoadedScenario, *, fidelity: str | None = None, seed: i
             cycles.append(_light(res))
         if progress is not None and (k % 10 == 0 or k == n - 1):
             progress((k + 1) / n)
-    daemon.shutdown()
+    shutdown_event = daemon.shutdown()
+    if recorder is not None:
+        recorder.event(shutdown_event)         # the log's last line, after the last cycle
     log.close()
     metrics = score(samples, s_min)
     transitions = [{"t": round(ev.t, 6), "from": ev.from_state, "to": ev.to_state, "reason": ev.reason}

@@ -95,6 +95,9 @@ class _SwapDecisions:
         self.rec.cycle(res)
         self.k += 1
 
+    def event(self, ev):
+        self.rec.event(ev)
+
 
 def test_cli_records_and_replays_a_recording(tmp_path):
     rec = tmp_path / "short.mcap"
