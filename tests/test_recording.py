@@ -305,6 +305,44 @@ def test_a_zone_file_error_inside_a_recording_names_the_recording(recorded, tmp_
 
 
 # ----------------------------------------------------------------------
+# the command line
+
+
+def test_an_interrupted_recording_is_kept_and_refused_as_incomplete(tmp_path, monkeypatch, capsys):
+    rec = tmp_path / "int.mcap"
+    real = Recorder.cycle
+
+    def cycle(self, res):
+        if self._k == 30:
+            raise KeyboardInterrupt
+        real(self, res)
+
+    monkeypatch.setattr(Recorder, "cycle", cycle)
+    assert main(["replay", str(_short(tmp_path)), "--record", str(rec), "--out", str(tmp_path / "o"), "--quiet"]) == 130
+    monkeypatch.undo()
+    m = _meta(rec)["safetyd"]
+    assert (m["complete"], m["interrupted"], m["cycles"]) == ("false", "KeyboardInterrupt", "30")
+    assert sum(1 for t, _ in _messages(rec) if t == "/cycle") == 30           # what was recorded is readable
+    capsys.readouterr()
+    assert main(["replay", str(rec)]) == 2
+    assert capsys.readouterr().err == (f"{rec}:1:1: (file): incomplete recording: the run was interrupted "
+                                       "(KeyboardInterrupt) after 30 cycles; there is no complete run to compare "
+                                       "with: record it again\n")
+
+
+def test_the_metadata_has_the_effective_seed_and_fidelity(tmp_path, capsys):
+    rec = tmp_path / "s.mcap"
+    assert main(["replay", str(_short(tmp_path)), "--seed", "4", "--record", str(rec), "--out", str(tmp_path / "o"),
+                 "--quiet"]) == 0
+    m = _meta(rec)["safetyd"]
+    assert (m["seed"], m["fidelity"], m["scenario"]) == ("4", "detections", "short")
+    assert json.loads((tmp_path / "o" / "result.json").read_text())["seed"] == 4
+    capsys.readouterr()
+    assert main(["replay", str(rec)]) == 0
+    assert capsys.readouterr().out == f"PASS {rec}: 91 cycles reproduced exactly: decisions, tracks and events (short, seed 4, detections)\n"
+
+
+# ----------------------------------------------------------------------
 # JSON and schemas
 
 

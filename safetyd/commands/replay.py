@@ -64,10 +64,18 @@ def run(args) -> int:
         recorder = None
         if args.record:
             from safetyd.recording import Recorder
-            recorder = Recorder(args.record, ls, args.fidelity)
-        with progress_bar(f"{ls.scenario.name}", disable=args.quiet) as bar:
-            res = sim.run_scenario(ls, fidelity=args.fidelity, seed=args.seed, events_path=out / "events.jsonl",
-                                   progress=bar, recorder=recorder)
+            recorder = Recorder(args.record, ls, args.fidelity, args.seed)
+        try:
+            with progress_bar(f"{ls.scenario.name}", disable=args.quiet) as bar:
+                res = sim.run_scenario(ls, fidelity=args.fidelity, seed=args.seed, events_path=out / "events.jsonl",
+                                       progress=bar, recorder=recorder)
+        except BaseException as e:      # Ctrl-C or a failure: keep what was recorded, marked partial
+            if recorder is not None:
+                try:
+                    recorder.close(interrupted=type(e).__name__)
+                except Exception:
+                    pass
+            raise
         if recorder is not None:
             recorder.close()
         path = res.write(out)
