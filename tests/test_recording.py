@@ -330,6 +330,15 @@ def test_an_interrupted_recording_is_kept_and_refused_as_incomplete(tmp_path, mo
                                        "with: record it again\n")
 
 
+def test_a_bad_record_path_is_refused_before_anything_runs(tmp_path, capsys):
+    sc = str(_short(tmp_path))
+    for path, why in ((tmp_path / "no" / "such" / "x.mcap", f"cannot write: no such directory '{tmp_path / 'no' / 'such'}'"),
+                      (tmp_path, "is a directory; give a file name (e.g. run.mcap)")):
+        assert main(["replay", sc, "--record", str(path), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+        assert capsys.readouterr().err == f"{path}:1:1: --record: {why}\n"
+    assert not (tmp_path / "o").exists()
+
+
 def test_the_metadata_has_the_effective_seed_and_fidelity(tmp_path, capsys):
     rec = tmp_path / "s.mcap"
     assert main(["replay", str(_short(tmp_path)), "--seed", "4", "--record", str(rec), "--out", str(tmp_path / "o"),

@@ -48,6 +48,8 @@ def run(args) -> int:
             raise ConfigError([ConfigIssue("(command line)", 1, 1, given[0],
                                            f"{given[0]} applies to scenarios; a recording replays its own inputs, "
                                            "zone file and fidelity, and prints whether its decisions are reproduced")])
+    if args.record:
+        _check_record_path(args.record)
     loaded = [load_scenario(f, args.zones) for f in files]      # all inputs validated before anything runs
     for r in recordings:
         if not Path(r).is_file():
@@ -87,6 +89,22 @@ def run(args) -> int:
         print(("PASS " if ok else "FAIL ") + f"{r}: {message}")
         failed += 0 if ok else 1
     return 1 if failed else 0
+
+
+def _check_record_path(record: str) -> None:
+    """--record names a file that can be created, checked before anything runs."""
+    import os
+
+    p = Path(record)
+    why = None
+    if p.is_dir():
+        why = "is a directory; give a file name (e.g. run.mcap)"
+    elif not p.parent.is_dir():
+        why = f"cannot write: no such directory {str(p.parent)!r}"
+    elif not os.access(p.parent, os.W_OK | os.X_OK) or (p.exists() and not os.access(p, os.W_OK)):
+        why = "cannot write: permission denied"
+    if why:
+        raise ConfigError([ConfigIssue(record, 1, 1, "--record", why)])
 
 
 def _print_result(res, path: Path) -> None:
