@@ -340,11 +340,9 @@ class Recording:
         if not any(c.n_frames for c in self.cycles):
             yield from self.cycles
             return
-        from mcap.reader import make_reader
-
         with open(self.path, "rb") as fh:
             try:
-                it = make_reader(fh).iter_messages(topics=self.camera_topics, log_time_order=False)
+                it = _in_file_order(fh, self.camera_topics)
             except Exception as e:
                 raise _bad(self.path, f"not a readable MCAP recording ({type(e).__name__}: {e})") from None
             for c in self.cycles:
@@ -366,6 +364,15 @@ class Recording:
                                               f"{type(e).__name__}: {e}") from None
                     frames.append(Frame(camera=d["frame_id"], seq=d["seq"], stamp=_unf(d["stamp"]), image=img))
                 yield replace(c, frames=frames)
+
+
+def _in_file_order(fh, topics=None):
+    """(schema, channel, message) in the order written, one chunk in memory at a time.  (The seeking
+    reader's insert-order queue decompresses every chunk before it yields the first message: a pixel
+    recording whole in memory.)"""
+    from mcap.reader import NonSeekingReader
+
+    return NonSeekingReader(fh).iter_messages(topics=topics, log_time_order=False)
 
 
 def scan_recording(path: str | Path) -> Recording:
@@ -398,7 +405,8 @@ def scan_recording(path: str | Path) -> Recording:
         cycles: list[_Cycle] = []
         camera_topics: set[str] = set()
         try:
-            messages = reader.iter_messages(log_time_order=False)     # in the order written
+            fh.seek(0)
+            messages = _in_file_order(fh)
             for _schema, channel, msg in messages:
                 _scan_message(path, channel.topic, msg.data, cycles, camera_topics, meta["fidelity"])
         except ConfigError:

@@ -453,6 +453,11 @@ def test_a_pixels_recording_is_replayed_with_its_frames_decoded_cycle_by_cycle(t
             for c in scanned.iter_cycles()]
     assert back == sent                                           # lossless, in their cycles
     assert all(c.frames == [] for c in scanned.cycles)            # and not kept once yielded
+    from safetyd.recording import _in_file_order
+    size = path.stat().st_size
+    with open(path, "rb") as fh:                                  # read as a stream: the first message comes
+        next(_in_file_order(fh))                                  # before the rest of the file is read
+        assert size > 8e6 and fh.tell() < size / 4, (fh.tell(), size)
     ok, msg = regression_replay(path)
     assert ok and msg == "31 cycles reproduced exactly: decisions, tracks and events (short, seed 3, pixels)", msg
     k = next(i for i, f in enumerate(sent) if len(f) == 2)
