@@ -489,5 +489,8 @@ def test_a_urdf_named_by_path_is_fingerprinted(tmp_path):
     assert ok and msg.endswith(f" (note: {urdf} is not the URDF recorded: sha256 {now[:12]}..., recorded "
                                f"{_meta(path)['safetyd']['urdf_sha256'][:12]}...)"), msg
     urdf.unlink()
-    assert _refused(path) == (f"the attached zone file's robot.model {urdf} is not a file here (a relative path is "
-                              "taken from the working directory)")
+    msg = _refused(path)           # bad input naming the recording (a zone file check that reads the URDF, where
+    assert msg in (f"the attached zone file's robot.model {urdf} is not a file here (a relative path is "   # there
+                   "taken from the working directory)",                                                       # is one,
+                   f"attached zones.yaml:5:3: robot.model: cannot use arm model '{urdf}': [Errno 2] No such file "  # says
+                   f"or directory: '{urdf}'"), msg                                                            # it first)
