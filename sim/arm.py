@@ -290,7 +290,13 @@ class ArmController:
         return self.model.clip(self.task.q(0.0))
 
     def receive(self, command: Command, t: float) -> None:
-        """A command arrived at sim time t."""
+        """A command arrived at sim time t.  One with a non-finite number in it is
+        refused as a controller would refuse it: the arm holds (before, a NaN speed
+        scale made every joint NaN, then crashed the trajectory lookup)."""
+        nums = (command.stamp, command.speed_scale, command.reorient_azimuth, command.max_joint_speed,
+                command.joint1_velocity)
+        if not all(v is None or math.isfinite(v) for v in nums):
+            command = Command.hold(command.stamp if math.isfinite(command.stamp) else t)
         self.command = command
         self.command_time = t
 

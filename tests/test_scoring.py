@@ -226,8 +226,9 @@ def test_minima_do_not_depend_on_where_a_nan_sits(key):
 
 
 def test_nan_truth_from_the_simulator_is_not_an_arm_at_rest():
-    """A NaN speed scale reaching the simulated arm makes its joints NaN (the review's s11b): the
-    truth's speed and separation must stay NaN, not 0.0 m/s / far."""
+    """NaN joints in the simulated arm (the review's s11b reached them with a NaN speed scale, which
+    the simulated controller now refuses: the arm holds) must give a NaN truth speed and separation,
+    not 0.0 m/s / far."""
     from safetyd.scenario import load_scenario
     from safetyd.types import Command, CommandMode
     from sim.ground_truth import arm_speed, min_separation
@@ -239,6 +240,10 @@ def test_nan_truth_from_the_simulator_is_not_an_arm_at_rest():
         w.step_to(1.0)
         w.apply(Command(1.0, CommandMode.MOVE, float("nan")))
         w.step_to(1.5)
+        assert np.isfinite(w.ground_truth().q).all() and w.controller.command.mode == CommandMode.HOLD
+        w._q = [float("nan")] * len(w._q)                 # NaN joints by other means
+        w._qd = [float("nan")] * len(w._qd)
+        w._cache.clear()
         gt = w.ground_truth()
         assert np.isnan(gt.q).all()
         assert math.isnan(gt.max_link_speed) and math.isnan(arm_speed(w.model, gt))

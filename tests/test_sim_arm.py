@@ -70,6 +70,29 @@ def test_hold_brakes_within_the_stopping_time(zones):
     w.close()
 
 
+@pytest.mark.parametrize("field", ["speed_scale", "max_joint_speed", "stamp"])
+def test_a_command_with_a_nan_in_it_is_refused_and_the_arm_brakes_as_for_a_hold(zones, field):
+    """A real controller refuses a malformed command; the simulated one used to integrate a NaN speed
+    scale into NaN joints and then crash its trajectory lookup (review finding)."""
+    w = _world(zones)
+    _drive(w, 1.0)
+    assert w.ground_truth().max_link_speed > 0.5
+    t_bad = w.t
+    kw = {"speed_scale": 1.0, "max_joint_speed": None, "stamp": None}
+    kw[field] = float("nan")
+
+    def bad(t):
+        return Command(t if kw["stamp"] is None else kw["stamp"], CommandMode.MOVE, kw["speed_scale"],
+                       max_joint_speed=kw["max_joint_speed"])
+    rec = []
+    _drive(w, t_bad + 1.0, command=bad, record=rec)
+    assert all(np.isfinite(g.q).all() for _, g in rec)
+    assert w.controller.command.mode == CommandMode.HOLD
+    T_s = zones.robot.stopping_time_s
+    assert max(g.max_link_speed for t, g in rec if t >= t_bad + 1.2 * T_s + 2 * CYCLE) < 0.01
+    w.close()
+
+
 def test_dead_man_stops_the_arm_when_commands_stop(zones):
     w = _world(zones, dead_man_s=0.25)
     _drive(w, 1.0)                                  # joint 1 near its top speed
