@@ -288,6 +288,9 @@ def test_a_malformed_recording_exits_2_on_the_command_line(recorded, tmp_path, c
     bad = rewrite(path, tmp_path / "nojoints.mcap", lambda t, d: None if t == "/joints" and d["cycle"] == 7 else d)
     assert main(["replay", str(bad)]) == 2
     assert capsys.readouterr().err == f"{bad}:1:1: (file): cycle 7: no /joints message\n"
+    upper = bad.rename(tmp_path / "NOJOINTS.MCAP")      # a recording whatever the case of its suffix
+    assert main(["replay", str(upper)]) == 2
+    assert capsys.readouterr().err == f"{upper}:1:1: (file): cycle 7: no /joints message\n"
 
 
 def test_a_zone_file_error_inside_a_recording_names_the_recording(recorded, tmp_path):

@@ -35,8 +35,8 @@ def run(args) -> int:
     from safetyd.scenario import load_scenario
     from safetyd import simulator
 
-    recordings = [s for s in args.scenarios if s.endswith(".mcap")]
-    files = [s for s in args.scenarios if not s.endswith(".mcap")]
+    recordings = [s for s in args.scenarios if s.lower().endswith(".mcap")]
+    files = [s for s in args.scenarios if not s.lower().endswith(".mcap")]
     if args.record and len(files) != 1:
         raise ConfigError([ConfigIssue("(command line)", 1, 1, "--record", "record needs exactly one scenario")])
     if args.seed is not None and args.seed < 0:
