@@ -62,7 +62,9 @@ class PoseCheck:
     then the mark is searched for anywhere in the frames without the
     encoders (``safetyd.servo.mark_search``).  That estimate counts only
     when it agrees with the encoders (within ``agree_m``) or disagrees
-    grossly (by ``gross_m`` or more): in between, a partly hidden sphere
+    grossly (by ``gross_m`` or more, and seen in two cameras at least: a
+    latched FAULT is not made of one camera's blobs, which clothing of the
+    mark's colours can line up): in between, a partly hidden sphere
     (no arm occlusion model without trusted joint angles) could bias it by
     a few centimetres, and the window search is the judge there.  With no
     estimate at all, health stops the arm once the newest estimate is
@@ -128,6 +130,8 @@ class PoseCheck:
                 return None
             dp, _ = pose_disagreement(found[0], X_enc)
             if self.agree_m < dp < self.gross_m:
+                return None
+            if dp >= self.gross_m and found[2] < 2:     # a gross error (a latched FAULT) needs two views
                 return None
             self.last_rms_px = found[1]
             self.last_searched = True

@@ -34,16 +34,50 @@ def dressed_people(n=5, radius=1.3):
                  for i in range(n))
 
 
-def render(qd, humans=()):
+def render(qd, humans=(), masks=False):
     w = sim_world.World(WorldSpec(zones=ZONES, arm_task=[(0.0, tuple(qd))], sensor_noise_sigma=2.0,
                                   face_px=192, supersample=2, humans=humans))
     w.step_to(0.05)
     q = np.array(w.joint_state().positions, float)
     cams = list(w.cameras.values())
     imgs = [w.render(c.name) for c in cams]
+    people = [w.person_masks()[c.name] for c in cams] if masks else None
     model = w.model
     w.close()
-    return model, cams, imgs, q
+    return (model, cams, imgs, q, people) if masks else (model, cams, imgs, q)
+
+
+def paint_out_mark(model, cams, imgs, q, grey=(128, 128, 128)):
+    """The frames with the mark's spheres painted over in the ceiling's grey."""
+    out = []
+    for cam, im in zip(cams, imgs):
+        im = im.copy()
+        px, inside = cam.project_base(np.stack(list(model.mark_points(q).values())))
+        rows, cols = np.mgrid[0:im.shape[0], 0:im.shape[1]]
+        for (cx, cy), ok in zip(px, inside):
+            if ok:
+                im[(cols - cx) ** 2 + (rows - cy) ** 2 <= 18 ** 2] = grey
+        out.append(im)
+    return out
+
+
+def confetti(img, mask, rng, r_px, spacing):
+    """Clothing printed with discs of the five mark colours (radius ~r_px, ~spacing apart) on the
+    person pixels of mask: small round blobs of every colour, as the mark's spheres are."""
+    import cv2
+    bgr = [(0, 255, 0), (255, 0, 255), (255, 255, 0), (0, 255, 255), (255, 0, 0)]
+    layer = img.copy()
+    H, W = mask.shape
+    for y in np.arange(0, H, spacing):
+        for x in np.arange(0, W, spacing):
+            cx, cy = x + rng.uniform(-0.3, 0.3) * spacing, y + rng.uniform(-0.3, 0.3) * spacing
+            if 0 <= int(cy) < H and 0 <= int(cx) < W and mask[int(cy), int(cx)]:
+                cv2.circle(layer, (int(round(cx * 16)), int(round(cy * 16))),
+                           int(round(r_px * rng.uniform(0.8, 1.2) * 16)), bgr[rng.integers(5)], -1,
+                           lineType=cv2.LINE_AA, shift=4)
+    out = img.copy()
+    out[mask] = layer[mask]
+    return out
 
 
 @pytest.fixture(scope="module")
@@ -102,18 +136,61 @@ def test_with_the_mark_painted_out_people_in_its_colours_give_no_estimate(scenes
     colours are the only candidates, and no pose is made of them, with right or wrong encoders."""
     ms = MarkSearch()
     for model, cams, imgs, q in scenes:
-        painted = []
-        for cam, im in zip(cams, imgs):
-            im = im.copy()
-            px, inside = cam.project_base(np.stack(list(model.mark_points(q).values())))
-            rows, cols = np.mgrid[0:im.shape[0], 0:im.shape[1]]
-            for (cx, cy), ok in zip(px, inside):
-                if ok:
-                    im[(cols - cx) ** 2 + (rows - cy) ** 2 <= 18 ** 2] = (128, 128, 128)
-            painted.append(im)
+        painted = paint_out_mark(model, cams, imgs, q)
         # the clothing is there to be found: four or more of the colours in some camera
         assert max(len(ms.detector.candidates(im, cam.circle_mask())) for cam, im in zip(cams, painted)) >= 4
         assert ms.hypothesis(cams, painted) is None
         q_enc = q.copy()
         q_enc[0] += math.radians(90)
         assert check(model, cams, painted, q_enc)[0] is None
+
+
+def test_confetti_clothing_in_the_marks_colours_never_makes_a_gross_mismatch_and_bounds_the_search():
+    """A review's finding: four people in clothing printed with discs of the five mark colours, the mark
+    hidden, the encoders right.  One camera's discs can line up with a rigid mark within 2.5 px (the
+    first search took 4 of 436 such checks for a 0.5-1.7 m error: a latched FAULT), and with every
+    combination tried a check cost up to 340 ms (beyond the 0.1 s cycle limit: a cycle_overrun FAULT).
+    Now a gross disagreement needs two views, and the combinations that could be one mark are bounded:
+    no gross report, at most 30 PnP fits per camera."""
+    rng = np.random.default_rng(7)
+    fits = []
+    orig = MarkSearch._pnp
+    MarkSearch._pnp = staticmethod(lambda *a: (fits.append(1), orig(*a))[1])
+    try:
+        reports, checks = [], 0
+        for qd in POSES[:4]:
+            people = tuple(HumanSpec(id=f"p{i}", rgb=(200, 200, 200), path=((0.0, r * math.cos(a), r * math.sin(a)),))
+                           for i, (r, a) in enumerate(zip(rng.uniform(0.7, 1.6, 4), rng.uniform(0, 2 * math.pi, 4))))
+            model, cams, imgs, q, masks = render(qd, people, masks=True)
+            hidden = paint_out_mark(model, cams, imgs, q)
+            for _ in range(4):
+                r_px = rng.uniform(3, 8)
+                frames = [confetti(im, m, rng, r_px, r_px * rng.uniform(2.5, 5.0)) for im, m in zip(hidden, masks)]
+                ms = MarkSearch()
+                cands = ms.candidates(cams, frames)
+                assert max(len(c) for c in cands) == 5 and max(len(b) for c in cands for b in c.values()) == 5
+                fits.clear()
+                ms.hypothesis(cams, frames, cands)
+                assert len(fits) <= 2 * ms.settings.max_hypotheses
+                err, _ = check(model, cams, frames, q)
+                checks += 1
+                if err is not None:
+                    reports.append(err)
+    finally:
+        MarkSearch._pnp = staticmethod(orig)
+    assert checks == 16 and all(e < 0.15 for e in reports), reports
+
+
+def test_a_degenerate_estimate_is_no_estimate_not_an_error():
+    """Observations that leave the estimator's normal equations singular (here: every weight 0) gave a
+    LinAlgError, which the daemon turns into FAULT internal_error; now the estimate is not ok."""
+    from safetyd.camera import FisheyeCamera
+    from safetyd.servo.pose_estimate import default_points_tool, estimate_tool_pose
+    cams = [FisheyeCamera.from_config(c) for c in ZONES.cameras]
+    pts = default_points_tool()
+    X = np.eye(4)
+    X[:3, 3] = [0.5, 0.0, 1.0]
+    _, _, ok = estimate_tool_pose(cams, [{n: np.array([300.0, 200.0]) for n in pts}, {}], X,
+                                  weights=[{n: 0.0 for n in pts}, {}])
+    assert ok is False
+

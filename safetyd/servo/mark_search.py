@@ -6,33 +6,37 @@ colour from being taken for the mark; but an encoder error large enough to
 move the mark's image out of that window gives no estimate at all.  This
 search does not lean on the encoders:
 
-1. **Candidates.** In every camera's lens circle, the three largest blobs of
+1. **Candidates.** In every camera's lens circle, the five largest blobs of
    each of the mark's five colours (``MarkDetector.candidates``), no larger
    than a whole sphere at ``min_range_m`` from the camera.
-2. **Hypotheses.** In each camera, every choice of at most one candidate per
-   colour with at least ``min_points`` colours: the tool pose that projects
-   the mark's points onto them (PnP on the rays, ``cv2.SOLVEPNP_SQPNP``), kept
-   when its reprojection error is under ``max_rms_px`` and the tool is within
-   the arm's reach: most colours and largest candidates first, the first
-   that fits is the camera's hypothesis, the best of all cameras the search's.
+2. **Hypotheses.** In each camera, the choices of at most one candidate per
+   colour with at least ``min_points`` colours that could be one mark (every
+   two blobs' radii within 2.5x and at most 10 radii apart: a backtracking
+   walk, so clutter costs little), most colours and largest candidates first,
+   at most ``max_hypotheses`` (30) of them: the tool pose that projects the
+   mark's points onto them (PnP on the rays, ``cv2.SOLVEPNP_SQPNP``); the
+   first within ``max_rms_px`` of reprojection error with the tool within the
+   arm's reach is the camera's hypothesis, the best of all cameras the search's.
 3. **Estimate.** In every camera, the candidate nearest each point's
-   projection from the hypothesis (within 15 px) that shows 0.6-1.5 of a
+   projection from the hypothesis (within 15 px) that shows 0.5-1.5 of a
    whole sphere's area (there is no arm occlusion model without trusted
-   joint angles: partly hidden spheres are left out); the pose check's
+   joint angles: mostly hidden spheres are left out); the pose check's
    estimator (``safetyd.servo.pose_estimate``: virtual visual servoing over
    all cameras, its own acceptance test) from there; once more with the
-   candidates within 4 px of that estimate's projection.
+   candidates within 4 px of that estimate's projection.  It reports in how
+   many cameras two or more points were found: the pose check takes a
+   gross disagreement (a latched FAULT) only from two such views.
 
 What can fool it is four or more blobs of four different mark colours that
-a rigid mark could project onto within a pixel or two: clothing does not
-line up like that by chance.  ``tests/test_servo_mark_search.py`` measures
-it on rendered frames: gross encoder errors found, people in every mark
-colour not taken for the mark.
+a rigid mark could project onto within a pixel or two, in two cameras at
+once: clothing does not line up like that by chance (a second copy of the
+mark would).  ``tests/test_servo_mark_search.py`` measures it on rendered
+frames: gross encoder errors found, people in every mark colour and in
+confetti of them not taken for the mark, and the cost bounded.
 """
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass
 from typing import Sequence
@@ -47,8 +51,12 @@ from safetyd.types import FloatArray
 
 @dataclass(frozen=True)
 class SearchSettings:
-    per_colour: int = 3            # candidates per colour and camera
+    per_colour: int = 5            # candidates per colour and camera
     min_points: int = 4            # colours a hypothesis needs in one camera
+    max_radius_ratio: float = 2.5  # two blobs of one mark: radii within this factor
+    max_spread: float = 10.0       # ... and at most this many (larger) radii apart
+    max_hypotheses: int = 30       # PnP fits per camera at most (the cost's bound: ~0.15 ms each)
+    min_area_ratio: float = 0.5    # a point of the estimate shows at least this much of a whole sphere
     max_rms_px: float = 2.5        # a hypothesis' reprojection error (its PnP)
     max_incidence_deg: float = 80.0    # rays beyond this leave PnP's plane (z -> 0)
     min_range_m: float = 0.15      # the nearest a mark sphere comes to a camera (bounds a candidate's area)
@@ -82,40 +90,70 @@ class MarkSearch:
                                                              max_area).items() if n in self.points_tool}
                 for cam, img in zip(cameras, images)]
 
+    def _combinations(self, cands: dict[str, list[MarkBlob]]) -> list[tuple[tuple[str, int], ...]]:
+        """Choices of at most one candidate per colour, at least ``min_points``
+        colours, that could be one mark: every two blobs' radii within
+        ``max_radius_ratio`` and their distance within ``max_spread`` radii
+        (the spheres are 0.03 m, at most ~0.15 m apart and at about the same
+        range: at most ~8 radii apart in the image).  Most colours first, then
+        the candidates' ranks (largest first); at most ``max_hypotheses``."""
+        st = self.settings
+        names = list(cands)
+        r = {n: [math.sqrt(b.area_px / math.pi) for b in cands[n]] for n in names}
+        found: list[tuple[tuple[str, int], ...]] = []
+
+        def fits(n, i, chosen):
+            ri, pi = r[n][i], cands[n][i].px
+            for m, j in chosen:
+                rj = r[m][j]
+                if max(ri, rj) > st.max_radius_ratio * min(ri, rj):
+                    return False
+                if math.hypot(*(pi - cands[m][j].px)) > st.max_spread * max(ri, rj):
+                    return False
+            return True
+
+        def walk(k, chosen, skipped):
+            if len(found) >= 50 * st.max_hypotheses:
+                return
+            if k == len(names):
+                if len(chosen) >= st.min_points:
+                    found.append(tuple(chosen))
+                return
+            n = names[k]
+            for i in range(len(cands[n])):
+                if fits(n, i, chosen):
+                    walk(k + 1, chosen + [(n, i)], skipped)
+            if len(names) - skipped - 1 >= st.min_points:
+                walk(k + 1, chosen, skipped + 1)
+
+        walk(0, [], 0)
+        found.sort(key=lambda c: (-len(c), sum(i for _, i in c)))         # stable
+        return found[:st.max_hypotheses]
+
     def hypothesis(self, cameras: Sequence, images: Sequence[np.ndarray],
                    candidates: list[dict[str, list[MarkBlob]]] | None = None) -> tuple[FloatArray, float] | None:
         """(X_B_tool, rms px) of the best single-camera hypothesis, or None.
 
-        In each camera the choices are tried most colours first, then by the
-        candidates' ranks (the largest first), and the first whose PnP fits
-        within ``max_rms_px`` is that camera's hypothesis."""
+        In each camera the choices that could be one mark (``_combinations``)
+        are tried in their order, and the first whose PnP fits within
+        ``max_rms_px`` with the tool within reach is that camera's hypothesis."""
         st = self.settings
         cands_all = self.candidates(cameras, images) if candidates is None else candidates
         a_max = math.cos(math.radians(st.max_incidence_deg))
         best: tuple[FloatArray, float] | None = None
         for cam, cands in zip(cameras, cands_all):
-            names = list(cands)
-            if len(names) < st.min_points:
+            if len(cands) < st.min_points:
                 continue
-            rays = {n: cam.unproject(np.array([b.px for b in cands[n]])) for n in names}
-            found = None
-            for r in range(len(names), st.min_points - 1, -1):
-                picks = [(subset, pick) for subset in itertools.combinations(names, r)
-                         for pick in itertools.product(*(range(len(cands[n])) for n in subset))]
-                picks.sort(key=lambda sp: sum(sp[1]))             # stable: ties keep their order
-                for subset, pick in picks:
-                    R_ = np.array([rays[n][i] for n, i in zip(subset, pick)])
-                    if (R_[:, 2] < a_max).any():
-                        continue
-                    got = self._pnp(cam, np.array([self.points_tool[n] for n in subset]), R_)
-                    if got is not None and got[1] <= st.max_rms_px \
-                            and float(np.linalg.norm(got[0][:3, 3])) <= st.reach_m:
-                        found = got
-                        break
-                if found is not None:
+            rays = {n: cam.unproject(np.array([b.px for b in cands[n]])) for n in cands}
+            for combo in self._combinations(cands):
+                R_ = np.array([rays[n][i] for n, i in combo])
+                if (R_[:, 2] < a_max).any():
+                    continue
+                got = self._pnp(cam, np.array([self.points_tool[n] for n, _ in combo]), R_)
+                if got is not None and got[1] <= st.max_rms_px and float(np.linalg.norm(got[0][:3, 3])) <= st.reach_m:
+                    if best is None or got[1] < best[1]:
+                        best = got
                     break
-            if found is not None and (best is None or found[1] < best[1]):
-                best = found
         return best
 
     @staticmethod
@@ -156,16 +194,18 @@ class MarkSearch:
                     continue
                 d = [float(np.hypot(*(b.px - px[i]))) for b in cands[n]]
                 j = int(np.argmin(d))
-                if d[j] <= tol_px and 0.6 <= cands[n][j].area_px / areas[i] <= 1.5:
+                if d[j] <= tol_px and self.settings.min_area_ratio <= cands[n][j].area_px / areas[i] <= 1.5:
                     ob[n] = cands[n][j].px
             out.append(ob)
         return out
 
-    def estimate(self, cameras: Sequence, images: Sequence[np.ndarray]) -> tuple[FloatArray, float] | None:
-        """(X_B_tool, rms px) refined over every camera, or None when no
+    def estimate(self, cameras: Sequence, images: Sequence[np.ndarray]) -> tuple[FloatArray, float, int] | None:
+        """(X_B_tool, rms px, views) refined over every camera, or None when no
         hypothesis or the estimator does not accept the refinement.  The
         candidates nearest the hypothesis' projection (within 15 px) give a
-        first estimate, those nearest that estimate's (within 4 px) the final one."""
+        first estimate, those nearest that estimate's (within 4 px) the final
+        one; views: the cameras in which at least two points of it were found
+        (two views of one rigid mark: what clothing does not fake)."""
         cands = self.candidates(cameras, images)
         h = self.hypothesis(cameras, images, cands)
         if h is None:
@@ -176,4 +216,4 @@ class MarkSearch:
             X, rms, ok = estimate_tool_pose(list(cameras), obs, X, points_tool=self.points_tool)
             if not ok:
                 return None
-        return X, rms
+        return X, rms, sum(len(o) >= 2 for o in obs)

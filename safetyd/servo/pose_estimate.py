@@ -167,7 +167,10 @@ def estimate_tool_pose(cameras: Sequence, observations, X_init: FloatArray,
         H = J.T @ J
         g = J.T @ e
         # xi = -(J^T J + mu I)^-1 J^T e
-        xi = -np.linalg.solve(H + mu * I6, g)
+        try:
+            xi = -np.linalg.solve(H + mu * I6, g)
+        except np.linalg.LinAlgError:           # singular (degenerate points): no estimate, not an error
+            break
         step = math.sqrt(float(xi @ xi))
         if step < settings.step_tol:            # converged: the step would move X by < step_tol
             converged = True
