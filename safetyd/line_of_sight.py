@@ -32,6 +32,18 @@ import numpy as np
 from safetyd.geometry import segment_distances
 from safetyd.types import FloatArray, LinkState
 
+# a ball this small (a zero-length capsule: the end-effector mark's 3 cm spheres) hides no person: it is
+# part of the arm for the distances, not an occluder of sight lines (with the 5 cm margin it would block
+# like an 8 cm ball, and the arm, stopped, kept a cell it shaded "possibly occupied" for good)
+MIN_OCCLUDING_BALL_RADIUS_M = 0.04
+
+
+def occluding_links(links: Iterable[LinkState]) -> list[LinkState]:
+    """The links that can hide a person: all but balls under MIN_OCCLUDING_BALL_RADIUS_M."""
+    return [l for l in links if not (l.radius < MIN_OCCLUDING_BALL_RADIUS_M
+                                      and np.array_equal(np.asarray(l.a), np.asarray(l.b)))]
+
+
 _RINGS = ((0.0, 1), (1 / 3, 6), (2 / 3, 12), (1.0, 18))     # (fraction of the radius, points)
 
 
@@ -56,7 +68,7 @@ class LineOfSight:
                people: Iterable[tuple[Sequence[float], float, float]] = ()) -> None:
         """people: (xy, radius, height) of the confirmed tracks (they hide
         what stands behind them)."""
-        links = list(links)
+        links = occluding_links(links)
         a = [l.a for l in links] + [(p[0][0], p[0][1], 0.0) for p in people]
         b = [l.b for l in links] + [(p[0][0], p[0][1], p[2]) for p in people]
         r = [l.radius for l in links] + [p[1] for p in people]

@@ -58,6 +58,7 @@ import cv2
 import numpy as np
 
 from safetyd.geometry import paired_segment_distances, segment_distances
+from safetyd.line_of_sight import occluding_links
 from safetyd.types import FloatArray, LinkState, Track, TrackStatus
 
 AXIS_FRACTIONS = (0.3, 0.6, 0.9)        # sample points on a standing person's axis (fraction of the height)
@@ -155,9 +156,10 @@ class UnseenSpace:
         cycle (they hide what stands behind them); tracks: every track (the
         floor they stand on is theirs)."""
         links = tuple(links)
-        self._links = links
+        self._links = links                       # (every link has its stand-in)
+        blockers = occluding_links(links)         # (the mark's small balls hide nobody)
         people = list(occluding_people)
-        occ = self._occluders(links, people)
+        occ = self._occluders(blockers, people)
         ks = sorted({self._cam_index[n] for n in ready_cameras if n in self._cam_index})
         track_xy = np.array([np.asarray(t.xy, float)[:2] for t in tracks], float).reshape(-1, 2)
         finite = occ is not None and np.isfinite(track_xy).all() and bool(self._cam_finite[ks].all())
@@ -178,7 +180,7 @@ class UnseenSpace:
                 wxy = self._wxy[sel]
                 d = np.hypot(wxy[None, :, 0] - track_xy[:, 0, None], wxy[None, :, 1] - track_xy[:, 1, None])
                 keep |= (d <= 2.0 * self.person_radius).any(axis=0)
-            n_links = len(links)
+            n_links = len(blockers)
             if n_links:
                 rest = np.flatnonzero(~keep)
                 keep[rest] = self._inside_arm_cells(a[:n_links], b[:n_links], r[:n_links] - self.margin,
@@ -276,7 +278,7 @@ class UnseenSpace:
         ``update`` applies to its ready cameras, camera by camera); the cells
         the arm itself fills are False for every camera.  For layout checks
         (safetyd.coverage), not the cycle."""
-        links = tuple(links)
+        links = occluding_links(links)
         occ = self._occluders(links, [])
         out = np.zeros((len(camera_names), len(self._w)), bool)
         if occ is None:

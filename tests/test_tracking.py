@@ -466,6 +466,33 @@ def test_line_of_sight_is_blocked_by_links_and_people_and_gives_nothing_on_bad_i
     assert not los.sees((0.35, 1.2))
 
 
+def test_the_marks_small_balls_hide_no_one_but_a_ball_the_size_of_a_head_does(one_cam):
+    """The end-effector mark's 3 cm spheres are arm links for the distances (collision spheres), not
+    occluders: with the 5 cm margin each would block like an 8 cm ball, and in a pixel campaign run the
+    stopped arm kept a cell it shaded "possibly occupied" for good (c4-0012: STOP unseen_space from
+    11.9 s to the end, nobody in the room).  A bigger ball still hides what is behind it."""
+    from safetyd.line_of_sight import MIN_OCCLUDING_BALL_RADIUS_M, LineOfSight
+    from safetyd.types import LinkState
+    from safetyd.unseen_space import UnseenSpace
+    los = LineOfSight([one_cam], body_heights_m=(1.05, 1.58))
+    target = np.array([1.55, 0.0])
+    cam = np.asarray(one_cam.position_B, float)
+    # a ball on the sight line to the person's 1.05 m and 1.58 m points: at each, a third of the way
+    on_line = [cam + (np.r_[target, h] - cam) / 3 for h in (1.05, 1.58)]
+    def balls(r):
+        return [LinkState(f"b{i}", p.copy(), p.copy(), r, np.zeros(3), np.zeros(3)) for i, p in enumerate(on_line)]
+    los.update(balls(0.03), [one_cam.name])
+    assert los.sees(tuple(target))
+    los.update(balls(MIN_OCCLUDING_BALL_RADIUS_M + 0.06), [one_cam.name])
+    assert not los.sees(tuple(target))
+    # the unseen space alike, and the balls still have their stand-ins (they are the arm)
+    us = UnseenSpace([one_cam], person_height_m=1.75, person_radius_m=0.25, speed_mps=2.0)
+    small = us.seen_by_each(balls(0.03), [one_cam.name])
+    big = us.seen_by_each(balls(0.1), [one_cam.name])
+    k = int(np.argmin(np.hypot(*(us.watched_xy - target).T)))
+    assert small[0, k] and not big[0, k]
+
+
 def _walk_then_vanish(trk, clear):
     """Walked to 0.9 m from the arm's axis, then no detections for 10 s."""
     t = feed(trk, lambda t: (3.0 - 1.05 * t, 0.3), 0.0, 2.0)
