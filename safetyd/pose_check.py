@@ -11,6 +11,7 @@ A biased or slipped encoder shows as a distance above
 
 from __future__ import annotations
 
+import math
 from collections import deque
 
 import numpy as np
@@ -48,6 +49,24 @@ class JointHistory:
         return last_q if stamp - last_t < 0.05 else None
 
 
+def one_joint_miss_m(arm: ArmModel, q: np.ndarray, p_B: np.ndarray) -> float:
+    """Distance (m) from p_B to the nearest tool position that the encoder
+    reading q with one joint angle changed (any amount) would give: turning
+    joint j alone moves the tool on a circle about j's axis, so the distance
+    is to the nearest of those circles (closed form; joint limits ignored)."""
+    p = arm.tool_pose(q)[:3, 3]
+    p_B = np.asarray(p_B, float)
+    best = float(np.linalg.norm(p_B - p))
+    for o, axis in arm.joint_frames(q):
+        rel = p - o
+        c = o + axis * float(rel @ axis)
+        rho = float(np.linalg.norm(rel - axis * float(rel @ axis)))
+        x = p_B - c
+        h = float(x @ axis)
+        best = min(best, math.hypot(h, float(np.linalg.norm(x - axis * h)) - rho))
+    return best
+
+
 class PoseCheck:
     """Reports the *smallest* disagreement of the last ``confirm`` estimates:
     a biased encoder disagrees in every check and still shows (after
@@ -62,8 +81,9 @@ class PoseCheck:
     then the mark is searched for anywhere in the frames without the
     encoders (``safetyd.servo.mark_search``).  That estimate counts only
     when it agrees with the encoders (within ``agree_m``) or disagrees
-    grossly (by ``gross_m`` or more, and seen in two cameras at least: a
-    latched FAULT is not made of one camera's blobs, which clothing of the
+    grossly (by ``gross_m`` or more, and seen in two cameras at least, or
+    where one wrong joint angle would have put the tool, ``one_joint_miss_m``:
+    a latched FAULT is not made of one camera's blobs, which clothing of the
     mark's colours can line up): in between, a partly hidden sphere
     (no arm occlusion model without trusted joint angles) could bias it by
     a few centimetres, and the window search is the judge there.  With no
@@ -131,7 +151,9 @@ class PoseCheck:
             dp, _ = pose_disagreement(found[0], X_enc)
             if self.agree_m < dp < self.gross_m:
                 return None
-            if dp >= self.gross_m and found[2] < 2:     # a gross error (a latched FAULT) needs two views
+            if dp >= self.gross_m and found[2] < 2 and one_joint_miss_m(self.arm, q, found[0][:3, 3]) > 0.03:
+                # one camera's blobs can line up like a mark (clothing in its colours): a gross error, a latched
+                # FAULT, needs two views, or a tool where one wrong joint angle would have put it
                 return None
             self.last_rms_px = found[1]
             self.last_searched = True

@@ -194,3 +194,25 @@ def test_a_degenerate_estimate_is_no_estimate_not_an_error():
                                   weights=[{n: 0.0 for n in pts}, {}])
     assert ok is False
 
+
+
+def test_one_joint_miss_is_zero_for_a_tool_one_wrong_joint_explains_and_large_for_clutter():
+    """A gross error seen by one camera only counts where one wrong joint angle would put the tool:
+    each joint alone moves it on a circle about its axis.  The confetti false hypotheses of the
+    review were 0.07-0.32 m from every such circle; the threshold is 0.03 m."""
+    from safetyd.arm_model import ArmModel
+    from safetyd.pose_check import one_joint_miss_m
+    arm = ArmModel.load("pa10")
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q = np.radians(rng.uniform(-60, 60, 7))
+        for j in range(7):
+            q2 = q.copy()
+            q2[j] += rng.uniform(-3, 3)
+            assert one_joint_miss_m(arm, q, arm.tool_pose(q2)[:3, 3]) < 1e-9
+        q3 = q + np.radians(rng.uniform(20, 40, 7)) * rng.choice([-1, 1], 7)   # every joint off
+        far = [one_joint_miss_m(arm, q, arm.tool_pose(q3)[:3, 3] + rng.normal(0, 0.3, 3))]
+        assert far[0] > 0.0
+    misses = [one_joint_miss_m(arm, np.radians(rng.uniform(-60, 60, 7)), rng.uniform(-1, 1, 3) + [0, 0, 1])
+              for _ in range(200)]
+    assert np.median(misses) > 0.1 and np.mean(np.array(misses) < 0.03) < 0.1

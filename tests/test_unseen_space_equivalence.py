@@ -415,7 +415,10 @@ def random_point(rng, cell, cams, far=4.0):
 
 
 def random_links(rng, q):
-    links = list(ARM.link_states(q, rng.normal(0, 0.5, len(q))))
+    # the mark's 3 cm balls left out: the new class does not count them as occluders
+    # (safetyd.line_of_sight.occluding_links, 9f89ace), the verbatim old one had no such rule
+    from safetyd.arm_model import MARK_LINKS
+    links = [l for l in ARM.link_states(q, rng.normal(0, 0.5, len(q))) if l.name not in MARK_LINKS]
     u = rng.random()
     if u < 0.03:                                             # garbage
         i = int(rng.integers(len(links)))
