@@ -80,7 +80,9 @@ class PoseCheck:
     off by about 40 degrees or more in the lab) leaves that search empty;
     then the mark is searched for anywhere in the frames without the
     encoders (``safetyd.servo.mark_search``).  That estimate counts only
-    when it agrees with the encoders (within ``agree_m``) or disagrees
+    when it agrees with the encoders (within half of ``agree_m``, seen in
+    two cameras; it then refreshes the newest estimate's age but never
+    lowers what the window's checks reported) or disagrees
     grossly (by ``gross_m`` or more, and seen in two cameras at least, or
     where one wrong joint angle would have put the tool, ``one_joint_miss_m``:
     a latched FAULT is not made of one camera's blobs, which clothing of the
@@ -149,7 +151,18 @@ class PoseCheck:
             if found is None:
                 return None
             dp, _ = pose_disagreement(found[0], X_enc)
-            if self.agree_m < dp < self.gross_m:
+            if dp <= self.agree_m:
+                # the search is good to 2-3 cm, and the smallest of the last checks is reported: an agreement of
+                # its own must not hide a real error just above the limit (a review found 6.5 cm reported as
+                # 4.5 cm for ever).  It counts only from two views and well inside the limit, it does not enter
+                # the window's record, and it reports no less than that record: it refreshes, never lowers
+                if dp > 0.5 * self.agree_m or found[2] < 2:
+                    return None
+                self.last_rms_px = found[1]
+                self.last_searched = True
+                full = len(self._recent) == self._recent.maxlen
+                return max(dp, min(self._recent)) if full else dp
+            if dp < self.gross_m:
                 return None
             if dp >= self.gross_m and found[2] < 2 and one_joint_miss_m(self.arm, q, found[0][:3, 3]) > 0.03:
                 # one camera's blobs can line up like a mark (clothing in its colours): a gross error, a latched

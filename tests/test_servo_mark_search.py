@@ -216,3 +216,38 @@ def test_one_joint_miss_is_zero_for_a_tool_one_wrong_joint_explains_and_large_fo
     misses = [one_joint_miss_m(arm, np.radians(rng.uniform(-60, 60, 7)), rng.uniform(-1, 1, 3) + [0, 0, 1])
               for _ in range(200)]
     assert np.median(misses) > 0.1 and np.mean(np.array(misses) < 0.03) < 0.1
+
+
+@pytest.mark.parametrize("search_err, views", [(0.02, 1), (0.02, 2), (0.06, 2)])
+def test_an_agreement_of_the_search_never_hides_what_the_window_measures(monkeypatch, search_err, views):
+    """A review's construction: the encoders 6.5 cm off (above the 5 cm limit), the window's estimate
+    failing every other check, the search's tool 0.5-4.5 cm from the encoders' (its own error is 2-3
+    cm).  The check reports the smallest of its last three, so a search agreement that entered that
+    record reported 4.5 cm for ever: no mismatch, no pose_unverified.  Now it refreshes, never lowers."""
+    import types
+
+    import safetyd.pose_check as pcm
+    from safetyd.arm_model import ArmModel
+    arm = ArmModel.load("pa10")
+    q = np.array([0.3, 0.5, 0.0, 1.0, 0.0, 0.6, 0.0])
+    X_enc = arm.tool_pose(q)
+
+    def shifted(d):
+        X = X_enc.copy()
+        X[0, 3] += d
+        return X
+    window_ok = iter([True, False] * 20)
+    monkeypatch.setattr("safetyd.servo.mark.observe_weighted", lambda *a, **k: ({}, {}))
+    monkeypatch.setattr("safetyd.servo.pose_estimate.estimate_tool_pose",
+                        lambda cams, obs, X0, weights=None, **k: (shifted(0.065), 0.5, next(window_ok)))
+    cams = [types.SimpleNamespace(name="c0"), types.SimpleNamespace(name="c1")]
+    pc = pcm.PoseCheck(cams, arm, agree_m=0.05)
+    pc.search = types.SimpleNamespace(estimate=lambda c, i: (shifted(0.065 - search_err), 0.8, views))
+    h = JointHistory()
+    img = np.zeros((4, 4, 3), np.uint8)
+    reports = []
+    for k in range(12):
+        h.add(0.2 * k, q)
+        reports.append(pc.error_m([Frame(camera=c.name, seq=k, stamp=0.2 * k, image=img) for c in cams], h))
+    got = [r for r in reports if r is not None]
+    assert got and all(r >= 0.065 - 1e-9 for r in got[-3:]), reports      # the mismatch stands, and latches
