@@ -117,8 +117,33 @@ class ArmModel:
     # ------------------------------------------------------------------
     @staticmethod
     def load(model: str = "pa10") -> "ArmModel":
+        """The model of a known arm or a URDF path.  Raises ValueError naming the
+        file and the element for anything it cannot model (OSError for a file
+        that cannot be read, xml ParseError for one that is not XML)."""
         path = urdf_path(model)
         root_el = ET.parse(path).getroot()
+        try:
+            order, capsules, root = ArmModel._parse(path, root_el)
+        except (TypeError, AttributeError, KeyError, IndexError) as e:     # a missing element or attribute
+            raise ValueError(f"{path}: malformed URDF ({type(e).__name__}: {e})") from None
+        for jt in order:
+            if not (np.isfinite(jt.X_PJ).all() and np.isfinite(jt.axis).all()):
+                raise ValueError(f"{path}: joint {jt.name}: origin or axis is not a finite non-zero vector")
+            if jt.kind == "revolute" and not (math.isfinite(jt.lower) and math.isfinite(jt.upper)
+                                              and jt.lower <= jt.upper and math.isfinite(jt.max_velocity)
+                                              and jt.max_velocity >= 0.0):
+                raise ValueError(f"{path}: joint {jt.name}: limits must be finite, lower <= upper, velocity >= 0")
+        for c in capsules:
+            if not (np.shape(c.a_L) == (3,) and np.shape(c.b_L) == (3,) and np.isfinite(c.a_L).all()
+                    and np.isfinite(c.b_L).all() and math.isfinite(c.radius)
+                    and c.radius > 0.0):
+                raise ValueError(f"{path}: link {c.link}: a collision shape needs a finite positive radius "
+                                 "and finite ends")
+        return ArmModel(order, capsules, root, str(path))
+
+    @staticmethod
+    def _parse(path, root_el):
+        """(joints in chain order, capsules, root link) of a parsed URDF."""
         links = {l.get("name"): l for l in root_el.findall("link")}
         joints_by_parent: dict[str, _Joint] = {}
         children = set()
@@ -137,8 +162,10 @@ class ArmModel:
             parent, child = j.find("parent").get("link"), j.find("child").get("link")
             if parent in joints_by_parent and kind == "revolute":
                 raise ValueError(f"{path}: link {parent} has two moving children; only serial chains are supported")
-            jt = _Joint(j.get("name"), kind, parent, child, geometry.pose_rpy(xyz, rpy),
-                        axis / np.linalg.norm(axis), lo, hi, vmax)
+            norm = float(np.linalg.norm(axis)) if len(axis) == 3 else 0.0
+            if not norm > 1e-9:                  # (NaN fails too)
+                raise ValueError(f"{path}: joint {j.get('name')}: axis {axis.tolist()} is not a direction")
+            jt = _Joint(j.get("name"), kind, parent, child, geometry.pose_rpy(xyz, rpy), axis / norm, lo, hi, vmax)
             joints_by_parent.setdefault(parent, jt)
             if kind == "fixed" and joints_by_parent[parent] is not jt:
                 # side branches (the mark's points) hang off a link: keep them all
@@ -185,7 +212,7 @@ class ArmModel:
                     capsules.append(Capsule(name, xyz - half * ax, xyz + half * ax, float(shape.get("radius"))))
                 elif g.find("sphere") is not None:
                     capsules.append(Capsule(name, xyz, xyz, float(g.find("sphere").get("radius"))))
-        return ArmModel(order, capsules, roots[0], str(path))
+        return order, capsules, roots[0]
 
     # ------------------------------------------------------------------
     def link_poses(self, q) -> dict[str, FloatArray]:

@@ -60,7 +60,7 @@ class RobotConfig(Strict):
             from safetyd.arm_model import ArmModel
             try:
                 ArmModel.load(v)
-            except (OSError, ValueError, ET.ParseError) as e:
+            except (OSError, ValueError, ET.ParseError) as e:      # (ArmModel.load raises no other kind)
                 raise ValueError(f"cannot use arm model {v!r}: {e}") from None
         return v
 

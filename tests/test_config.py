@@ -125,3 +125,25 @@ def test_an_arm_model_the_daemon_cannot_model_is_refused_at_robot_model(tmp_path
     missing = _issues(tmp_path, "robot:\n  model: " + str(tmp_path / "nowhere.urdf") + "\n" + GOOD)
     assert len(missing) == 1 and "No such file" in missing[0], missing
 
+
+@pytest.mark.parametrize("broken, why", [
+    (('<sphere radius="0.03"/></geometry></collision>', '<sphere/></geometry></collision>'), "malformed URDF"),
+    (('<axis xyz="0 0 1"/>', '<axis xyz="0 0 0"/>'), "is not a direction"),
+    (('<sphere radius="0.03"/></geometry></collision>', '<sphere radius="-0.03"/></geometry></collision>'),
+     "finite positive radius"),
+    (('<sphere radius="0.03"/></geometry></collision>', '<sphere radius="nan"/></geometry></collision>'),
+     "finite positive radius"),
+])
+def test_a_urdf_with_a_missing_or_meaningless_number_is_refused_at_robot_model(tmp_path, broken, why):
+    """A review found URDFs that `safetyd check` passed (a zero axis, a negative or NaN radius: the
+    daemon then latched an invalid_input FAULT every cycle) or crashed on (a sphere without a radius:
+    internal error, exit 1).  Each is now refused at robot.model."""
+    from importlib import resources
+    pa10 = (resources.files("safetyd") / "models" / "pa10.urdf").read_text()
+    old, new = broken
+    assert old in pa10
+    bad = tmp_path / "bad.urdf"
+    bad.write_text(pa10.replace(old, new, 1))
+    issues = _issues(tmp_path, "robot:\n  model: " + str(bad) + "\n" + GOOD)
+    assert len(issues) == 1 and ":2:3: robot.model: cannot use arm model" in issues[0] and why in issues[0], issues
+

@@ -180,7 +180,7 @@ class MarkSearch:
 
     def _associate(self, cameras, cands_all, X_BT, tol_px) -> list[dict[str, FloatArray]]:
         """Per camera, {name: px} of the candidate nearest each mark point's
-        projection from X_BT, within tol_px and showing 0.6-1.5 of a whole
+        projection from X_BT, within tol_px and showing 0.5-1.5 of a whole
         sphere's area there (no arm occlusion model: partly hidden spheres out)."""
         names = list(self.points_tool)
         P_B = np.stack([X_BT[:3, :3] @ self.points_tool[n] + X_BT[:3, 3] for n in names])
