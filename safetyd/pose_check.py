@@ -162,9 +162,9 @@ class PoseCheck:
                 self.last_searched = True
                 full = len(self._recent) == self._recent.maxlen
                 return max(dp, min(self._recent)) if full else dp
-            if dp < self.gross_m:
+            if dp < self.gross_m:               # in between: a partly hidden sphere could have pulled it
                 return None
-            if dp >= self.gross_m and found[2] < 2 and one_joint_miss_m(self.arm, q, found[0][:3, 3]) > 0.03:
+            if found[2] < 2 and one_joint_miss_m(self.arm, q, found[0][:3, 3]) > 0.03:
                 # one camera's blobs can line up like a mark (clothing in its colours): a gross error, a latched
                 # FAULT, needs two views, or a tool where one wrong joint angle would have put it
                 return None
