@@ -204,15 +204,18 @@ def test_one_joint_miss_is_zero_for_a_tool_one_wrong_joint_explains_and_large_fo
     from safetyd.pose_check import one_joint_miss_m
     arm = ArmModel.load("pa10")
     rng = np.random.default_rng(3)
+    two = []
     for _ in range(20):
         q = np.radians(rng.uniform(-60, 60, 7))
         for j in range(7):
             q2 = q.copy()
             q2[j] += rng.uniform(-3, 3)
             assert one_joint_miss_m(arm, q, arm.tool_pose(q2)[:3, 3]) < 1e-9
-        q3 = q + np.radians(rng.uniform(20, 40, 7)) * rng.choice([-1, 1], 7)   # every joint off
-        far = [one_joint_miss_m(arm, q, arm.tool_pose(q3)[:3, 3] + rng.normal(0, 0.3, 3))]
-        assert far[0] > 0.0
+        q3 = q.copy()
+        q3[[0, 3]] += np.radians(40)                                          # two joints off
+        two.append(one_joint_miss_m(arm, q, arm.tool_pose(q3)[:3, 3]))
+    # two joints wrong by 40 degrees is not one joint wrong: mostly far from every circle
+    assert np.median(two) > 0.05 and np.mean(np.array(two) > 0.03) >= 0.7, np.round(two, 3)
     misses = [one_joint_miss_m(arm, np.radians(rng.uniform(-60, 60, 7)), rng.uniform(-1, 1, 3) + [0, 0, 1])
               for _ in range(200)]
     assert np.median(misses) > 0.1 and np.mean(np.array(misses) < 0.03) < 0.1
@@ -251,3 +254,14 @@ def test_an_agreement_of_the_search_never_hides_what_the_window_measures(monkeyp
         reports.append(pc.error_m([Frame(camera=c.name, seq=k, stamp=0.2 * k, image=img) for c in cams], h))
     got = [r for r in reports if r is not None]
     assert got and all(r >= 0.065 - 1e-9 for r in got[-3:]), reports      # the mismatch stands, and latches
+
+
+def test_a_frame_of_another_size_is_searched_without_the_lens_mask_not_an_error(scenes):
+    """The lens mask is the configured image's; a frame of another size (a misconfigured camera) made
+    the boolean mask index fail, which the daemon turns into FAULT internal_error from the pose check."""
+    model, cams, imgs, q = scenes[0]
+    small = [np.ascontiguousarray(im[::2, ::2]) for im in imgs]
+    ms = MarkSearch()
+    ms.estimate(cams, small)                      # raised IndexError before
+    cands = ms.candidates(cams, small)
+    assert sum(len(c) for c in cands) >= 4        # the mark's colours are still found, at half scale

@@ -73,11 +73,14 @@ class MarkSearch:
         self.points_tool = default_points_tool() if points_tool is None else points_tool
         self._valid: dict[tuple, np.ndarray] = {}
 
-    def _lens(self, cam, shape) -> np.ndarray:
-        key = (cam.name, shape[:2], cam.cx, cam.cy, cam.radius_px, cam.fov)
+    def _lens(self, cam, shape) -> np.ndarray | None:
+        """The camera's lens circle, or None for a frame of another size than
+        the camera's (searched whole: the mask would not fit it)."""
+        key = (cam.name, cam.cx, cam.cy, cam.radius_px, cam.fov)
         if key not in self._valid:
             self._valid[key] = cam.circle_mask()
-        return self._valid[key]
+        mask = self._valid[key]
+        return mask if mask.shape == tuple(shape[:2]) else None
 
     def candidates(self, cameras: Sequence, images: Sequence[np.ndarray]) -> list[dict[str, list[MarkBlob]]]:
         """Per camera, {point name: its colour's blobs, largest first}."""
