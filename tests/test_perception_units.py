@@ -4,6 +4,7 @@ mask, components, health flags and the bearings of a blob."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import cv2
@@ -628,6 +629,43 @@ def test_arm_mask_keeps_the_previous_silhouette_and_reuses_a_still_one():
         bx, by, bw, bh = A._box
         assert w > 0 and bx <= x and x + w <= bx + bw and by <= y and y + h <= by + bh
         assert cv2.countNonZero(cv2.absdiff(m, _reference_arm_mask(cam, roi, A, arm, deg))) == 0
+
+
+def test_arm_mask_widens_the_tool_link_not_the_marks_last_ball():
+    """The mark's balls follow the tool link in ``link_states``: the widening
+    to ``tool_radius_m`` belongs to the tool link (w2), and the balls, inside
+    it, add nothing; a ball outside the tool is drawn as its own."""
+    cam = camera()
+    roi = Roi.from_camera(cam)
+    arm = ArmModel.load("pa10")
+    q = np.radians([30.0, 30.0, 0.0, 60.0, 0.0, 45.0, 0.0])
+    links = arm.link_states(q, np.zeros(7))
+    assert [l.name for l in links][-6:] == ["w2", "mark0", "mark1", "mark2", "mark3", "mark4"]
+    A = ArmMask(cam, roi)
+    m = A.draw(links).copy()
+    chain = ArmMask(cam, roi).draw([l for l in links if not l.name.startswith("mark")])
+    assert np.array_equal(m, chain)                      # the balls lie inside the widened tool
+    w2 = links[-6]
+    axis = (w2.b - w2.a) / np.linalg.norm(w2.b - w2.a)
+    side = np.cross(axis, [0.0, 0.0, 1.0]) if abs(axis[2]) < 0.9 else np.cross(axis, [1.0, 0.0, 0.0])
+    side /= np.linalg.norm(side)
+    other = np.cross(axis, side)
+    inside = 0
+    for ang in np.radians(np.arange(0, 360, 30)):        # a ring 0.1 m around the tool axis, below the balls
+        p = w2.a + 0.15 * (w2.b - w2.a) + 0.1 * (np.cos(ang) * side + np.sin(ang) * other)
+        px, vis = cam.project_base(p[None])
+        u, v = np.rint(px[0]).astype(int) - (roi.x0, roi.y0)
+        if vis[0] and 0 <= v < m.shape[0] and 0 <= u < m.shape[1] and roi.mask[v, u]:
+            assert m[v, u] == 255, np.degrees(ang)
+            inside += 1
+    assert inside >= 8
+    away = [l if l.name != "mark4" else dataclasses.replace(l, a=l.a + [0.0, 0.0, -0.4], b=l.b + [0.0, 0.0, -0.4])
+            for l in links]
+    far = ArmMask(cam, roi).draw(away)
+    ball = away[-1].a
+    px, vis = cam.project_base(ball[None])
+    u, v = np.rint(px[0]).astype(int) - (roi.x0, roi.y0)
+    assert vis[0] and far[v, u] == 255 and chain[v, u] == 0     # drawn where the chain alone is not
 
 
 def _reference_arm_mask(cam, roi, A, arm, deg):

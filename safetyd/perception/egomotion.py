@@ -19,8 +19,14 @@ projected through the camera model (equidistant, so the curved silhouette is
 followed exactly at the samples) and filled as one polygon per link; each end
 also gets a disc of the sphere's projected radius, and the polygon's outline
 is drawn ``margin_px`` thick, which dilates the mask a little.  Capsules are
-inflated by ``margin_m`` (encoder and model error); the last link is widened
-to ``tool_radius_m`` (the tool and the end-effector mark sit around it).
+inflated by ``margin_m`` (encoder and model error); the tool link (the last
+link that is not one of the mark's points, ``arm_model.MARK_LINKS``) is
+widened to ``tool_radius_m``: the tool and the end-effector mark sit around
+it.  The mark's balls (collision spheres: they count for the distance
+checks) that the drawn tool capsule wholly contains add nothing to the
+silhouette and are not drawn (the PA10's: 7 cm off the axis, 3 cm radius,
+inside 10.5 cm); one that sticks out (another model) is drawn as a ball of
+its own radius plus ``margin_m``.
 
 Projected radius of a sphere (for the end discs) at distance d, incidence
 alpha: it subtends beta = asin(rho / d), i.e. 2 R beta / pi pixels radially
@@ -35,6 +41,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
+from safetyd.arm_model import MARK_LINKS
 from safetyd.camera.fisheye import FisheyeCamera
 from safetyd.perception.roi import Roi
 from safetyd.types import LinkState
@@ -79,8 +86,7 @@ class ArmMask:
             self._box = (0, 0, 0, 0)
             self._last = None
             return m
-        segs = [(_xyz(l.a), _xyz(l.b)) for l in links]
-        radii = [float(l.radius) for l in links]
+        segs, radii = self._silhouette_capsules(links)
         if self._last is not None and self._last == (segs, radii):
             self._box = x, y, w, h = self._prev_box            # the arm has not moved: the same silhouette
             m[y:y + h, x:x + w] = self.previous[y:y + h, x:x + w]
@@ -88,6 +94,26 @@ class ArmMask:
             self._box = self._draw(segs, radii)
             self._last = (segs, radii)
         return m
+
+    def _silhouette_capsules(self, links: Sequence[LinkState]) -> tuple[list, list[float]]:
+        """The capsules to draw, [(a, b)] as [x, y, z] lists, and their radii:
+        the tool link last (``_draw`` widens the last one), the mark's balls
+        that the drawn tool capsule wholly contains left out."""
+        tool = max((i for i, l in enumerate(links) if l.name not in MARK_LINKS), default=len(links) - 1)
+        ta, tb = _xyz(links[tool].a), _xyz(links[tool].b)
+        drawn_tool = max(float(links[tool].radius) + self.margin_m, self.tool_radius_m)
+        segs, radii = [], []
+        for i, l in enumerate(links):
+            if i == tool:
+                continue
+            a, b, r = _xyz(l.a), _xyz(l.b), float(l.radius)
+            if l.name in MARK_LINKS and a == b and _point_segment_distance(a, ta, tb) + r <= drawn_tool:
+                continue
+            segs.append((a, b))
+            radii.append(r)
+        segs.append((ta, tb))
+        radii.append(float(links[tool].radius))
+        return segs, radii
 
     @property
     def box(self) -> tuple[int, int, int, int]:
@@ -112,7 +138,7 @@ class ArmMask:
         overhead, several times the arithmetic (docs/performance.md)."""
         H, W = self.mask.shape
         rho = [r + self.margin_m for r in radii]
-        rho[-1] = max(rho[-1], self.tool_radius_m)
+        rho[-1] = max(rho[-1], self.tool_radius_m)             # the tool link (``_silhouette_capsules``)
         (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self._R_list
         cx, cy, cz = self._c_list
         k, ox, oy, s = self._k, self._ox, self._oy, self._s_list
@@ -189,3 +215,13 @@ class ArmMask:
 def _xyz(v) -> list[float]:
     """A point as a list of three Python floats."""
     return v.tolist() if isinstance(v, np.ndarray) else [float(c) for c in v]
+
+
+def _point_segment_distance(p: list[float], a: list[float], b: list[float]) -> float:
+    """Distance from point p to segment a-b (lists of three floats)."""
+    sx, sy, sz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    wx, wy, wz = p[0] - a[0], p[1] - a[1], p[2] - a[2]
+    ss = sx * sx + sy * sy + sz * sz
+    t = 0.0 if ss <= 0.0 else min(max((wx * sx + wy * sy + wz * sz) / ss, 0.0), 1.0)
+    dx, dy, dz = wx - t * sx, wy - t * sy, wz - t * sz
+    return math.sqrt(dx * dx + dy * dy + dz * dz)
