@@ -1,8 +1,10 @@
-"""Benchmark: one supervisor cycle -- FCL for 8 links x 10 people, SSM, state machine.
+"""Benchmark: one supervisor cycle -- FCL for 13 links x 10 people, SSM, state machine.
 
-Runs ``Supervisor.step`` on a fixed, seeded scene (the PA10's 7 capsules plus a
-gripper capsule; 10 people at 1.8-4.2 m from the base, one inside the warning distance) with
-the time advancing 1/30 s per cycle.  Target: median <= 0.5 ms on one core.
+Runs ``Supervisor.step`` on a fixed, seeded scene (the PA10's 12 capsules: 7 links and
+the mark's 5 balls, plus a gripper capsule; 10 people at 1.8-4.2 m from the base, one
+inside the warning distance) with the time advancing 1/30 s per cycle.  Target: median
+<= 0.5 ms on one core.  A scene that faults, or measures no pair, is an error (exit 1):
+a figure of the fault path would say nothing.
 
     .venv/bin/python bench/supervisor.py [--cycles N]
 
@@ -37,9 +39,9 @@ def scene(seed: int = 1):
     q = np.array([0.3, 0.6, 0.0, 1.0, 0.0, 0.5, 0.0])
     qd = np.array([0.5, -0.3, 0.2, 0.4, 0.1, 0.3, 0.2])
     links = list(arm.link_states(q, qd))
-    w2 = links[-1]
+    w2 = next(l for l in links if l.name == "w2")                     # the tool link (the mark's balls follow it)
     u = (w2.b - w2.a) / np.linalg.norm(w2.b - w2.a)
-    links.append(LinkState("gripper", w2.b, w2.b + 0.12 * u, 0.05, w2.vb, w2.vb))   # 8th capsule
+    links.append(LinkState("gripper", w2.b, w2.b + 0.12 * u, 0.05, w2.vb, w2.vb))   # 13th capsule
     tracks = []
     for i in range(10):
         r = 1.8 + 2.4 * i / 9
@@ -75,6 +77,10 @@ def main(argv=None) -> int:
             times.append(dt)
     ms = np.array(times) * 1e3
     print(f"state {st.state.name} reason {d.reason.value} scale {d.speed_scale:.3f} pairs {len(d.pairs)}")
+    if st.state.name == "FAULT" or len(d.pairs) != len(links) * len(tracks):
+        print(f"bench/supervisor.py: the scene ended in {st.state.name} ({d.reason.value}) with {len(d.pairs)} "
+              f"pairs, not {len(links)} x {len(tracks)}: not the path this benchmark measures", file=sys.stderr)
+        return 1
     print(f"cycles {len(ms)}  p50 {np.percentile(ms, 50):.3f} ms  p90 {np.percentile(ms, 90):.3f} ms  "
           f"p99 {np.percentile(ms, 99):.3f} ms  (target median <= 0.5 ms)")
     print(f"{statistics.median(ms):.3f}")

@@ -139,7 +139,37 @@ class ArmModel:
                     and c.radius > 0.0):
                 raise ValueError(f"{path}: link {c.link}: a collision shape needs a finite positive radius "
                                  "and finite ends")
+        ArmModel._check_mark(path, order)
         return ArmModel(order, capsules, root, str(path))
+
+    @staticmethod
+    def _check_mark(path, order) -> None:
+        """The encoder cross-check finds the tool by its mark: a link ``tool``
+        and the five points MARK_LINKS rigidly attached to it (no revolute
+        joint between).  Without them no estimate ever comes and the arm
+        would stay stopped (``pose_unverified``) for good: refused here."""
+        parent = {jt.child: jt for jt in order}
+
+        def moved_by(link: str) -> list[str]:
+            names = []
+            while link in parent:
+                jt = parent[link]
+                if jt.kind == "revolute":
+                    names.append(jt.name)
+                link = jt.parent
+            return names
+
+        if "tool" not in parent:
+            raise ValueError(f"{path}: no link 'tool' (the end-effector frame the pose cross-check estimates, "
+                             f"carrying the mark's points {', '.join(MARK_LINKS)})")
+        missing = [n for n in MARK_LINKS if n not in parent]
+        if missing:
+            raise ValueError(f"{path}: the mark's points {', '.join(missing)} are missing (the pose cross-check "
+                             f"needs all of {', '.join(MARK_LINKS)}, fixed to 'tool', with their colours)")
+        loose = [n for n in MARK_LINKS if moved_by(n) != moved_by("tool")]
+        if loose:
+            raise ValueError(f"{path}: the mark's points {', '.join(loose)} are not rigidly attached to 'tool' "
+                             "(a revolute joint between them)")
 
     @staticmethod
     def _parse(path, root_el):
@@ -212,6 +242,10 @@ class ArmModel:
                     capsules.append(Capsule(name, xyz - half * ax, xyz + half * ax, float(shape.get("radius"))))
                 elif g.find("sphere") is not None:
                     capsules.append(Capsule(name, xyz, xyz, float(g.find("sphere").get("radius"))))
+        # capsules in chain order (the root, then each joint's child in ``order``), not the file's order
+        # of <link> elements, which carries no meaning: the arm mask widens the last link, the tool's
+        rank = {n: k for k, n in enumerate([roots[0], *(jt.child for jt in order)])}
+        capsules.sort(key=lambda c: rank.get(c.link, len(rank)))
         return order, capsules, roots[0]
 
     # ------------------------------------------------------------------

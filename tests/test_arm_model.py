@@ -84,3 +84,23 @@ def test_the_marks_spheres_are_part_of_the_arm_the_distances_see(arm):
     others = min(dist(s, out) for n, s in states.items() if n not in MARK_LINKS)
     assert others > 0.04 and abs(dist(states["mark1"], out)) < 1e-9
 
+
+
+def test_links_come_in_chain_order_whatever_the_files_order_of_links(arm, tmp_path):
+    """The order of <link> elements in a URDF means nothing; ``link_states`` lists the chain from the
+    base out, side branches (the mark's balls) after the link they hang from: the arm mask widens the
+    last link that is not a ball, the tool's (review: with w2 written first, w1 was widened)."""
+    import re
+    from importlib import resources
+    pa10 = (resources.files("safetyd") / "models" / "pa10.urdf").read_text()
+    blocks = {m.group(1): m.group(0) for m in re.finditer(r'  <link name="(\w+)">.*?</link>\n', pa10, re.S)}
+    moved = pa10.replace(blocks["w2"], "").replace(blocks["mark2"], "")
+    first = re.search(r'  <link name="\w+">', moved).start()
+    moved = moved[:first] + blocks["mark2"] + blocks["w2"] + moved[first:]
+    path = tmp_path / "reordered.urdf"
+    path.write_text(moved)
+    q = np.radians([30.0, 30.0, 0.0, 60.0, 0.0, 45.0, 0.0])
+    want = [(l.name, l.a.tolist(), l.b.tolist(), l.radius) for l in arm.link_states(q, np.zeros(7))]
+    got = [(l.name, l.a.tolist(), l.b.tolist(), l.radius) for l in ArmModel.load(str(path)).link_states(q, np.zeros(7))]
+    assert [n for n, *_ in want] == ["s1", "s2", "s3", "e1", "e2", "w1", "w2", *MARK_LINKS]
+    assert got == want

@@ -147,3 +147,22 @@ def test_a_urdf_with_a_missing_or_meaningless_number_is_refused_at_robot_model(t
     issues = _issues(tmp_path, "robot:\n  model: " + str(bad) + "\n" + GOOD)
     assert len(issues) == 1 and ":2:3: robot.model: cannot use arm model" in issues[0] and why in issues[0], issues
 
+
+
+@pytest.mark.parametrize("edit, why", [
+    (lambda u: u.replace('"tool"', '"flange"'), "no link 'tool'"),
+    (lambda u: __import__("re").sub(r'"mark(\d)', r'"marker\1', u), "mark0, mark1, mark2, mark3, mark4 are missing"),
+    (lambda u: u.replace('<parent link="tool"/><child link="mark3"/>', '<parent link="s1"/><child link="mark3"/>'),
+     "mark3 are not rigidly attached"),
+])
+def test_a_urdf_without_the_mark_the_pose_check_needs_is_refused_at_robot_model(tmp_path, edit, why):
+    """A review found URDFs `safetyd check` passed but the daemon could never run: no `tool` link (the
+    first pose check raised KeyError: FAULT internal_error), or the mark's points under other names
+    (no estimate ever: STOP pose_unverified for good).  Now refused at robot.model, naming what is missing."""
+    from importlib import resources
+    pa10 = (resources.files("safetyd") / "models" / "pa10.urdf").read_text()
+    bad = tmp_path / "bad.urdf"
+    bad.write_text(edit(pa10))
+    assert bad.read_text() != pa10
+    issues = _issues(tmp_path, "robot:\n  model: " + str(bad) + "\n" + GOOD)
+    assert len(issues) == 1 and ":2:3: robot.model: cannot use arm model" in issues[0] and why in issues[0], issues

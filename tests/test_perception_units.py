@@ -645,6 +645,8 @@ def test_arm_mask_widens_the_tool_link_not_the_marks_last_ball():
     m = A.draw(links).copy()
     chain = ArmMask(cam, roi).draw([l for l in links if not l.name.startswith("mark")])
     assert np.array_equal(m, chain)                      # the balls lie inside the widened tool
+    renamed = [dataclasses.replace(l, name="ball" + l.name[4:]) if l.name.startswith("mark") else l for l in links]
+    assert np.array_equal(ArmMask(cam, roi).draw(renamed), chain)    # by their shape, not their names
     w2 = links[-6]
     axis = (w2.b - w2.a) / np.linalg.norm(w2.b - w2.a)
     side = np.cross(axis, [0.0, 0.0, 1.0]) if abs(axis[2]) < 0.9 else np.cross(axis, [1.0, 0.0, 0.0])

@@ -20,13 +20,15 @@ followed exactly at the samples) and filled as one polygon per link; each end
 also gets a disc of the sphere's projected radius, and the polygon's outline
 is drawn ``margin_px`` thick, which dilates the mask a little.  Capsules are
 inflated by ``margin_m`` (encoder and model error); the tool link (the last
-link that is not one of the mark's points, ``arm_model.MARK_LINKS``) is
-widened to ``tool_radius_m``: the tool and the end-effector mark sit around
-it.  The mark's balls (collision spheres: they count for the distance
-checks) that the drawn tool capsule wholly contains add nothing to the
-silhouette and are not drawn (the PA10's: 7 cm off the axis, 3 cm radius,
-inside 10.5 cm); one that sticks out (another model) is drawn as a ball of
-its own radius plus ``margin_m``.
+link that is not a ball: ``ArmModel`` lists links in chain order, with side
+branches such as the end-effector mark's balls after the link they hang
+from) is widened to ``tool_radius_m``: the tool and the mark sit around it.
+A ball (a zero-length capsule: the mark's points are collision spheres, so
+they count for the distance checks) that itself lies inside the drawn tool
+capsule is not drawn: the widening is its margin (the PA10's balls: 7 cm off
+the axis, 3 cm radius, inside 10.5 cm, so 5 mm, as before they were links);
+a ball that reaches out of it is drawn with its own radius plus
+``margin_m``.
 
 Projected radius of a sphere (for the end discs) at distance d, incidence
 alpha: it subtends beta = asin(rho / d), i.e. 2 R beta / pi pixels radially
@@ -41,7 +43,6 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from safetyd.arm_model import MARK_LINKS
 from safetyd.camera.fisheye import FisheyeCamera
 from safetyd.perception.roi import Roi
 from safetyd.types import LinkState
@@ -97,23 +98,18 @@ class ArmMask:
 
     def _silhouette_capsules(self, links: Sequence[LinkState]) -> tuple[list, list[float]]:
         """The capsules to draw, [(a, b)] as [x, y, z] lists, and their radii:
-        the tool link last (``_draw`` widens the last one), the mark's balls
-        that the drawn tool capsule wholly contains left out."""
-        tool = max((i for i, l in enumerate(links) if l.name not in MARK_LINKS), default=len(links) - 1)
-        ta, tb = _xyz(links[tool].a), _xyz(links[tool].b)
-        drawn_tool = max(float(links[tool].radius) + self.margin_m, self.tool_radius_m)
-        segs, radii = [], []
-        for i, l in enumerate(links):
-            if i == tool:
-                continue
-            a, b, r = _xyz(l.a), _xyz(l.b), float(l.radius)
-            if l.name in MARK_LINKS and a == b and _point_segment_distance(a, ta, tb) + r <= drawn_tool:
-                continue
-            segs.append((a, b))
-            radii.append(r)
-        segs.append((ta, tb))
-        radii.append(float(links[tool].radius))
-        return segs, radii
+        the tool link last (``_draw`` widens the last one), the balls that
+        lie inside the drawn tool capsule left out."""
+        segs = [(_xyz(l.a), _xyz(l.b)) for l in links]
+        radii = [float(l.radius) for l in links]
+        # the tool link: the last that is not a ball (``ArmModel`` gives links in chain order, side
+        # branches such as the mark's balls after the link they hang from)
+        tool = max((i for i, (a, b) in enumerate(segs) if a != b), default=len(segs) - 1)
+        ta, tb = segs[tool]
+        drawn_tool = max(radii[tool] + self.margin_m, self.tool_radius_m)
+        keep = [i for i, ((a, b), r) in enumerate(zip(segs, radii))
+                if i != tool and not (a == b and _point_segment_distance(a, ta, tb) + r <= drawn_tool)]
+        return [segs[i] for i in keep] + [(ta, tb)], [radii[i] for i in keep] + [radii[tool]]
 
     @property
     def box(self) -> tuple[int, int, int, int]:
