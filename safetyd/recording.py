@@ -190,9 +190,8 @@ def _floats(v, what: str) -> np.ndarray:
 
 
 def urdf_sha256(model: str) -> str | None:
-    """sha256 of robot.model's URDF when it is a file path (None for a built-in model or an unreadable file)."""
-    if not model.endswith(".urdf"):
-        return None
+    """sha256 of robot.model's URDF, a file path or a built-in model's file (None for a file that cannot
+    be read: a built-in model's file changes with safetyd's version)."""
     from safetyd.arm_model import urdf_path
     try:
         return hashlib.sha256(urdf_path(model).read_bytes()).hexdigest()
@@ -224,9 +223,8 @@ class Recorder:
                       "seed": str(loaded.scenario.seed if seed is None else seed),
                       "fidelity": self._fidelity, "zones_path": str(loaded.zones_path)}
         model = loaded.zones.robot.model
-        if model.endswith(".urdf"):
-            self._meta["urdf"] = model
-            self._meta["urdf_sha256"] = urdf_sha256(model) or ""
+        self._meta["urdf"] = model
+        self._meta["urdf_sha256"] = urdf_sha256(model) or ""
 
     def _ch(self, topic: str, schema: str) -> int:
         if topic not in self._channels:
@@ -605,10 +603,11 @@ def regression_replay(path: str | Path) -> tuple[bool, str]:
             if not urdf_path(model).is_file():
                 raise _bad(path, f"the attached zone file's robot.model {model} is not a file here (a relative path "
                                  "is taken from the working directory)")
-            want_sha, got_sha = meta.get("urdf_sha256"), urdf_sha256(model)
-            if want_sha != got_sha:
-                note = (f" (note: {model} is not the URDF recorded: sha256 {got_sha[:12]}..., recorded "
-                        f"{(want_sha or 'none')[:12]}...)")
+        want_sha, got_sha = meta.get("urdf_sha256"), urdf_sha256(model)
+        # (a built-in model's hash is recorded since 2026-12-21: older recordings have none to compare)
+        if (model.endswith(".urdf") or want_sha is not None) and want_sha != got_sha:
+            note = (f" (note: {model} is not the URDF recorded: sha256 {(got_sha or 'none')[:12]}..., recorded "
+                    f"{(want_sha or 'none')[:12]}...)")
         hw = _RecordedHardware([c.name for c in cfg.cameras], rec.iter_cycles())
 
         class _Clock:

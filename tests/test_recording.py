@@ -497,3 +497,22 @@ def test_a_urdf_named_by_path_is_fingerprinted(tmp_path):
                    "taken from the working directory)",                                                       # is one,
                    f"attached zones.yaml:5:3: robot.model: cannot use arm model '{urdf}': [Errno 2] No such file "  # says
                    f"or directory: '{urdf}'"), msg                                                            # it first)
+
+
+def test_the_built_in_models_urdf_is_fingerprinted_too(tmp_path, monkeypatch):
+    """The built-in pa10.urdf changes with safetyd's version (the mark's balls became arm capsules in
+    7864328): a recording made before such a change is replayed with a note, as a URDF path's is."""
+    import hashlib
+
+    import safetyd.recording as recording
+    path = tmp_path / "b.mcap"
+    _record(path, _short(tmp_path, 2.0))
+    meta = _meta(path)["safetyd"]
+    assert meta["urdf"] == "pa10"
+    assert meta["urdf_sha256"] == hashlib.sha256((ROOT / "safetyd" / "models" / "pa10.urdf").read_bytes()).hexdigest()
+    ok, msg = regression_replay(path)
+    assert ok and "note" not in msg, msg
+    monkeypatch.setattr(recording, "urdf_sha256", lambda model: "f" * 64)     # another version's pa10.urdf
+    ok, msg = regression_replay(path)
+    assert ok and msg.endswith(f" (note: pa10 is not the URDF recorded: sha256 ffffffffffff..., recorded "
+                               f"{meta['urdf_sha256'][:12]}...)"), msg
