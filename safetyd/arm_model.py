@@ -328,8 +328,9 @@ class ArmModel:
         Wm = np.where(self._end_moves, W[None, :, :], 0.0)                    # (2 C, n, 3)
         V = geometry.cross(Wm, P[:, None, :] - O[None, :, :]).sum(axis=1)    # (2 C, 3)
         E = P.copy()                                                         # the caller's own end points
-        return [LinkState(c.link, E[2 * i], E[2 * i + 1], c.radius, V[2 * i], V[2 * i + 1])
-                for i, (c, _) in enumerate(self._capsule_rows)]
+        ends, vels = list(E), list(V)       # row views, the same as E[k] and V[k], without the indexing
+        return [LinkState(c.link, a, b, c.radius, va, vb)
+                for (c, _), a, b, va, vb in zip(self._capsule_rows, ends[0::2], ends[1::2], vels[0::2], vels[1::2])]
 
     def clip(self, q) -> FloatArray:
         return np.clip(np.asarray(q, dtype=float), self.lower, self.upper)
