@@ -133,15 +133,19 @@ def segment_distances(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.nda
     segment, parallel segments, t clamped) are applied only where some
     element needs them: np.where with an all-true mask returns the same
     values, so the result is the same as applying them all, at half the cost.
+
+    The vectors are held as their three coordinates ((N, 1), (1, M) and
+    (N, M) arrays) and every dot product is ``_dot3``: numpy's sum over a
+    length-3 last axis, term by term, without the (N, M, 3) arrays.
     """
-    d1 = (p1 - p0)[:, None, :]                     # (N, 1, 3)
-    d2 = (q1 - q0)[None, :, :]                     # (1, M, 3)
-    r = p0[:, None, :] - q0[None, :, :]            # (N, M, 3)
-    a = (d1 * d1).sum(axis=-1)                     # (N, 1)
-    e = (d2 * d2).sum(axis=-1)                     # (1, M)
-    b = (d1 * d2).sum(axis=-1)
-    c = (d1 * r).sum(axis=-1)
-    f = (d2 * r).sum(axis=-1)
+    d1 = tuple((p1 - p0).T[:, :, None])                 # x, y, z: (N, 1) each
+    d2 = tuple((q1 - q0).T[:, None, :])                 # (1, M) each
+    r = tuple(p0.T[:, :, None] - q0.T[:, None, :])      # (N, M) each
+    a = _dot3(d1, d1)                                   # (N, 1)
+    e = _dot3(d2, d2)                                   # (1, M)
+    b = _dot3(d1, d2)
+    c = _dot3(d1, r)
+    f = _dot3(d2, r)
     eps = 1e-12
     den = a * e - b * b
     den_ok = den > eps
@@ -169,8 +173,16 @@ def segment_distances(p0: np.ndarray, p1: np.ndarray, q0: np.ndarray, q1: np.nda
     if not a_all:
         s = np.where(a_ok, s, 0.0)
         t = np.where(a_ok, t, np.where(e_ok, _clip(f / np.where(e_ok, e, 1.0), 0.0, 1.0), 0.0))
-    diff = r + s[..., None] * d1 - t[..., None] * d2
-    return np.sqrt((diff * diff).sum(axis=-1))
+    diff = tuple(rk + s * d1k - t * d2k for rk, d1k, d2k in zip(r, d1, d2))
+    return np.sqrt(_dot3(diff, diff))
+
+
+def _dot3(u, v):
+    """u . v of vectors given as their coordinates (three arrays each, broadcast):
+    ``(u * v).sum(axis=-1)`` of the stacked (..., 3) arrays, value for value (a NaN's
+    sign bit aside).  numpy sums a short contiguous axis from its identity 0.0 in order,
+    ((0 + x) + y) + z, which also fixes the sign of a zero (tests/test_sim_ground_truth_dot3.py)."""
+    return ((0.0 + u[0] * v[0]) + u[1] * v[1]) + u[2] * v[2]
 
 
 def min_separation(truth: GroundTruth) -> float:
