@@ -24,13 +24,19 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 class FakeTime:
+    """The runner's clock.  before_sleep: called whenever the loop sleeps (the tests make a reload
+    read by the worker thread finish there, so that the fake time stays deterministic)."""
+
     def __init__(self):
         self.t = 100.0
+        self.before_sleep = None
 
     def monotonic(self) -> float:
         return self.t
 
     def sleep(self, dt: float) -> None:
+        if self.before_sleep is not None:
+            self.before_sleep()
         self.t += max(dt, 0.0)
 
 
@@ -140,6 +146,9 @@ def _runner(tmp_path, interval=0.5, stop_after_s=3.0, script=None, zones_text=No
     closed = []
     r = Runner(daemon, FakeHardware(), zones, event_log=SimpleNamespace(close=lambda: closed.append(1)),
                notifier=notifier, metrics=metrics, log=log, signals=signals, monotonic=ft.monotonic, sleep=ft.sleep)
+    reloader = getattr(r, "reloader", None)
+    if reloader is not None:
+        ft.before_sleep = lambda: reloader.wait_idle(10.0)
     return SimpleNamespace(runner=r, daemon=daemon, notifier=notifier, out=out, metrics=metrics, zpath=zpath,
                            signals=signals, closed=closed, time=ft)
 
@@ -449,3 +458,81 @@ def test_after_the_stop_the_status_last_event_is_the_event_the_log_ends_with(tmp
     h.daemon.shutdown = lambda: written.append(shutdown()) or written[-1]
     h.runner.run()
     assert h.runner.status_document()["last_event"] == written[0].to_json_dict()
+
+
+def _slow_reads(monkeypatch, h_holder, release_step: int):
+    """The zone file's read blocks until the daemon's step `release_step` (at most 3 s of real time):
+    a file that takes long to parse.  Returns the record of what the read saw."""
+    import threading
+
+    import safetyd.service.runner as runner_mod
+
+    seen = {"steps_at_return": [], "released": threading.Event()}
+    real = runner_mod.load_zones_with_hash
+
+    def slow(path):
+        seen["released"].wait(3.0)
+        seen["steps_at_return"].append(h_holder["h"].daemon.steps)
+        return real(path)
+
+    monkeypatch.setattr(runner_mod, "load_zones_with_hash", slow)
+    return seen
+
+
+@pytest.mark.parametrize("valid", [True, False])
+def test_a_slow_reload_is_read_off_the_loop_which_cycles_on_the_old_config(tmp_path, monkeypatch, valid):
+    """Review finding 1: the zone file was read in the control loop (60 zones: 187 ms, "loop late" and
+    a latched FAULT cycle_overrun for a refused reload; the last command stood meanwhile).  The read is
+    a worker's: the loop goes on cycling on the configuration in effect, on time, pinging the watchdog,
+    and takes the result at the start of a cycle."""
+    holder = {}
+    lab = (ROOT / "zones" / "lab.yaml").read_text()
+    text = (lab.replace("warning_margin_m: 1.0", "warning_margin_m: 0.7") if valid
+            else lab.replace("radius_px: 235", "radius_px: -3", 1))
+    seen = _slow_reads(monkeypatch, holder, release_step=20)
+
+    def hup():
+        holder["h"].zpath.write_text(text)
+        holder["h"].signals.reload = True
+
+    h = holder["h"] = _runner(tmp_path, interval=0.1, stop_after_s=1.5,
+                              script={5: hup, 20: lambda: seen["released"].set()})
+    # the loop waits for the worker only once the read may end (keeps the fake time deterministic)
+    reloader = getattr(h.runner, "reloader", None)
+    h.time.before_sleep = lambda: seen["released"].is_set() and reloader is not None and reloader.wait_idle(10.0)
+    first_sha = h.runner.zones.sha256
+    assert h.runner.run() == 0
+    assert seen["steps_at_return"] == [20]          # 14 cycles ran while the file was being read
+    assert not any(h.daemon.overrun_inputs)
+    out = h.out.getvalue()
+    assert "loop late" not in out and "cycle overrun" not in out
+    pings = h.notifier.times("watchdog")
+    assert max(b - a for a, b in zip(pings, pings[1:])) <= 0.1 + 1e-9      # the watchdog kept its schedule
+    if valid:
+        assert [c.ssm.warning_margin_m for c in h.daemon.reloads] == [0.7]
+        assert h.runner.zones.sha256 == hashlib.sha256(text.encode()).hexdigest() != first_sha
+    else:
+        assert h.daemon.reloads == [] and h.runner.zones.sha256 == first_sha
+        assert f"keeping the last good configuration sha256={first_sha}" in out
+    assert h.daemon.steps >= 44                     # 1.5 s at 30 Hz
+
+
+def test_two_reloads_are_applied_in_order_and_the_last_file_wins(tmp_path):
+    holder = {}
+    lab = (ROOT / "zones" / "lab.yaml").read_text()
+    first = lab.replace("warning_margin_m: 1.0", "warning_margin_m: 0.7")
+    second = lab.replace("warning_margin_m: 1.0", "warning_margin_m: 0.6")
+
+    def hup(text):
+        holder["h"].zpath.write_text(text)
+        holder["h"].signals.reload = True
+
+    h = holder["h"] = _runner(tmp_path, stop_after_s=1.0, script={5: lambda: hup(first), 7: lambda: hup(second)})
+    assert h.runner.run() == 0
+    assert [c.ssm.warning_margin_m for c in h.daemon.reloads] == [0.7, 0.6]
+    sha = hashlib.sha256(second.encode()).hexdigest()
+    assert h.runner.zones.sha256 == sha and h.runner.status_document()["config"]["sha256"] == sha
+    out = h.out.getvalue()
+    sha1 = hashlib.sha256(first.encode()).hexdigest()
+    assert out.count("config reloaded: ") == 2
+    assert out.index(f"config reloaded: {h.zpath} sha256={sha1}") < out.index(f"config reloaded: {h.zpath} sha256={sha}")

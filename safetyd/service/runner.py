@@ -1,7 +1,10 @@
 """The real-time loop of ``safetyd run``: one ``Daemon.step()`` per period, signals, notifications.
 
     every 1/cycle_hz seconds (anchored, so the rate does not drift):
-        pending SIGHUP?   reload the zone file (applied by the daemon at the cycle boundary)
+        pending SIGHUP?   ask the reload worker to read and validate the zone file (a thread:
+                          the cycles go on with the configuration in effect meanwhile)
+        reload read?      take its result (one per cycle, in order): refused, or handed to the
+                          daemon, which switches at the start of this cycle's step
         pending SIGTERM?  protective stop, flush the event log, STOPPING=1, exit 0
         pending SIGUSR2?  operator reset request (the supervisor decides)
         daemon.step()     sense -> decide -> events fsync'ed -> command
@@ -41,6 +44,7 @@ from safetyd.config import LoadedZones, load_zones_with_hash
 from safetyd.errors import ConfigError
 from safetyd.service.http import ServiceMetrics, finite_or_none
 from safetyd.service.notify import Notifier, NotifyError
+from safetyd.service.reload import ReloadResult, ZoneReloader
 from safetyd.types import Command, Event, Reason, State
 
 AT_REST_MPS = 0.01            # SPEC section 6: an arm link slower than this is at rest
@@ -275,6 +279,8 @@ class Runner:
         self._started = monotonic()
         self._status: dict = {"state": State.STARTUP.name, "ready": False, "cycle": 0, "events_total": 0}
         self.http_address: tuple[str, int] | None = None
+        # the zone file is read and validated on this worker's thread, never in the loop
+        self.reloader = ZoneReloader(zones.path, load=load_zones_with_hash)
         metrics.set_config(zones.path, zones.sha256)
 
     # status for the HTTP threads ---------------------------------------
@@ -320,7 +326,8 @@ class Runner:
                 return self._shutdown(f"{self.signals.stop} received", 0)
             if self.signals.reload:
                 self.signals.reload = False
-                self._reload()
+                self._request_reload()
+            self._take_reload()
             if self.signals.reset:
                 self.signals.reset = False
                 self.log.info("SIGUSR2: operator reset requested (the supervisor accepts it only when inputs "
@@ -353,8 +360,8 @@ class Runner:
             next_t += period
             now = self.mono()
             if now - next_t > max_cycle and not self._overran:
-                # time lost outside the cycle (the process stopped or preempted, a slow reload or
-                # notification) delays the next decision as much as a slow cycle does
+                # time lost outside the cycle (the process stopped or preempted, a slow notification;
+                # a reload's read is the worker's, never the loop's) delays the next decision as much as a slow cycle does
                 self._overran = True
                 self.log.warning(f"loop late: the next cycle starts {(now - next_t) * 1e3:.0f} ms after its time "
                                  "> health.max_cycle_s")
@@ -471,32 +478,31 @@ class Runner:
                 self._next_ping = now + iv
 
     # --------------------------------------------------------------------
-    def _reload(self) -> None:
+    def _request_reload(self) -> None:
+        """SIGHUP: the file is read and validated by the reload worker, off the loop."""
         self._notify("reloading")
-        path = self.zones.path
-        self.log.info(f"SIGHUP: reloading {path}")
-        try:
-            new = load_zones_with_hash(path)
-        except ConfigError as e:
-            for issue in e.issues:
-                self.log.error(f"reload refused: {issue}")
-            self._refused(f"{len(e.issues)} error(s) in {path}")
+        self.log.info(f"SIGHUP: reloading {self.zones.path} (read and validated off the control loop; "
+                      "the cycles go on with the configuration in effect)")
+        self.reloader.request()
+
+    def _take_reload(self) -> None:
+        """At the start of a cycle: the oldest finished read of the zone file, if any."""
+        res: ReloadResult | None = self.reloader.take()
+        if res is None:
             return
-        except OSError as e:
-            self.log.error(f"reload refused: {path}: {e.strerror or e}")
-            self._refused(f"cannot read {path}")
+        if res.zones is None:
+            for line in res.errors:
+                self.log.error(f"reload refused: {line}")
+            self._refused(res.why)
             return
-        except Exception as e:  # noqa: BLE001 - a reload that fails in any other way is refused too
-            self.log.error(f"reload refused: {path}: {type(e).__name__}: {e}")
-            self._refused(f"cannot load {path}")
-            return
+        new = res.zones
         old = self.zones.config.service
         for key in ("bind", "port", "event_log", "dead_man_s"):
             if getattr(new.config.service, key) != getattr(old, key):
                 self.log.warning(f"service.{key} changed to {getattr(new.config.service, key)!r}: "
                                  f"takes effect at the next start (keeping {getattr(old, key)!r})")
         self._pending = new
-        self.daemon.request_reload(new.config)     # applied at the start of the next cycle
+        self.daemon.request_reload(new.config)     # applied at the start of this cycle's step
 
     def _refused(self, why: str) -> None:
         self.metrics.reloads.labels("refused").inc()
