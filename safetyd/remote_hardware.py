@@ -47,6 +47,9 @@ from safetyd.errors import HardwareError
 from safetyd.types import Blob, CameraHealth, Command, CommandMode, Frame, JointState, PerceptionOutput
 
 PROTOCOL_VERSION = 1
+# the hello's reply may take longer than a poll's: a simulator still starting (pybullet, its first
+# fisheye renders: ~1 s, more on a loaded machine) answers it once it can serve frames
+HELLO_TIMEOUT_S = 20.0
 _LEN = struct.Struct(">I")
 MAX_HEADER = 16 << 20
 MAX_PART = 256 << 20           # one binary part (an image); a larger size is a malformed header
@@ -223,7 +226,7 @@ class RemoteHardware:
     """
 
     def __init__(self, socket_path: str | os.PathLike, *, connect_timeout_s: float = 20.0,
-                 io_timeout_s: float = 1.0, is_alive=None):
+                 io_timeout_s: float = 1.0, hello_timeout_s: float = HELLO_TIMEOUT_S, is_alive=None):
         self.path = str(socket_path)
         self.io_timeout_s = io_timeout_s
         self.send_errors = 0
@@ -235,7 +238,7 @@ class RemoteHardware:
             send_msg(self._sock, {"op": "hello", "version": PROTOCOL_VERSION})
         except OSError as e:
             raise self._broken(e) from None
-        hello, _ = self._recv()
+        hello, _ = self._recv(hello_timeout_s)
         if hello.get("op") != "hello":
             raise HardwareError(f"simulator at {self.path} answered {hello.get('op')!r} to hello")
         if hello.get("version") != PROTOCOL_VERSION:
@@ -275,10 +278,10 @@ class RemoteHardware:
         self.close()
         return HardwareError(f"simulator link: {self.last_error} (link closed)")
 
-    def _recv(self) -> tuple[dict, list[bytes]]:
-        """The next message, whole within io_timeout_s; anything else closes the link."""
+    def _recv(self, timeout_s: float | None = None) -> tuple[dict, list[bytes]]:
+        """The next message, whole within timeout_s (default io_timeout_s); anything else closes the link."""
         try:
-            return recv_msg(self._sock, timeout_s=self.io_timeout_s)
+            return recv_msg(self._sock, timeout_s=self.io_timeout_s if timeout_s is None else timeout_s)
         except Exception as e:      # late (a timeout), cut off, malformed: out of step from here on
             raise self._broken(e) from None
 

@@ -77,6 +77,9 @@ class SimServer:
         self.disconnects = 0
         self._stop = False
         self._deadman_logged = False
+        # the first frames before the socket opens: the render scene's build and the first fisheye renders
+        # take ~0.5-0.8 s, and a daemon that connected before that would wait for its first poll's reply
+        self._render_first_frames()
         if os.path.exists(socket_path):
             os.unlink(socket_path)                       # a stale socket from a killed run
         self.listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM | socket.SOCK_CLOEXEC)
@@ -86,11 +89,18 @@ class SimServer:
         self.listener.setblocking(False)
         self.sel = selectors.DefaultSelector()
         self.sel.register(self.listener, selectors.EVENT_READ, "accept")
-        self.t0 = time.monotonic()
+        self.t0 = time.monotonic() - self.world.t       # the world's clock goes on from the first frames
         self._last_status = -1.0
         self._alone_since = self.t0
         self._frames: list = []          # captured but stamped after the last poll's t
         self._outputs: list = []
+
+    def _render_first_frames(self) -> None:
+        """Step the world to its first frame time (every camera rendered, detections run) before
+        anything is served; that frame is delivered by the first poll, stamped on the world's clock."""
+        t = time.monotonic()
+        self.world.step_to(self.world.dt)
+        log(f"first frames rendered in {time.monotonic() - t:.3f} s")
 
     # ------------------------------------------------------------------
     def now(self) -> float:

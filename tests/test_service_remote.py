@@ -5,10 +5,12 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import socket
 import struct
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,6 +21,8 @@ from safetyd.remote_hardware import (PROTOCOL_VERSION, RemoteHardware, decode_co
                                      decode_perception, encode_command, encode_frames, encode_joints,
                                      encode_perception, recv_msg, send_msg)
 from safetyd.types import Blob, CameraHealth, Command, CommandMode, Frame, JointState, PerceptionOutput
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_joints_round_trip_exactly_and_keep_nan():
@@ -69,6 +73,7 @@ class FakeSim:
         self.conn = None
         self.bad_reply: dict | bytes | None = None   # answered to every poll after the first (bytes: as they are)
         self.trickle_s: float | None = None      # or the good reply, one byte every trickle_s
+        self.hello_delay_s = 0.0                 # the hello's reply this much later (a simulator starting)
         self.thread = threading.Thread(target=self._serve, daemon=True)
         self.thread.start()
 
@@ -80,6 +85,7 @@ class FakeSim:
             except (EOFError, OSError):
                 return
             if head["op"] == "hello":
+                time.sleep(self.hello_delay_s)
                 send_msg(self.conn, {"op": "hello", "version": PROTOCOL_VERSION, "cameras": ["left"],
                                      "t0_monotonic": self.t0, "dead_man_s": 0.25, "fidelity": "detections",
                                      "scenario": "fake"})
@@ -211,3 +217,42 @@ def test_connecting_gives_up_when_the_simulator_process_died(tmp_path):
     with pytest.raises(HardwareError, match="cannot connect"):
         RemoteHardware(str(tmp_path / "never.sock"), connect_timeout_s=0.3)
     assert time.monotonic() - t < 2
+
+
+def test_the_hello_has_its_own_longer_limit_and_polls_keep_theirs(tmp_path):
+    """Review finding 2: the hello's reply had the poll's 1 s limit, and a simulator still rendering
+    its first frames (0.8 s, more on a loaded machine) missed it: `safetyd run ... --fidelity pixels`
+    failed to start.  The hello has HELLO_TIMEOUT_S; a poll still has io_timeout_s."""
+    import safetyd.remote_hardware as remote
+
+    path = str(tmp_path / "s.sock")
+    sim = FakeSim(path, t0=time.monotonic())
+    sim.hello_delay_s = 1.5                      # later than a poll's limit (1 s)
+    try:
+        hw = RemoteHardware(path, io_timeout_s=1.0)
+        assert hw.camera_names == ("left",)
+        assert hw.io_timeout_s == 1.0
+        hw.read_frames()                         # polls work on the poll limit
+        hw.close()
+    finally:
+        sim.close()
+    assert 10.0 <= remote.HELLO_TIMEOUT_S <= 30.0
+
+
+def test_the_simulator_renders_its_first_frames_before_it_opens_its_socket(tmp_path):
+    """Review finding 2: the socket opened before the world's first step, whose pybullet scene and first
+    fisheye renders took 0.8 s: the hello (and the first poll) waited on them.  When the socket exists,
+    the first frame of every camera is rendered, and the world's clock goes on from it."""
+    from sim.server import SimServer, build_spec
+
+    _, fid, spec = build_spec(str(ROOT / "scenarios" / "lab.yaml"), "pixels", str(ROOT / "zones" / "lab.yaml"), 0.25)
+    sock = str(tmp_path / "sim.sock")
+    srv = SimServer(spec, sock, str(tmp_path / "sim.status.json"), fidelity=fid, scenario="lab")
+    try:
+        assert os.path.exists(sock)
+        frames = srv.hw.read_frames()             # captured before the socket opened
+        assert sorted(f.camera for f in frames) == sorted(srv.hw.camera_names) and len(frames) == 2
+        assert all(f.stamp == 0.0 for f in frames)
+        assert 0.0 < srv.world.t <= srv.now() < srv.world.t + 1.0      # the clock goes on from the first frame
+    finally:
+        srv.close()
