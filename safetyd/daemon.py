@@ -377,12 +377,13 @@ class Daemon:
         self.log.write(ev)
         return ev
 
-    def shutdown(self, reason: Reason = Reason.SHUTDOWN) -> Event:
+    def shutdown(self, reason: Reason = Reason.SHUTDOWN, detail: str | None = None) -> Event:
         """Protective stop, logged and flushed, then the command (SIGTERM path).
-        Returns the event written (the log's last line)."""
+        detail: why the run ends, when not a stop signal.  Returns the event
+        written (the log's last line)."""
         now = self.clock.now()
         st = self.sup_state.state.name
-        ev = Event(now, "transition", st, State.STOP.name, reason.value)
+        ev = Event(now, "transition", st, State.STOP.name, reason.value, detail=detail or "")
         try:
             self.log.write(ev)
         except Exception:

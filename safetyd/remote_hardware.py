@@ -220,7 +220,8 @@ class RemoteHardware:
     and perception outputs together; ``read_joints`` and ``read_perception``
     return what that poll brought (each output once).  Reading raises
     HardwareError when the link is broken (the daemon turns that into a FAULT
-    with a HOLD command); ``send`` never raises or blocks for long: a command
+    with a HOLD command); a broken link is closed for good and ``link_closed``
+    says why (the runner then ends the run, exit 1, for a restart); ``send`` never raises or blocks for long: a command
     that cannot be delivered is counted in ``send_errors`` and the
     simulator's dead-man timeout holds the arm.
     """
@@ -231,6 +232,7 @@ class RemoteHardware:
         self.io_timeout_s = io_timeout_s
         self.send_errors = 0
         self.last_error: str | None = None
+        self.link_closed: str | None = None      # why the link was closed for good (None: open)
         self._joints: JointState | None = None
         self._perception: list[PerceptionOutput] = []
         self._sock = self._connect(connect_timeout_s, is_alive)
@@ -276,7 +278,8 @@ class RemoteHardware:
         self.last_error = f"{type(e).__name__}: {e}"
         self._joints, self._perception = None, []       # nothing read before the error is handed out after it
         self.close()
-        return HardwareError(f"simulator link: {self.last_error} (link closed)")
+        self.link_closed = f"simulator link: {self.last_error}"
+        return HardwareError(f"{self.link_closed} (link closed)")
 
     def _recv(self, timeout_s: float | None = None) -> tuple[dict, list[bytes]]:
         """The next message, whole within timeout_s (default io_timeout_s); anything else closes the link."""
@@ -321,6 +324,8 @@ class RemoteHardware:
             self.last_error = f"{type(e).__name__}: {e}"
 
     def close(self) -> None:
+        if self.link_closed is None:
+            self.link_closed = "closed by safetyd"
         try:
             self._sock.close()
         except OSError:

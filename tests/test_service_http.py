@@ -129,3 +129,18 @@ def test_a_client_that_sends_nothing_is_dropped_after_the_handler_timeout(monkey
         assert _get(f"http://127.0.0.1:{srv.address[1]}/healthz")[0] == 200     # and it still serves
     finally:
         srv.close()
+
+
+def test_healthz_is_503_while_the_hardware_link_is_closed():
+    """Review finding 3: /healthz said 200 while the daemon sat in FAULT with its link closed for good."""
+    link = [None]
+    srv = StatusServer("127.0.0.1", 0, _observed(), lambda: {}, time.monotonic, lambda: link[0])
+    srv.start()
+    try:
+        url = f"http://127.0.0.1:{srv.address[1]}/healthz"
+        assert _get(url)[0] == 200
+        link[0] = "simulator link: TimeoutError: timed out"
+        code, _, body = _get(url)
+        assert code == 503 and body == b"hardware link closed: simulator link: TimeoutError: timed out\n"
+    finally:
+        srv.close()

@@ -202,10 +202,12 @@ def test_a_reply_that_trickles_in_is_late_as_a_whole_and_closes_the_link(tmp_pat
     hw = RemoteHardware(path, connect_timeout_s=5, io_timeout_s=0.5)
     hw.clock.now()
     hw.read_frames()
+    assert hw.link_closed is None
     t0 = time.monotonic()
     with pytest.raises(HardwareError, match=r"simulator link: .*(timed out|deadline).*\(link closed\)"):
         hw.read_frames()
     assert time.monotonic() - t0 < 5.0           # the reply's deadline (0.5 s), not the ~30 s it takes
+    assert hw.link_closed.startswith("simulator link: TimeoutError: message incomplete at its deadline")
     hw.close()
     sim.close()
 

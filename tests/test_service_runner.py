@@ -536,3 +536,29 @@ def test_two_reloads_are_applied_in_order_and_the_last_file_wins(tmp_path):
     sha1 = hashlib.sha256(first.encode()).hexdigest()
     assert out.count("config reloaded: ") == 2
     assert out.index(f"config reloaded: {h.zpath} sha256={sha1}") < out.index(f"config reloaded: {h.zpath} sha256={sha}")
+
+
+def test_a_closed_hardware_link_ends_the_run_with_the_stop_sequence_and_exit_1(tmp_path):
+    """Review finding 3: after one reply later than its limit the link is closed for good; the daemon
+    stayed in FAULT for ever, watchdog pinging, /healthz 200, and no reset could bring it back.  Now
+    the run ends as when the simulator dies (stop sequence, the reason in the event, exit 1) so that
+    systemd's Restart=on-failure starts it again."""
+    holder = {}
+    why = "simulator link: TimeoutError: message incomplete at its deadline (0 of 4 bytes)"
+
+    def cut():
+        holder["h"].runner.hw.link_closed = why
+
+    h = holder["h"] = _runner(tmp_path, stop_after_s=30.0, script={5: cut})
+    shutdowns = []
+    h.daemon.shutdown = lambda **kw: shutdowns.append(kw) or Event(0.0, "transition", "RUN", "STOP", "shutdown",
+                                                                      detail=kw.get("detail", ""))
+    assert h.runner.hardware_link_error() is None
+    assert h.runner.run() == 1
+    assert h.daemon.steps == 5
+    assert shutdowns == [{"detail": f"hardware link closed: {why}"}]
+    assert h.notifier.times("stopping") and h.closed == [1]
+    out = h.out.getvalue()
+    assert f"error: the hardware link is closed ({why}); stopping" in out
+    assert "hardware link closed: protective stop (RUN -> STOP, reason shutdown)" in out
+    assert h.runner.hardware_link_error() == why

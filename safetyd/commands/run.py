@@ -113,7 +113,7 @@ def run(args) -> int:
                         signals=signals, hooks=hooks, child=sim)
         try:
             server = StatusServer(cfg.service.bind, cfg.service.port, metrics, runner.status_document,
-                                  runner.last_cycle_monotonic)
+                                  runner.last_cycle_monotonic, runner.hardware_link_error)
         except OSError as e:
             log.error(f"cannot listen on {cfg.service.bind}:{cfg.service.port}: {e.strerror or e}")
             daemon.shutdown()

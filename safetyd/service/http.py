@@ -2,7 +2,7 @@
 
     GET /metrics   prometheus-client exposition of ``ServiceMetrics.registry``
     GET /status    the latest ``status_document`` as JSON
-    GET /healthz   "ok" while the control loop has cycled within 1 s, else 503
+    GET /healthz   "ok" while the control loop has cycled within 1 s and the hardware link is up, else 503
 
 The registry is passed in (never the process-global one), so tests and a
 second daemon in the same process do not share counters.  The loop thread
@@ -128,9 +128,13 @@ class _Handler(BaseHTTPRequestHandler):
             self._reply(200, "application/json", body)
         elif path == "/healthz":
             age = time.monotonic() - srv.last_cycle_monotonic()
-            ok = age < 1.0
-            self._reply(200 if ok else 503, "text/plain; charset=utf-8",
-                        (b"ok\n" if ok else f"control loop silent for {age:.1f} s\n".encode()))
+            link = srv.hardware_link_error()
+            if link is not None:
+                self._reply(503, "text/plain; charset=utf-8", f"hardware link closed: {link}\n".encode())
+            elif age < 1.0:
+                self._reply(200, "text/plain; charset=utf-8", b"ok\n")
+            else:
+                self._reply(503, "text/plain; charset=utf-8", f"control loop silent for {age:.1f} s\n".encode())
         else:
             self._reply(404, "text/plain; charset=utf-8", b"not found: try /metrics, /status, /healthz\n")
 
@@ -151,6 +155,7 @@ class StatusServer:
 
     status_fn: returns the current status document (a JSON-able dict).
     last_cycle_monotonic: returns time.monotonic() of the last completed cycle.
+    hardware_link_error: returns why the hardware link is closed, or None while it is up.
     Raises OSError from the constructor when the address cannot be bound.
     """
 
@@ -160,10 +165,12 @@ class StatusServer:
         owner: "StatusServer"
 
     def __init__(self, bind: str, port: int, metrics: ServiceMetrics, status_fn: Callable[[], dict],
-                 last_cycle_monotonic: Callable[[], float]):
+                 last_cycle_monotonic: Callable[[], float],
+                 hardware_link_error: Callable[[], str | None] = lambda: None):
         self.metrics = metrics
         self.status_fn = status_fn
         self.last_cycle_monotonic = last_cycle_monotonic
+        self.hardware_link_error = hardware_link_error
         self._httpd = self._Server((bind, port), _Handler)
         self._httpd.owner = self
         self._thread: threading.Thread | None = None

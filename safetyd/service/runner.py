@@ -246,7 +246,8 @@ class Runner:
     holds (the shutdown path keeps commanding HOLD through it).  zones: the
     configuration the daemon was built from (path and sha256).
     child: optional process handle with ``alive()`` and ``poll()`` (the
-    simulator); when it exits the daemon stops with exit code 1.
+    simulator); when it exits the daemon stops with exit code 1, and so it
+    does when the hardware's link is closed for good (``hardware.link_closed``).
     """
 
     def __init__(self, daemon, hardware, zones: LoadedZones, *, event_log, notifier: Notifier,
@@ -289,6 +290,11 @@ class Runner:
 
     def last_cycle_monotonic(self) -> float:
         return self._last_cycle
+
+    def hardware_link_error(self) -> str | None:
+        """Why the hardware link is closed for good (``link_closed``), or None while it is up."""
+        why = getattr(self.hw, "link_closed", None)
+        return None if why is None else str(why)
 
     # --------------------------------------------------------------------
     def run(self) -> int:
@@ -356,6 +362,12 @@ class Runner:
             if self.child is not None and not self.child.alive():
                 self.log.error(f"the simulator exited with code {self.child.poll()}; stopping")
                 return self._shutdown("simulator gone", 1)
+            link = self.hardware_link_error()
+            if link is not None:
+                # closed for good (a late, cut-off or malformed reply): no cycle can read the cell again,
+                # so the run ends like one whose simulator died, and systemd's Restart= starts it again
+                self.log.error(f"the hardware link is closed ({link}); stopping")
+                return self._shutdown("hardware link closed", 1, detail=f"hardware link closed: {link}")
             period = 1.0 / self.zones.config.service.cycle_hz
             next_t += period
             now = self.mono()
@@ -530,7 +542,7 @@ class Runner:
         while True:
             time.sleep(3600)
 
-    def _shutdown(self, why: str, code: int) -> int:
+    def _shutdown(self, why: str, code: int, detail: str | None = None) -> int:
         """Protective stop (logged, fsync'ed, then HOLD), STOPPING=1, HOLD
         until the arm is at rest (or its stopping time has passed twice over),
         close the event log."""
@@ -538,7 +550,8 @@ class Runner:
         before = d.sup_state.state.name
         t_stop = d.clock.now()
         try:
-            stop = d.shutdown()       # logged, then HOLD; HOLD even when the log cannot be written
+            # logged, then HOLD; HOLD even when the log cannot be written
+            stop = d.shutdown() if detail is None else d.shutdown(detail=detail)
         except Exception as e:        # noqa: BLE001 - the arm is held below all the same
             self.log.error(f"{why}: the shutdown stop could not be logged ({type(e).__name__}: {e}); "
                            "the arm is held all the same")
