@@ -562,3 +562,34 @@ def test_a_closed_hardware_link_ends_the_run_with_the_stop_sequence_and_exit_1(t
     assert f"error: the hardware link is closed ({why}); stopping" in out
     assert "hardware link closed: protective stop (RUN -> STOP, reason shutdown)" in out
     assert h.runner.hardware_link_error() == why
+
+
+@pytest.mark.parametrize("valid", [True, False])
+def test_a_reload_during_start_up_sends_status_only_never_ready_or_reloading(tmp_path, valid):
+    """Review finding 4: a SIGHUP while the cameras were not streaming yet sent READY=1 (after the
+    reload) before start-up was complete."""
+    holder = {}
+    lab = (ROOT / "zones" / "lab.yaml").read_text()
+    text = (lab.replace("warning_margin_m: 1.0", "warning_margin_m: 0.7") if valid
+            else lab.replace("radius_px: 235", "radius_px: -3", 1))
+
+    def silent_cameras():
+        d = holder["h"].daemon
+        d.camera_health = {n: None for n in d.camera_health}
+
+    def hup():
+        silent_cameras()
+        holder["h"].zpath.write_text(text)
+        holder["h"].signals.reload = True
+
+    script = {k: silent_cameras for k in range(1, 15)}
+    script[3] = hup
+    h = holder["h"] = _runner(tmp_path, stop_after_s=1.0, script=script)
+    assert h.runner.run() == 0
+    sent = [(w, a) for _, w, a in h.notifier.sent if w != "watchdog"]
+    first_ready = next(i for i, (w, _) in enumerate(sent) if w == "ready")
+    assert [w for w, _ in sent].count("ready") == 1 and "reloading" not in [w for w, _ in sent]
+    before = [a[0] for w, a in sent[:first_ready]]
+    assert before[0] == f"reloading {h.zpath} while starting"
+    assert before[1].startswith("config reloaded, sha256 " if valid else "reload refused (1 error(s) in ")
+    assert h.runner.ready and h.daemon.steps >= 29

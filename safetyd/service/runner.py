@@ -492,7 +492,10 @@ class Runner:
     # --------------------------------------------------------------------
     def _request_reload(self) -> None:
         """SIGHUP: the file is read and validated by the reload worker, off the loop."""
-        self._notify("reloading")
+        if self.ready:
+            self._notify("reloading")
+        else:               # systemd has no READY=1 yet: RELOADING=1 (and the READY=1 after it) would give one
+            self._notify("status", f"reloading {self.zones.path} while starting")
         self.log.info(f"SIGHUP: reloading {self.zones.path} (read and validated off the control loop; "
                       "the cycles go on with the configuration in effect)")
         self.reloader.request()
@@ -519,7 +522,12 @@ class Runner:
     def _refused(self, why: str) -> None:
         self.metrics.reloads.labels("refused").inc()
         self.log.warning(f"keeping the last good configuration sha256={self.zones.sha256}")
-        self._notify("ready", f"reload refused ({why}); running on sha256 {self.zones.sha256[:12]}")
+        self._after_reload(f"reload refused ({why}); running on sha256 {self.zones.sha256[:12]}")
+
+    def _after_reload(self, text: str) -> None:
+        """READY=1 ends a reload for systemd, but only once start-up is complete (the first READY=1
+        says the cameras stream): before that, STATUS= only."""
+        self._notify("ready" if self.ready else "status", text)
 
     def _config_event(self, ev: Event) -> None:
         new, self._pending = self._pending, None
@@ -530,7 +538,7 @@ class Runner:
             self.metrics.reloads.labels("applied").inc()
             self.metrics.set_config(new.path, new.sha256)
             self.log.info(f"config reloaded: {new.path} sha256={new.sha256}")
-            self._notify("ready", f"config reloaded, sha256 {new.sha256[:12]}")
+            self._after_reload(f"config reloaded, sha256 {new.sha256[:12]}")
         else:
             self.log.error(f"reload not applied: {ev.detail}")
             self._refused("not applied")
