@@ -341,7 +341,8 @@ class Daemon:
     def _perceive(self, frames: list[Frame], links) -> list[PerceptionOutput]:
         if self.use_detections:
             assert isinstance(self.hw, DetectionSource)
-            return list(self.hw.read_perception())
+            # outputs of a camera the configuration does not name (a reload renamed or removed it) are not inputs
+            return [o for o in self.hw.read_perception() if o.health.camera in self.camera_by_name]
         return self._perception_pool.process(self.perception, frames, links)
 
     def _check_pose(self, frames: list[Frame]) -> float | None:

@@ -593,3 +593,27 @@ def test_a_reload_during_start_up_sends_status_only_never_ready_or_reloading(tmp
     assert before[0] == f"reloading {h.zpath} while starting"
     assert before[1].startswith("config reloaded, sha256 " if valid else "reload refused (1 error(s) in ")
     assert h.runner.ready and h.daemon.steps >= 29
+
+
+def test_a_reload_naming_a_camera_the_hardware_does_not_serve_is_refused_by_name(tmp_path):
+    """Review finding 5: renaming `left` to `left2` was accepted; the daemon then waited in STARTUP for
+    a camera that never delivers, with no log line."""
+    holder = {}
+    renamed = (ROOT / "zones" / "lab.yaml").read_text().replace("name: left", "name: left2", 1)
+
+    def hup():
+        holder["h"].zpath.write_text(renamed)
+        holder["h"].signals.reload = True
+
+    h = holder["h"] = _runner(tmp_path, stop_after_s=1.0, script={5: hup})
+    h.runner.hw.camera_names = ("left", "right")
+    first_sha = h.runner.zones.sha256
+    assert h.runner.run() == 0
+    assert h.daemon.reloads == [] and h.runner.zones.sha256 == first_sha
+    out = h.out.getvalue()
+    assert (f"error: reload refused: {h.zpath}: camera(s) left2 not served by the hardware "
+            "(it serves left, right)") in out
+    assert f"keeping the last good configuration sha256={first_sha}" in out
+    assert ("ready", ("reload refused (camera(s) left2 not served by the hardware); "
+                      f"running on sha256 {first_sha[:12]}",)) in [(w, a) for _, w, a in h.notifier.sent]
+    assert h.metrics.reloads.labels("refused")._value.get() == 1

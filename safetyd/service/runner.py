@@ -446,7 +446,10 @@ class Runner:
     def _status_doc(self, res) -> dict:
         d = self.daemon
         cams = {}
+        configured = {c.name for c in d.cfg.cameras}
         for name, h in d.camera_health.items():
+            if name not in configured:         # (the daemon keeps none; a camera the file no longer names)
+                continue
             s = d.camera_last_stamp.get(name)
             cams[name] = {"ready": bool(h and h.ready), "rebuilding": bool(h and h.rebuilding),
                           "frozen": bool(h and h.frozen), "dark": bool(h and h.dark),
@@ -511,6 +514,15 @@ class Runner:
             self._refused(res.why)
             return
         new = res.zones
+        served = getattr(self.hw, "camera_names", None)      # the cameras the hardware said it serves
+        if served is not None:
+            missing = [c.name for c in new.config.cameras if c.name not in served]
+            if missing:
+                names = ", ".join(missing)
+                self.log.error(f"reload refused: {new.path}: camera(s) {names} not served by the hardware "
+                               f"(it serves {', '.join(served) or 'none'})")
+                self._refused(f"camera(s) {names} not served by the hardware")
+                return
         old = self.zones.config.service
         for key in ("bind", "port", "event_log", "dead_man_s"):
             if getattr(new.config.service, key) != getattr(old, key):
