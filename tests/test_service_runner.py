@@ -617,3 +617,25 @@ def test_a_reload_naming_a_camera_the_hardware_does_not_serve_is_refused_by_name
     assert ("ready", ("reload refused (camera(s) left2 not served by the hardware); "
                       f"running on sha256 {first_sha[:12]}",)) in [(w, a) for _, w, a in h.notifier.sent]
     assert h.metrics.reloads.labels("refused")._value.get() == 1
+
+
+def test_status_and_metrics_say_stop_from_the_start_of_the_stop_sequence(tmp_path):
+    """Review finding 6: for 0.33 s after SIGTERM /status said SLOW, speed_scale 1.0, while the event log
+    held the shutdown stop and the arm braked."""
+    h = _runner(tmp_path, stop_after_s=1.0)
+    seen = []
+    read = h.runner.hw.read_joints
+
+    def read_while_stopping():           # the stop sequence reads the arm until it is at rest
+        exposition = h.metrics.exposition().decode()
+        seen.append((dict(h.runner.status_document()), exposition))
+        return read()
+
+    h.runner.hw.read_joints = read_while_stopping
+    assert h.runner.run() == 0
+    doc, exposition = seen[0]
+    assert (doc["state"], doc["reason"], doc["speed_scale"]) == ("STOP", "shutdown", 0.0)
+    assert doc["command"] == {"mode": "hold", "speed_scale": 0.0}
+    assert doc["last_event"]["reason"] == "shutdown" and doc["events_total"] == 3
+    assert 'safetyd_state{safetyd_state="STOP"} 1.0' in exposition
+    assert "safetyd_speed_scale 0.0" in exposition

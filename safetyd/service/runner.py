@@ -45,7 +45,7 @@ from safetyd.errors import ConfigError
 from safetyd.service.http import ServiceMetrics, finite_or_none
 from safetyd.service.notify import Notifier, NotifyError
 from safetyd.service.reload import ReloadResult, ZoneReloader
-from safetyd.types import Command, Event, Reason, State
+from safetyd.types import Command, CommandMode, Event, Reason, State
 
 AT_REST_MPS = 0.01            # SPEC section 6: an arm link slower than this is at rest
 STATUS_EVERY_S = 1.0          # STATUS= refresh while nothing changes
@@ -562,6 +562,15 @@ class Runner:
         while True:
             time.sleep(3600)
 
+    def _publish_stop(self) -> None:
+        """/status and /metrics say STOP (shutdown), speed scale 0, HOLD, from the start of the stop
+        sequence (the HOLD is commanded): not the last cycle's state while the arm brakes."""
+        self.metrics.state.state(State.STOP.name)
+        self.metrics.speed_scale.set(0.0)
+        self._status = dict(self._status, state=State.STOP.name, reason=Reason.SHUTDOWN.value, speed_scale=0.0,
+                            command={"mode": CommandMode.HOLD.value, "speed_scale": 0.0},
+                            events_total=self.events_total, last_event=_jsonable(self.last_event))
+
     def _shutdown(self, why: str, code: int, detail: str | None = None) -> int:
         """Protective stop (logged, fsync'ed, then HOLD), STOPPING=1, HOLD
         until the arm is at rest (or its stopping time has passed twice over),
@@ -579,6 +588,7 @@ class Runner:
         else:
             self._count_event(stop)   # the very event the log ends with (/status last_event)
             t_stop = stop.t
+        self._publish_stop()
         self.log.info(f"{why}: protective stop ({before} -> STOP, reason shutdown)")
         self._notify("stopping", "stopping: protective stop")
         cfg = self.zones.config
@@ -617,6 +627,5 @@ class Runner:
                 code = code or 1
         self.log.info(f"event log closed ({self.events_total} events this run); exit {code}")
         self.log.flush()
-        self._status = dict(self._status, state=State.STOP.name, reason=Reason.SHUTDOWN.value,
-                            events_total=self.events_total, last_event=_jsonable(self.last_event))
+        self._publish_stop()
         return code
