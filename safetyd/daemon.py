@@ -159,11 +159,18 @@ class Daemon:
                 cameras, cfg.tracking.person_height_m, cfg.tracking.person_radius_m,
                 cfg.tracking.coast_reach_speed_mps, watch_radius_m=cov.watch_radius_m, cell_m=cov.cell_m,
                 min_clear_points=cov.min_clear_points) if cov.enabled else None
+        if cameras_changed:
+            # worker processes start here, not in a cycle, and before the swap: pipelines whose workers
+            # cannot start leave the running configuration in place (the reload is not applied)
+            try:
+                self._perception_pool.prepare(new["perception"])
+            except Exception as e:
+                # the pool may have let the running pipelines' workers go: the next cycle latches a FAULT
+                self._servo_error = self._servo_error or f"perception workers: {type(e).__name__}: {e}"
+                raise
         for k, v in new.items():
             setattr(self, k, v)
         self.tracker.hand_over_to_unseen = self.unseen_space is not None
-        if cameras_changed:
-            self._perception_pool.prepare(self.perception)      # worker processes start here, not in a cycle
         return cameras_changed
 
     def _seeing_cameras(self, now: float) -> list[str]:

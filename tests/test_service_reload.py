@@ -56,3 +56,38 @@ def test_outputs_of_a_camera_the_configuration_no_longer_names_are_dropped():
     finally:
         d.close()
         world.close()
+
+
+def test_a_reload_whose_perception_workers_cannot_start_leaves_the_running_configuration():
+    """Review finding 7: the new stages were swapped in before the perception workers started; when
+    they failed, the reload was reported as not applied while the new configuration ran.  Now the
+    workers start before the swap: the old configuration stays, and, the pool's workers being in
+    doubt, the cycle latches a FAULT (arm held)."""
+    from safetyd.types import CommandMode, Reason, State
+
+    d, world, clock, log = _daemon()
+    try:
+        for k in range(10):
+            _advance(d, world, clock, k)
+        old_cfg, old_perception = d.cfg, d.perception
+        cams = d.cfg.cameras
+        renamed = [cams[0].model_copy(update={"name": cams[0].name + "2"}), *cams[1:]]
+
+        def cannot_start(pipelines):
+            raise RuntimeError("starting the perception workers: no shared memory left")
+
+        d._perception_pool.prepare = cannot_start
+        d.request_reload(d.cfg.model_copy(update={"cameras": renamed}))
+        res = _advance(d, world, clock, 10)
+        assert d.cfg is old_cfg and d.perception is old_perception
+        assert set(d.camera_health) == {c.name for c in cams}
+        config = [e for e in res.events if e.kind == "config"]
+        assert [(e.reason, e.detail) for e in config] == [
+            (Reason.INTERNAL_ERROR.value, "reload failed: starting the perception workers: no shared memory left")]
+        assert res.state == State.FAULT and res.command.mode == CommandMode.HOLD
+        fault = next(e for e in res.events if e.kind == "fault")
+        assert ("perception workers: RuntimeError: starting the perception workers: no shared memory left"
+                in fault.detail)
+    finally:
+        d.close()
+        world.close()
