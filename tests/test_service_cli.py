@@ -66,3 +66,41 @@ def test_a_zone_file_that_is_not_utf8_is_bad_input_at_its_line_and_column(tmp_pa
     bad.write_bytes(b"version: 1\n# \xc3\xa9 \xe9\n")          # a UTF-8 "é" before the bad byte
     assert main(["check", str(bad)]) == 2                 # the column counts characters: "# é " is 4
     assert f"{bad}:2:5: (file): not UTF-8 text: byte 0xe9" in capsys.readouterr().err
+
+
+def _no_simulator(monkeypatch):
+    import safetyd.remote_hardware as remote
+
+    def refuse(*a, **kw):
+        raise AssertionError("the simulator was started")
+
+    monkeypatch.setattr(remote, "SimProcess", refuse)
+
+
+def _run(*extra):
+    return main(["run", "--config", str(ROOT / "zones" / "lab.yaml"), "--sim", str(ROOT / "scenarios" / "lab.yaml"),
+                 *extra])
+
+
+def test_an_event_log_that_is_a_directory_is_bad_input_before_the_simulator_starts(tmp_path, monkeypatch, capsys):
+    """Review finding 8: IsADirectoryError was an internal error, exit 1, after the simulator started."""
+    _no_simulator(monkeypatch)
+    assert _run("--event-log", str(tmp_path)) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [f"safetyd: run: the event log {tmp_path} is a directory"]
+
+
+def test_an_event_log_in_a_read_only_place_is_bad_input(tmp_path, monkeypatch, capsys):
+    _no_simulator(monkeypatch)
+    assert _run("--event-log", "/proc/safetyd-events.jsonl") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("safetyd: run: cannot write the event log /proc/safetyd-events.jsonl: ")
+
+
+def test_a_simulator_socket_in_a_missing_directory_is_bad_input_before_the_simulator_starts(tmp_path, monkeypatch,
+                                                                                             capsys):
+    """Review finding 8: the simulator child died with a traceback, exit 1."""
+    _no_simulator(monkeypatch)
+    sock = tmp_path / "nowhere" / "sim.sock"
+    assert _run("--event-log", str(tmp_path / "ev.jsonl"), "--sim-socket", str(sock)) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"safetyd: run: no directory {sock.parent} for the simulator socket {sock}"]

@@ -45,6 +45,36 @@ def event_log_path(configured: str, override: str | None, environ=os.environ) ->
     return p
 
 
+SUN_PATH_MAX = 107            # bytes in a Unix socket's path (sockaddr_un.sun_path, less the NUL)
+
+
+def event_log_problem(path: Path) -> str | None:
+    """Why the event log cannot be written at ``path`` (one line), or None.  Opening it for appending
+    creates it when missing, as the event log would."""
+    if not path.parent.is_dir():
+        return f"no directory {path.parent} for the event log {path}"
+    if path.is_dir():
+        return f"the event log {path} is a directory"
+    try:
+        with open(path, "ab"):
+            pass
+    except OSError as e:
+        return f"cannot write the event log {path}: {e.strerror or e}"
+    return None
+
+
+def sim_socket_problem(path: str) -> str | None:
+    """Why the simulator cannot listen at ``path`` (one line), or None."""
+    parent = Path(path).parent
+    if not parent.is_dir():
+        return f"no directory {parent} for the simulator socket {path}"
+    if Path(path).is_dir():
+        return f"the simulator socket {path} is a directory"
+    if len(os.fsencode(path)) > SUN_PATH_MAX:
+        return f"the simulator socket path {path} is longer than {SUN_PATH_MAX} bytes"
+    return None
+
+
 def run(args) -> int:
     from prometheus_client import CollectorRegistry
 
@@ -75,8 +105,10 @@ def run(args) -> int:
         print(f"safetyd: run: {e.cause}", file=sys.stderr)
         return 2
     ev_path = event_log_path(cfg.service.event_log, args.event_log)
-    if not ev_path.parent.is_dir():
-        print(f"safetyd: run: no directory {ev_path.parent} for the event log {ev_path}", file=sys.stderr)
+    # bad paths are bad input: one line and exit 2, before the simulator starts
+    problem = event_log_problem(ev_path) or (sim_socket_problem(args.sim_socket) if args.sim_socket else None)
+    if problem:
+        print(f"safetyd: run: {problem}", file=sys.stderr)
         return 2
 
     from safetyd.daemon import Daemon
