@@ -104,3 +104,65 @@ def test_a_simulator_socket_in_a_missing_directory_is_bad_input_before_the_simul
     assert _run("--event-log", str(tmp_path / "ev.jsonl"), "--sim-socket", str(sock)) == 2
     assert capsys.readouterr().err.strip().splitlines() == [
         f"safetyd: run: no directory {sock.parent} for the simulator socket {sock}"]
+
+
+def test_a_port_in_use_ends_the_run_with_the_reason_in_its_event_log_line(tmp_path, monkeypatch, capsys):
+    """Review finding 9: a port in use left a bare STARTUP -> STOP line in the event log, no reason."""
+    import json
+    import socket
+
+    import numpy as np
+
+    import safetyd.remote_hardware as remote
+    from safetyd.types import JointState
+
+    class Sim:
+        pid, status_path = 0, str(tmp_path / "status.json")
+
+        def __init__(self, *a, **kw):
+            pass
+
+        def alive(self):
+            return True
+
+        def stop(self):
+            return 0
+
+    class Hardware:
+        camera_names = ("left", "right")
+
+        def __init__(self, *a, **kw):
+            self.clock = type("Clock", (), {"now": staticmethod(lambda: 1.0)})()
+            self.sent = []
+
+        def send(self, command):
+            self.sent.append(command)
+
+        def read_joints(self):
+            return JointState(1.0, np.zeros(7), np.zeros(7))
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(remote, "SimProcess", Sim)
+    monkeypatch.setattr(remote, "RemoteHardware", Hardware)
+    taken = socket.socket()
+    taken.bind(("127.0.0.1", 0))
+    taken.listen(1)
+    port = taken.getsockname()[1]
+    zones = tmp_path / "zones.yaml"
+    lab = (ROOT / "zones" / "lab.yaml").read_text()
+    assert "service:" not in lab
+    zones.write_text(lab + f"service: {{port: {port}}}\n")
+    from safetyd.service.runner import Runner
+    monkeypatch.setattr(Runner, "run", lambda self: 99)          # (never reached: no run without the port)
+    ev = tmp_path / "ev.jsonl"
+    try:
+        assert main(["run", "--config", str(zones), "--sim", str(ROOT / "scenarios" / "lab.yaml"),
+                     "--fidelity", "detections", "--event-log", str(ev)]) == 1
+    finally:
+        taken.close()
+    why = f"cannot listen on 127.0.0.1:{port}: Address already in use"
+    lines = [json.loads(l) for l in ev.read_text().splitlines()]
+    assert [(e["kind"], e["to"], e["reason"], e["detail"]) for e in lines] == [("transition", "STOP", "shutdown", why)]
+    assert f"error: {why}" in capsys.readouterr().err

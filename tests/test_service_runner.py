@@ -639,3 +639,24 @@ def test_status_and_metrics_say_stop_from_the_start_of_the_stop_sequence(tmp_pat
     assert doc["last_event"]["reason"] == "shutdown" and doc["events_total"] == 3
     assert 'safetyd_state{safetyd_state="STOP"} 1.0' in exposition
     assert "safetyd_speed_scale 0.0" in exposition
+
+
+def test_commands_the_hardware_did_not_take_are_counted_and_logged_at_most_every_5_s(tmp_path):
+    """Review finding 9: RemoteHardware.send_errors and last_error were never logged or exported."""
+    holder = {}
+
+    def fail_send():
+        hw = holder["h"].runner.hw
+        hw.send_errors = getattr(hw, "send_errors", 0) + 1
+        hw.last_error = "BrokenPipeError: [Errno 32] Broken pipe"
+
+    script = {k: fail_send for k in range(5, 65)}       # 60 cycles, 2 s, each with a lost command
+    h = holder["h"] = _runner(tmp_path, stop_after_s=3.0, script=script)
+    h.runner.hw.send_errors = 0
+    assert h.runner.run() == 0
+    assert h.metrics.send_errors._value.get() == 60
+    out = h.out.getvalue()
+    line = ("error: commands not delivered to the hardware: 1 so far (last: BrokenPipeError: [Errno 32] Broken pipe); "
+            "its dead-man timeout holds the arm")
+    assert line in out and out.count("commands not delivered to the hardware") == 1
+    assert "safetyd_hardware_send_errors_total 60.0" in h.metrics.exposition().decode()

@@ -147,8 +147,9 @@ def run(args) -> int:
             server = StatusServer(cfg.service.bind, cfg.service.port, metrics, runner.status_document,
                                   runner.last_cycle_monotonic, runner.hardware_link_error)
         except OSError as e:
-            log.error(f"cannot listen on {cfg.service.bind}:{cfg.service.port}: {e.strerror or e}")
-            daemon.shutdown()
+            why = f"cannot listen on {cfg.service.bind}:{cfg.service.port}: {e.strerror or e}"
+            log.error(why)
+            daemon.shutdown(detail=why)             # the log's one line of this run says why it ended
             return 1
         server.start()
         runner.http_address = server.address

@@ -71,6 +71,9 @@ class ServiceMetrics:
         self.config = Info("safetyd_config", "The zone file in effect", registry=r)
         self.watchdog_pings = Counter("safetyd_watchdog_pings", "WATCHDOG=1 notifications sent", registry=r)
         self.notify_errors = Counter("safetyd_notify_errors", "Notifications that failed", registry=r)
+        self.send_errors = Counter("safetyd_hardware_send_errors",
+                                   "Commands that could not be delivered to the hardware (its dead-man holds the arm)",
+                                   registry=r)
         for cam in camera_names:
             self.camera_ready.labels(cam).set(0)
             self.camera_healthy.labels(cam).set(0)

@@ -50,6 +50,7 @@ from safetyd.types import Command, CommandMode, Event, Reason, State
 AT_REST_MPS = 0.01            # SPEC section 6: an arm link slower than this is at rest
 STATUS_EVERY_S = 1.0          # STATUS= refresh while nothing changes
 NOTIFY_ERROR_EVERY_S = 5.0    # repeated notify failures are logged at most this often
+SEND_ERROR_EVERY_S = 5.0      # commands the hardware did not take: logged at most this often
 
 
 # --------------------------------------------------------------------------
@@ -276,6 +277,8 @@ class Runner:
         self._last_status_text = ""
         self._last_cycle = monotonic()
         self._notify_errors = 0
+        self._send_errors_seen = 0
+        self._last_send_error_log = -math.inf
         self._last_notify_error_log = -math.inf
         self._started = monotonic()
         self._status: dict = {"state": State.STARTUP.name, "ready": False, "cycle": 0, "events_total": 0}
@@ -358,6 +361,7 @@ class Runner:
                     self.log.info(f"reload: the stages took {res.reconfigure_s * 1e3:.0f} ms to rebuild, "
                                   "the arm held meanwhile")
             self._publish(res)
+            self._count_send_errors()
             self._watchdog()
             if self.child is not None and not self.child.alive():
                 self.log.error(f"the simulator exited with code {self.child.poll()}; stopping")
@@ -425,6 +429,20 @@ class Runner:
                 self._last_status_sent = self.mono()
                 self._last_status_text = text
         self._status = self._status_doc(res)
+
+    def _count_send_errors(self) -> None:
+        """Commands the hardware could not take (``hardware.send_errors``, ``last_error``): counted in
+        safetyd_hardware_send_errors_total, logged at most every SEND_ERROR_EVERY_S."""
+        total = getattr(self.hw, "send_errors", None)
+        if not isinstance(total, int) or total <= self._send_errors_seen:
+            return
+        self.metrics.send_errors.inc(total - self._send_errors_seen)
+        self._send_errors_seen = total
+        now = self.mono()
+        if now - self._last_send_error_log >= SEND_ERROR_EVERY_S:
+            self.log.error(f"commands not delivered to the hardware: {total} so far "
+                           f"(last: {getattr(self.hw, 'last_error', None)}); its dead-man timeout holds the arm")
+            self._last_send_error_log = now
 
     def _count_event(self, ev: Event) -> None:
         self.events_total += 1
