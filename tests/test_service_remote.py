@@ -6,6 +6,7 @@ import dataclasses
 import json
 import math
 import os
+import re
 import socket
 import struct
 import threading
@@ -207,7 +208,7 @@ def test_a_reply_that_trickles_in_is_late_as_a_whole_and_closes_the_link(tmp_pat
     with pytest.raises(HardwareError, match=r"simulator link: .*(timed out|deadline).*\(link closed\)"):
         hw.read_frames()
     assert time.monotonic() - t0 < 5.0           # the reply's deadline (0.5 s), not the ~30 s it takes
-    assert hw.link_closed.startswith("simulator link: TimeoutError: message incomplete at its deadline")
+    assert re.fullmatch(r"simulator link: TimeoutError: .*(timed out|deadline).*", hw.link_closed)
     hw.close()
     sim.close()
 

@@ -41,7 +41,6 @@ import numpy as np
 
 from safetyd import __version__
 from safetyd.config import LoadedZones, load_zones_with_hash
-from safetyd.errors import ConfigError
 from safetyd.service.http import ServiceMetrics, finite_or_none
 from safetyd.service.notify import Notifier, NotifyError
 from safetyd.service.reload import ReloadResult, ZoneReloader
