@@ -159,11 +159,18 @@ class Daemon:
                 cameras, cfg.tracking.person_height_m, cfg.tracking.person_radius_m,
                 cfg.tracking.coast_reach_speed_mps, watch_radius_m=cov.watch_radius_m, cell_m=cov.cell_m,
                 min_clear_points=cov.min_clear_points) if cov.enabled else None
+        if cameras_changed:
+            # worker processes start here, not in a cycle, and before the swap: pipelines whose workers
+            # cannot start leave the running configuration in place (the reload is not applied)
+            try:
+                self._perception_pool.prepare(new["perception"])
+            except Exception as e:
+                # the pool may have let the running pipelines' workers go: the next cycle latches a FAULT
+                self._servo_error = self._servo_error or f"perception workers: {type(e).__name__}: {e}"
+                raise
         for k, v in new.items():
             setattr(self, k, v)
         self.tracker.hand_over_to_unseen = self.unseen_space is not None
-        if cameras_changed:
-            self._perception_pool.prepare(self.perception)      # worker processes start here, not in a cycle
         return cameras_changed
 
     def _seeing_cameras(self, now: float) -> list[str]:
@@ -341,7 +348,8 @@ class Daemon:
     def _perceive(self, frames: list[Frame], links) -> list[PerceptionOutput]:
         if self.use_detections:
             assert isinstance(self.hw, DetectionSource)
-            return list(self.hw.read_perception())
+            # outputs of a camera the configuration does not name (a reload renamed or removed it) are not inputs
+            return [o for o in self.hw.read_perception() if o.health.camera in self.camera_by_name]
         return self._perception_pool.process(self.perception, frames, links)
 
     def _check_pose(self, frames: list[Frame]) -> float | None:
@@ -377,12 +385,13 @@ class Daemon:
         self.log.write(ev)
         return ev
 
-    def shutdown(self, reason: Reason = Reason.SHUTDOWN) -> Event:
+    def shutdown(self, reason: Reason = Reason.SHUTDOWN, detail: str | None = None) -> Event:
         """Protective stop, logged and flushed, then the command (SIGTERM path).
-        Returns the event written (the log's last line)."""
+        detail: why the run ends, when not a stop signal.  Returns the event
+        written (the log's last line)."""
         now = self.clock.now()
         st = self.sup_state.state.name
-        ev = Event(now, "transition", st, State.STOP.name, reason.value)
+        ev = Event(now, "transition", st, State.STOP.name, reason.value, detail=detail or "")
         try:
             self.log.write(ev)
         except Exception:

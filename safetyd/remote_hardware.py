@@ -47,6 +47,9 @@ from safetyd.errors import HardwareError
 from safetyd.types import Blob, CameraHealth, Command, CommandMode, Frame, JointState, PerceptionOutput
 
 PROTOCOL_VERSION = 1
+# the hello's reply may take longer than a poll's: a simulator still starting (pybullet, its first
+# fisheye renders: ~1 s, more on a loaded machine) answers it once it can serve frames
+HELLO_TIMEOUT_S = 20.0
 _LEN = struct.Struct(">I")
 MAX_HEADER = 16 << 20
 MAX_PART = 256 << 20           # one binary part (an image); a larger size is a malformed header
@@ -217,17 +220,19 @@ class RemoteHardware:
     and perception outputs together; ``read_joints`` and ``read_perception``
     return what that poll brought (each output once).  Reading raises
     HardwareError when the link is broken (the daemon turns that into a FAULT
-    with a HOLD command); ``send`` never raises or blocks for long: a command
+    with a HOLD command); a broken link is closed for good and ``link_closed``
+    says why (the runner then ends the run, exit 1, for a restart); ``send`` never raises or blocks for long: a command
     that cannot be delivered is counted in ``send_errors`` and the
     simulator's dead-man timeout holds the arm.
     """
 
     def __init__(self, socket_path: str | os.PathLike, *, connect_timeout_s: float = 20.0,
-                 io_timeout_s: float = 1.0, is_alive=None):
+                 io_timeout_s: float = 1.0, hello_timeout_s: float = HELLO_TIMEOUT_S, is_alive=None):
         self.path = str(socket_path)
         self.io_timeout_s = io_timeout_s
         self.send_errors = 0
         self.last_error: str | None = None
+        self.link_closed: str | None = None      # why the link was closed for good (None: open)
         self._joints: JointState | None = None
         self._perception: list[PerceptionOutput] = []
         self._sock = self._connect(connect_timeout_s, is_alive)
@@ -235,7 +240,7 @@ class RemoteHardware:
             send_msg(self._sock, {"op": "hello", "version": PROTOCOL_VERSION})
         except OSError as e:
             raise self._broken(e) from None
-        hello, _ = self._recv()
+        hello, _ = self._recv(hello_timeout_s)
         if hello.get("op") != "hello":
             raise HardwareError(f"simulator at {self.path} answered {hello.get('op')!r} to hello")
         if hello.get("version") != PROTOCOL_VERSION:
@@ -273,12 +278,13 @@ class RemoteHardware:
         self.last_error = f"{type(e).__name__}: {e}"
         self._joints, self._perception = None, []       # nothing read before the error is handed out after it
         self.close()
-        return HardwareError(f"simulator link: {self.last_error} (link closed)")
+        self.link_closed = f"simulator link: {self.last_error}"
+        return HardwareError(f"{self.link_closed} (link closed)")
 
-    def _recv(self) -> tuple[dict, list[bytes]]:
-        """The next message, whole within io_timeout_s; anything else closes the link."""
+    def _recv(self, timeout_s: float | None = None) -> tuple[dict, list[bytes]]:
+        """The next message, whole within timeout_s (default io_timeout_s); anything else closes the link."""
         try:
-            return recv_msg(self._sock, timeout_s=self.io_timeout_s)
+            return recv_msg(self._sock, timeout_s=self.io_timeout_s if timeout_s is None else timeout_s)
         except Exception as e:      # late (a timeout), cut off, malformed: out of step from here on
             raise self._broken(e) from None
 
@@ -318,6 +324,8 @@ class RemoteHardware:
             self.last_error = f"{type(e).__name__}: {e}"
 
     def close(self) -> None:
+        if self.link_closed is None:
+            self.link_closed = "closed by safetyd"
         try:
             self._sock.close()
         except OSError:

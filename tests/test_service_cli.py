@@ -66,3 +66,103 @@ def test_a_zone_file_that_is_not_utf8_is_bad_input_at_its_line_and_column(tmp_pa
     bad.write_bytes(b"version: 1\n# \xc3\xa9 \xe9\n")          # a UTF-8 "é" before the bad byte
     assert main(["check", str(bad)]) == 2                 # the column counts characters: "# é " is 4
     assert f"{bad}:2:5: (file): not UTF-8 text: byte 0xe9" in capsys.readouterr().err
+
+
+def _no_simulator(monkeypatch):
+    import safetyd.remote_hardware as remote
+
+    def refuse(*a, **kw):
+        raise AssertionError("the simulator was started")
+
+    monkeypatch.setattr(remote, "SimProcess", refuse)
+
+
+def _run(*extra):
+    return main(["run", "--config", str(ROOT / "zones" / "lab.yaml"), "--sim", str(ROOT / "scenarios" / "lab.yaml"),
+                 *extra])
+
+
+def test_an_event_log_that_is_a_directory_is_bad_input_before_the_simulator_starts(tmp_path, monkeypatch, capsys):
+    """Review finding 8: IsADirectoryError was an internal error, exit 1, after the simulator started."""
+    _no_simulator(monkeypatch)
+    assert _run("--event-log", str(tmp_path)) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [f"safetyd: run: the event log {tmp_path} is a directory"]
+
+
+def test_an_event_log_in_a_read_only_place_is_bad_input(tmp_path, monkeypatch, capsys):
+    _no_simulator(monkeypatch)
+    assert _run("--event-log", "/proc/safetyd-events.jsonl") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("safetyd: run: cannot write the event log /proc/safetyd-events.jsonl: ")
+
+
+def test_a_simulator_socket_in_a_missing_directory_is_bad_input_before_the_simulator_starts(tmp_path, monkeypatch,
+                                                                                             capsys):
+    """Review finding 8: the simulator child died with a traceback, exit 1."""
+    _no_simulator(monkeypatch)
+    sock = tmp_path / "nowhere" / "sim.sock"
+    assert _run("--event-log", str(tmp_path / "ev.jsonl"), "--sim-socket", str(sock)) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"safetyd: run: no directory {sock.parent} for the simulator socket {sock}"]
+
+
+def test_a_port_in_use_ends_the_run_with_the_reason_in_its_event_log_line(tmp_path, monkeypatch, capsys):
+    """Review finding 9: a port in use left a bare STARTUP -> STOP line in the event log, no reason."""
+    import json
+    import socket
+
+    import numpy as np
+
+    import safetyd.remote_hardware as remote
+    from safetyd.types import JointState
+
+    class Sim:
+        pid, status_path = 0, str(tmp_path / "status.json")
+
+        def __init__(self, *a, **kw):
+            pass
+
+        def alive(self):
+            return True
+
+        def stop(self):
+            return 0
+
+    class Hardware:
+        camera_names = ("left", "right")
+
+        def __init__(self, *a, **kw):
+            self.clock = type("Clock", (), {"now": staticmethod(lambda: 1.0)})()
+            self.sent = []
+
+        def send(self, command):
+            self.sent.append(command)
+
+        def read_joints(self):
+            return JointState(1.0, np.zeros(7), np.zeros(7))
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(remote, "SimProcess", Sim)
+    monkeypatch.setattr(remote, "RemoteHardware", Hardware)
+    taken = socket.socket()
+    taken.bind(("127.0.0.1", 0))
+    taken.listen(1)
+    port = taken.getsockname()[1]
+    zones = tmp_path / "zones.yaml"
+    lab = (ROOT / "zones" / "lab.yaml").read_text()
+    assert "service:" not in lab
+    zones.write_text(lab + f"service: {{port: {port}}}\n")
+    from safetyd.service.runner import Runner
+    monkeypatch.setattr(Runner, "run", lambda self: 99)          # (never reached: no run without the port)
+    ev = tmp_path / "ev.jsonl"
+    try:
+        assert main(["run", "--config", str(zones), "--sim", str(ROOT / "scenarios" / "lab.yaml"),
+                     "--fidelity", "detections", "--event-log", str(ev)]) == 1
+    finally:
+        taken.close()
+    why = f"cannot listen on 127.0.0.1:{port}: Address already in use"
+    lines = [json.loads(l) for l in ev.read_text().splitlines()]
+    assert [(e["kind"], e["to"], e["reason"], e["detail"]) for e in lines] == [("transition", "STOP", "shutdown", why)]
+    assert f"error: {why}" in capsys.readouterr().err

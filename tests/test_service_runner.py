@@ -24,13 +24,19 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 class FakeTime:
+    """The runner's clock.  before_sleep: called whenever the loop sleeps (the tests make a reload
+    read by the worker thread finish there, so that the fake time stays deterministic)."""
+
     def __init__(self):
         self.t = 100.0
+        self.before_sleep = None
 
     def monotonic(self) -> float:
         return self.t
 
     def sleep(self, dt: float) -> None:
+        if self.before_sleep is not None:
+            self.before_sleep()
         self.t += max(dt, 0.0)
 
 
@@ -140,6 +146,9 @@ def _runner(tmp_path, interval=0.5, stop_after_s=3.0, script=None, zones_text=No
     closed = []
     r = Runner(daemon, FakeHardware(), zones, event_log=SimpleNamespace(close=lambda: closed.append(1)),
                notifier=notifier, metrics=metrics, log=log, signals=signals, monotonic=ft.monotonic, sleep=ft.sleep)
+    reloader = getattr(r, "reloader", None)
+    if reloader is not None:
+        ft.before_sleep = lambda: reloader.wait_idle(10.0)
     return SimpleNamespace(runner=r, daemon=daemon, notifier=notifier, out=out, metrics=metrics, zpath=zpath,
                            signals=signals, closed=closed, time=ft)
 
@@ -449,3 +458,205 @@ def test_after_the_stop_the_status_last_event_is_the_event_the_log_ends_with(tmp
     h.daemon.shutdown = lambda: written.append(shutdown()) or written[-1]
     h.runner.run()
     assert h.runner.status_document()["last_event"] == written[0].to_json_dict()
+
+
+def _slow_reads(monkeypatch, h_holder, release_step: int):
+    """The zone file's read blocks until the daemon's step `release_step` (at most 3 s of real time):
+    a file that takes long to parse.  Returns the record of what the read saw."""
+    import threading
+
+    import safetyd.service.runner as runner_mod
+
+    seen = {"steps_at_return": [], "released": threading.Event()}
+    real = runner_mod.load_zones_with_hash
+
+    def slow(path):
+        seen["released"].wait(3.0)
+        seen["steps_at_return"].append(h_holder["h"].daemon.steps)
+        return real(path)
+
+    monkeypatch.setattr(runner_mod, "load_zones_with_hash", slow)
+    return seen
+
+
+@pytest.mark.parametrize("valid", [True, False])
+def test_a_slow_reload_is_read_off_the_loop_which_cycles_on_the_old_config(tmp_path, monkeypatch, valid):
+    """Review finding 1: the zone file was read in the control loop (60 zones: 187 ms, "loop late" and
+    a latched FAULT cycle_overrun for a refused reload; the last command stood meanwhile).  The read is
+    a worker's: the loop goes on cycling on the configuration in effect, on time, pinging the watchdog,
+    and takes the result at the start of a cycle."""
+    holder = {}
+    lab = (ROOT / "zones" / "lab.yaml").read_text()
+    text = (lab.replace("warning_margin_m: 1.0", "warning_margin_m: 0.7") if valid
+            else lab.replace("radius_px: 235", "radius_px: -3", 1))
+    seen = _slow_reads(monkeypatch, holder, release_step=20)
+
+    def hup():
+        holder["h"].zpath.write_text(text)
+        holder["h"].signals.reload = True
+
+    h = holder["h"] = _runner(tmp_path, interval=0.1, stop_after_s=1.5,
+                              script={5: hup, 20: lambda: seen["released"].set()})
+    # the loop waits for the worker only once the read may end (keeps the fake time deterministic)
+    reloader = getattr(h.runner, "reloader", None)
+    h.time.before_sleep = lambda: seen["released"].is_set() and reloader is not None and reloader.wait_idle(10.0)
+    first_sha = h.runner.zones.sha256
+    assert h.runner.run() == 0
+    assert seen["steps_at_return"] == [20]          # 14 cycles ran while the file was being read
+    assert not any(h.daemon.overrun_inputs)
+    out = h.out.getvalue()
+    assert "loop late" not in out and "cycle overrun" not in out
+    pings = h.notifier.times("watchdog")
+    assert max(b - a for a, b in zip(pings, pings[1:])) <= 0.1 + 1e-9      # the watchdog kept its schedule
+    if valid:
+        assert [c.ssm.warning_margin_m for c in h.daemon.reloads] == [0.7]
+        assert h.runner.zones.sha256 == hashlib.sha256(text.encode()).hexdigest() != first_sha
+    else:
+        assert h.daemon.reloads == [] and h.runner.zones.sha256 == first_sha
+        assert f"keeping the last good configuration sha256={first_sha}" in out
+    assert h.daemon.steps >= 44                     # 1.5 s at 30 Hz
+
+
+def test_two_reloads_are_applied_in_order_and_the_last_file_wins(tmp_path):
+    holder = {}
+    lab = (ROOT / "zones" / "lab.yaml").read_text()
+    first = lab.replace("warning_margin_m: 1.0", "warning_margin_m: 0.7")
+    second = lab.replace("warning_margin_m: 1.0", "warning_margin_m: 0.6")
+
+    def hup(text):
+        holder["h"].zpath.write_text(text)
+        holder["h"].signals.reload = True
+
+    h = holder["h"] = _runner(tmp_path, stop_after_s=1.0, script={5: lambda: hup(first), 7: lambda: hup(second)})
+    assert h.runner.run() == 0
+    assert [c.ssm.warning_margin_m for c in h.daemon.reloads] == [0.7, 0.6]
+    sha = hashlib.sha256(second.encode()).hexdigest()
+    assert h.runner.zones.sha256 == sha and h.runner.status_document()["config"]["sha256"] == sha
+    out = h.out.getvalue()
+    sha1 = hashlib.sha256(first.encode()).hexdigest()
+    assert out.count("config reloaded: ") == 2
+    assert out.index(f"config reloaded: {h.zpath} sha256={sha1}") < out.index(f"config reloaded: {h.zpath} sha256={sha}")
+
+
+def test_a_closed_hardware_link_ends_the_run_with_the_stop_sequence_and_exit_1(tmp_path):
+    """Review finding 3: after one reply later than its limit the link is closed for good; the daemon
+    stayed in FAULT for ever, watchdog pinging, /healthz 200, and no reset could bring it back.  Now
+    the run ends as when the simulator dies (stop sequence, the reason in the event, exit 1) so that
+    systemd's Restart=on-failure starts it again."""
+    holder = {}
+    why = "simulator link: TimeoutError: message incomplete at its deadline (0 of 4 bytes)"
+
+    def cut():
+        holder["h"].runner.hw.link_closed = why
+
+    h = holder["h"] = _runner(tmp_path, stop_after_s=30.0, script={5: cut})
+    shutdowns = []
+    h.daemon.shutdown = lambda **kw: shutdowns.append(kw) or Event(0.0, "transition", "RUN", "STOP", "shutdown",
+                                                                      detail=kw.get("detail", ""))
+    assert h.runner.hardware_link_error() is None
+    assert h.runner.run() == 1
+    assert h.daemon.steps == 5
+    assert shutdowns == [{"detail": f"hardware link closed: {why}"}]
+    assert h.notifier.times("stopping") and h.closed == [1]
+    out = h.out.getvalue()
+    assert f"error: the hardware link is closed ({why}); stopping" in out
+    assert "hardware link closed: protective stop (RUN -> STOP, reason shutdown)" in out
+    assert h.runner.hardware_link_error() == why
+
+
+@pytest.mark.parametrize("valid", [True, False])
+def test_a_reload_during_start_up_sends_status_only_never_ready_or_reloading(tmp_path, valid):
+    """Review finding 4: a SIGHUP while the cameras were not streaming yet sent READY=1 (after the
+    reload) before start-up was complete."""
+    holder = {}
+    lab = (ROOT / "zones" / "lab.yaml").read_text()
+    text = (lab.replace("warning_margin_m: 1.0", "warning_margin_m: 0.7") if valid
+            else lab.replace("radius_px: 235", "radius_px: -3", 1))
+
+    def silent_cameras():
+        d = holder["h"].daemon
+        d.camera_health = {n: None for n in d.camera_health}
+
+    def hup():
+        silent_cameras()
+        holder["h"].zpath.write_text(text)
+        holder["h"].signals.reload = True
+
+    script = {k: silent_cameras for k in range(1, 15)}
+    script[3] = hup
+    h = holder["h"] = _runner(tmp_path, stop_after_s=1.0, script=script)
+    assert h.runner.run() == 0
+    sent = [(w, a) for _, w, a in h.notifier.sent if w != "watchdog"]
+    first_ready = next(i for i, (w, _) in enumerate(sent) if w == "ready")
+    assert [w for w, _ in sent].count("ready") == 1 and "reloading" not in [w for w, _ in sent]
+    before = [a[0] for w, a in sent[:first_ready]]
+    assert before[0] == f"reloading {h.zpath} while starting"
+    assert before[1].startswith("config reloaded, sha256 " if valid else "reload refused (1 error(s) in ")
+    assert h.runner.ready and h.daemon.steps >= 29
+
+
+def test_a_reload_naming_a_camera_the_hardware_does_not_serve_is_refused_by_name(tmp_path):
+    """Review finding 5: renaming `left` to `left2` was accepted; the daemon then waited in STARTUP for
+    a camera that never delivers, with no log line."""
+    holder = {}
+    renamed = (ROOT / "zones" / "lab.yaml").read_text().replace("name: left", "name: left2", 1)
+
+    def hup():
+        holder["h"].zpath.write_text(renamed)
+        holder["h"].signals.reload = True
+
+    h = holder["h"] = _runner(tmp_path, stop_after_s=1.0, script={5: hup})
+    h.runner.hw.camera_names = ("left", "right")
+    first_sha = h.runner.zones.sha256
+    assert h.runner.run() == 0
+    assert h.daemon.reloads == [] and h.runner.zones.sha256 == first_sha
+    out = h.out.getvalue()
+    assert (f"error: reload refused: {h.zpath}: camera(s) left2 not served by the hardware "
+            "(it serves left, right)") in out
+    assert f"keeping the last good configuration sha256={first_sha}" in out
+    assert ("ready", ("reload refused (camera(s) left2 not served by the hardware); "
+                      f"running on sha256 {first_sha[:12]}",)) in [(w, a) for _, w, a in h.notifier.sent]
+    assert h.metrics.reloads.labels("refused")._value.get() == 1
+
+
+def test_status_and_metrics_say_stop_from_the_start_of_the_stop_sequence(tmp_path):
+    """Review finding 6: for 0.33 s after SIGTERM /status said SLOW, speed_scale 1.0, while the event log
+    held the shutdown stop and the arm braked."""
+    h = _runner(tmp_path, stop_after_s=1.0)
+    seen = []
+    read = h.runner.hw.read_joints
+
+    def read_while_stopping():           # the stop sequence reads the arm until it is at rest
+        exposition = h.metrics.exposition().decode()
+        seen.append((dict(h.runner.status_document()), exposition))
+        return read()
+
+    h.runner.hw.read_joints = read_while_stopping
+    assert h.runner.run() == 0
+    doc, exposition = seen[0]
+    assert (doc["state"], doc["reason"], doc["speed_scale"]) == ("STOP", "shutdown", 0.0)
+    assert doc["command"] == {"mode": "hold", "speed_scale": 0.0}
+    assert doc["last_event"]["reason"] == "shutdown" and doc["events_total"] == 3
+    assert 'safetyd_state{safetyd_state="STOP"} 1.0' in exposition
+    assert "safetyd_speed_scale 0.0" in exposition
+
+
+def test_commands_the_hardware_did_not_take_are_counted_and_logged_at_most_every_5_s(tmp_path):
+    """Review finding 9: RemoteHardware.send_errors and last_error were never logged or exported."""
+    holder = {}
+
+    def fail_send():
+        hw = holder["h"].runner.hw
+        hw.send_errors = getattr(hw, "send_errors", 0) + 1
+        hw.last_error = "BrokenPipeError: [Errno 32] Broken pipe"
+
+    script = {k: fail_send for k in range(5, 65)}       # 60 cycles, 2 s, each with a lost command
+    h = holder["h"] = _runner(tmp_path, stop_after_s=3.0, script=script)
+    h.runner.hw.send_errors = 0
+    assert h.runner.run() == 0
+    assert h.metrics.send_errors._value.get() == 60
+    out = h.out.getvalue()
+    line = ("error: commands not delivered to the hardware: 1 so far (last: BrokenPipeError: [Errno 32] Broken pipe); "
+            "its dead-man timeout holds the arm")
+    assert line in out and out.count("commands not delivered to the hardware") == 1
+    assert "safetyd_hardware_send_errors_total 60.0" in h.metrics.exposition().decode()

@@ -1,7 +1,10 @@
 """The real-time loop of ``safetyd run``: one ``Daemon.step()`` per period, signals, notifications.
 
     every 1/cycle_hz seconds (anchored, so the rate does not drift):
-        pending SIGHUP?   reload the zone file (applied by the daemon at the cycle boundary)
+        pending SIGHUP?   ask the reload worker to read and validate the zone file (a thread:
+                          the cycles go on with the configuration in effect meanwhile)
+        reload read?      take its result (one per cycle, in order): refused, or handed to the
+                          daemon, which switches at the start of this cycle's step
         pending SIGTERM?  protective stop, flush the event log, STOPPING=1, exit 0
         pending SIGUSR2?  operator reset request (the supervisor decides)
         daemon.step()     sense -> decide -> events fsync'ed -> command
@@ -38,14 +41,15 @@ import numpy as np
 
 from safetyd import __version__
 from safetyd.config import LoadedZones, load_zones_with_hash
-from safetyd.errors import ConfigError
 from safetyd.service.http import ServiceMetrics, finite_or_none
 from safetyd.service.notify import Notifier, NotifyError
-from safetyd.types import Command, Event, Reason, State
+from safetyd.service.reload import ReloadResult, ZoneReloader
+from safetyd.types import Command, CommandMode, Event, Reason, State
 
 AT_REST_MPS = 0.01            # SPEC section 6: an arm link slower than this is at rest
 STATUS_EVERY_S = 1.0          # STATUS= refresh while nothing changes
 NOTIFY_ERROR_EVERY_S = 5.0    # repeated notify failures are logged at most this often
+SEND_ERROR_EVERY_S = 5.0      # commands the hardware did not take: logged at most this often
 
 
 # --------------------------------------------------------------------------
@@ -242,7 +246,8 @@ class Runner:
     holds (the shutdown path keeps commanding HOLD through it).  zones: the
     configuration the daemon was built from (path and sha256).
     child: optional process handle with ``alive()`` and ``poll()`` (the
-    simulator); when it exits the daemon stops with exit code 1.
+    simulator); when it exits the daemon stops with exit code 1, and so it
+    does when the hardware's link is closed for good (``hardware.link_closed``).
     """
 
     def __init__(self, daemon, hardware, zones: LoadedZones, *, event_log, notifier: Notifier,
@@ -271,10 +276,14 @@ class Runner:
         self._last_status_text = ""
         self._last_cycle = monotonic()
         self._notify_errors = 0
+        self._send_errors_seen = 0
+        self._last_send_error_log = -math.inf
         self._last_notify_error_log = -math.inf
         self._started = monotonic()
         self._status: dict = {"state": State.STARTUP.name, "ready": False, "cycle": 0, "events_total": 0}
         self.http_address: tuple[str, int] | None = None
+        # the zone file is read and validated on this worker's thread, never in the loop
+        self.reloader = ZoneReloader(zones.path, load=load_zones_with_hash)
         metrics.set_config(zones.path, zones.sha256)
 
     # status for the HTTP threads ---------------------------------------
@@ -283,6 +292,11 @@ class Runner:
 
     def last_cycle_monotonic(self) -> float:
         return self._last_cycle
+
+    def hardware_link_error(self) -> str | None:
+        """Why the hardware link is closed for good (``link_closed``), or None while it is up."""
+        why = getattr(self.hw, "link_closed", None)
+        return None if why is None else str(why)
 
     # --------------------------------------------------------------------
     def run(self) -> int:
@@ -320,7 +334,8 @@ class Runner:
                 return self._shutdown(f"{self.signals.stop} received", 0)
             if self.signals.reload:
                 self.signals.reload = False
-                self._reload()
+                self._request_reload()
+            self._take_reload()
             if self.signals.reset:
                 self.signals.reset = False
                 self.log.info("SIGUSR2: operator reset requested (the supervisor accepts it only when inputs "
@@ -345,16 +360,23 @@ class Runner:
                     self.log.info(f"reload: the stages took {res.reconfigure_s * 1e3:.0f} ms to rebuild, "
                                   "the arm held meanwhile")
             self._publish(res)
+            self._count_send_errors()
             self._watchdog()
             if self.child is not None and not self.child.alive():
                 self.log.error(f"the simulator exited with code {self.child.poll()}; stopping")
                 return self._shutdown("simulator gone", 1)
+            link = self.hardware_link_error()
+            if link is not None:
+                # closed for good (a late, cut-off or malformed reply): no cycle can read the cell again,
+                # so the run ends like one whose simulator died, and systemd's Restart= starts it again
+                self.log.error(f"the hardware link is closed ({link}); stopping")
+                return self._shutdown("hardware link closed", 1, detail=f"hardware link closed: {link}")
             period = 1.0 / self.zones.config.service.cycle_hz
             next_t += period
             now = self.mono()
             if now - next_t > max_cycle and not self._overran:
-                # time lost outside the cycle (the process stopped or preempted, a slow reload or
-                # notification) delays the next decision as much as a slow cycle does
+                # time lost outside the cycle (the process stopped or preempted, a slow notification;
+                # a reload's read is the worker's, never the loop's) delays the next decision as much as a slow cycle does
                 self._overran = True
                 self.log.warning(f"loop late: the next cycle starts {(now - next_t) * 1e3:.0f} ms after its time "
                                  "> health.max_cycle_s")
@@ -407,6 +429,20 @@ class Runner:
                 self._last_status_text = text
         self._status = self._status_doc(res)
 
+    def _count_send_errors(self) -> None:
+        """Commands the hardware could not take (``hardware.send_errors``, ``last_error``): counted in
+        safetyd_hardware_send_errors_total, logged at most every SEND_ERROR_EVERY_S."""
+        total = getattr(self.hw, "send_errors", None)
+        if not isinstance(total, int) or total <= self._send_errors_seen:
+            return
+        self.metrics.send_errors.inc(total - self._send_errors_seen)
+        self._send_errors_seen = total
+        now = self.mono()
+        if now - self._last_send_error_log >= SEND_ERROR_EVERY_S:
+            self.log.error(f"commands not delivered to the hardware: {total} so far "
+                           f"(last: {getattr(self.hw, 'last_error', None)}); its dead-man timeout holds the arm")
+            self._last_send_error_log = now
+
     def _count_event(self, ev: Event) -> None:
         self.events_total += 1
         self.last_event = ev.to_json_dict()
@@ -427,7 +463,10 @@ class Runner:
     def _status_doc(self, res) -> dict:
         d = self.daemon
         cams = {}
+        configured = {c.name for c in d.cfg.cameras}
         for name, h in d.camera_health.items():
+            if name not in configured:         # (the daemon keeps none; a camera the file no longer names)
+                continue
             s = d.camera_last_stamp.get(name)
             cams[name] = {"ready": bool(h and h.ready), "rebuilding": bool(h and h.rebuilding),
                           "frozen": bool(h and h.frozen), "dark": bool(h and h.dark),
@@ -471,37 +510,53 @@ class Runner:
                 self._next_ping = now + iv
 
     # --------------------------------------------------------------------
-    def _reload(self) -> None:
-        self._notify("reloading")
-        path = self.zones.path
-        self.log.info(f"SIGHUP: reloading {path}")
-        try:
-            new = load_zones_with_hash(path)
-        except ConfigError as e:
-            for issue in e.issues:
-                self.log.error(f"reload refused: {issue}")
-            self._refused(f"{len(e.issues)} error(s) in {path}")
+    def _request_reload(self) -> None:
+        """SIGHUP: the file is read and validated by the reload worker, off the loop."""
+        if self.ready:
+            self._notify("reloading")
+        else:               # systemd has no READY=1 yet: RELOADING=1 (and the READY=1 after it) would give one
+            self._notify("status", f"reloading {self.zones.path} while starting")
+        self.log.info(f"SIGHUP: reloading {self.zones.path} (read and validated off the control loop; "
+                      "the cycles go on with the configuration in effect)")
+        self.reloader.request()
+
+    def _take_reload(self) -> None:
+        """At the start of a cycle: the oldest finished read of the zone file, if any."""
+        res: ReloadResult | None = self.reloader.take()
+        if res is None:
             return
-        except OSError as e:
-            self.log.error(f"reload refused: {path}: {e.strerror or e}")
-            self._refused(f"cannot read {path}")
+        if res.zones is None:
+            for line in res.errors:
+                self.log.error(f"reload refused: {line}")
+            self._refused(res.why)
             return
-        except Exception as e:  # noqa: BLE001 - a reload that fails in any other way is refused too
-            self.log.error(f"reload refused: {path}: {type(e).__name__}: {e}")
-            self._refused(f"cannot load {path}")
-            return
+        new = res.zones
+        served = getattr(self.hw, "camera_names", None)      # the cameras the hardware said it serves
+        if served is not None:
+            missing = [c.name for c in new.config.cameras if c.name not in served]
+            if missing:
+                names = ", ".join(missing)
+                self.log.error(f"reload refused: {new.path}: camera(s) {names} not served by the hardware "
+                               f"(it serves {', '.join(served) or 'none'})")
+                self._refused(f"camera(s) {names} not served by the hardware")
+                return
         old = self.zones.config.service
         for key in ("bind", "port", "event_log", "dead_man_s"):
             if getattr(new.config.service, key) != getattr(old, key):
                 self.log.warning(f"service.{key} changed to {getattr(new.config.service, key)!r}: "
                                  f"takes effect at the next start (keeping {getattr(old, key)!r})")
         self._pending = new
-        self.daemon.request_reload(new.config)     # applied at the start of the next cycle
+        self.daemon.request_reload(new.config)     # applied at the start of this cycle's step
 
     def _refused(self, why: str) -> None:
         self.metrics.reloads.labels("refused").inc()
         self.log.warning(f"keeping the last good configuration sha256={self.zones.sha256}")
-        self._notify("ready", f"reload refused ({why}); running on sha256 {self.zones.sha256[:12]}")
+        self._after_reload(f"reload refused ({why}); running on sha256 {self.zones.sha256[:12]}")
+
+    def _after_reload(self, text: str) -> None:
+        """READY=1 ends a reload for systemd, but only once start-up is complete (the first READY=1
+        says the cameras stream): before that, STATUS= only."""
+        self._notify("ready" if self.ready else "status", text)
 
     def _config_event(self, ev: Event) -> None:
         new, self._pending = self._pending, None
@@ -512,7 +567,7 @@ class Runner:
             self.metrics.reloads.labels("applied").inc()
             self.metrics.set_config(new.path, new.sha256)
             self.log.info(f"config reloaded: {new.path} sha256={new.sha256}")
-            self._notify("ready", f"config reloaded, sha256 {new.sha256[:12]}")
+            self._after_reload(f"config reloaded, sha256 {new.sha256[:12]}")
         else:
             self.log.error(f"reload not applied: {ev.detail}")
             self._refused("not applied")
@@ -524,7 +579,16 @@ class Runner:
         while True:
             time.sleep(3600)
 
-    def _shutdown(self, why: str, code: int) -> int:
+    def _publish_stop(self) -> None:
+        """/status and /metrics say STOP (shutdown), speed scale 0, HOLD, from the start of the stop
+        sequence (the HOLD is commanded): not the last cycle's state while the arm brakes."""
+        self.metrics.state.state(State.STOP.name)
+        self.metrics.speed_scale.set(0.0)
+        self._status = dict(self._status, state=State.STOP.name, reason=Reason.SHUTDOWN.value, speed_scale=0.0,
+                            command={"mode": CommandMode.HOLD.value, "speed_scale": 0.0},
+                            events_total=self.events_total, last_event=_jsonable(self.last_event))
+
+    def _shutdown(self, why: str, code: int, detail: str | None = None) -> int:
         """Protective stop (logged, fsync'ed, then HOLD), STOPPING=1, HOLD
         until the arm is at rest (or its stopping time has passed twice over),
         close the event log."""
@@ -532,7 +596,8 @@ class Runner:
         before = d.sup_state.state.name
         t_stop = d.clock.now()
         try:
-            stop = d.shutdown()       # logged, then HOLD; HOLD even when the log cannot be written
+            # logged, then HOLD; HOLD even when the log cannot be written
+            stop = d.shutdown() if detail is None else d.shutdown(detail=detail)
         except Exception as e:        # noqa: BLE001 - the arm is held below all the same
             self.log.error(f"{why}: the shutdown stop could not be logged ({type(e).__name__}: {e}); "
                            "the arm is held all the same")
@@ -540,6 +605,7 @@ class Runner:
         else:
             self._count_event(stop)   # the very event the log ends with (/status last_event)
             t_stop = stop.t
+        self._publish_stop()
         self.log.info(f"{why}: protective stop ({before} -> STOP, reason shutdown)")
         self._notify("stopping", "stopping: protective stop")
         cfg = self.zones.config
@@ -578,6 +644,5 @@ class Runner:
                 code = code or 1
         self.log.info(f"event log closed ({self.events_total} events this run); exit {code}")
         self.log.flush()
-        self._status = dict(self._status, state=State.STOP.name, reason=Reason.SHUTDOWN.value,
-                            events_total=self.events_total, last_event=_jsonable(self.last_event))
+        self._publish_stop()
         return code
