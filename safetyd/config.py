@@ -22,6 +22,8 @@ def _number(v):
     """1 and 1.0 are numbers; "1", "yes", true and .nan are not."""
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise ValueError(f"expected a number, got {v!r}")
+    if isinstance(v, int) and abs(v) > 1e300:      # float(10**400) raises OverflowError: bad input, not a crash
+        raise ValueError(f"expected a finite number, got an integer of {len(str(abs(v)))} digits")
     if not math.isfinite(v):
         raise ValueError(f"expected a finite number, got {v!r}")
     return float(v)
@@ -36,6 +38,29 @@ Vec3 = Annotated[list[Number], Field(min_length=3, max_length=3)]
 
 KNOWN_ARM_MODELS = ("pa10",)
 
+# Upper bounds (docs/zones.md "Bounds"): each one a value past which the setting no longer means anything
+# physical and the daemon would only hang, overflow or go blind; none is near a sensible setting.
+MAX_HUMAN_SPEED_MPS = 12.5      # a sprinter's top speed (~12.4 m/s); ISO 13855 uses 1.6 or 2.0
+MAX_REACTION_TIME_S = 2.0       # 60 cycles at 30 Hz; T_r 2 s at 1.6 m/s already asks 3.2 m of separation
+MAX_HYSTERESIS_M = 1.0          # a long stride; only the tracker's noise (~0.1 m) needs hysteresis
+MAX_RADIUS_PX_PER_DIAGONAL = 1.0  # R at most the image's diagonal (a full-frame fisheye's is half of it)
+MAX_K_SIGMA_FLOOR = 127.5       # k_sigma x sigma_floor: half the 8-bit range (a larger threshold sees nobody)
+MAX_GATE_MAHALANOBIS = 10.0     # P(true pair outside) = exp(-g^2/2) is 2e-22 at 10: beyond, the gate gates nothing
+MAX_WATCH_RADIUS_M = 20.0       # 12 s of walking at 1.6 m/s; at cell_m 0.05 already 640 000 cells
+MAX_CYCLE_HZ = 1000.0           # a 1 ms cycle is below one cycle's own run time (docs/performance.md)
+MAX_FRAME_RATE_HZ = 120.0       # the fastest fisheye cameras of this class; more only multiplies the work
+MIN_MAX_CYCLE_S = 0.02          # health.max_cycle_s: the median cycle takes ~10-20 ms (docs/performance.md)
+# min_blob_area_px: the smallest person the cameras must see (the campaign's shortest, a child or someone
+# crouching: 0.9 m tall, 0.3 m wide) at the room's farthest floor corner must make a blob at least twice
+# as large (half of them hidden or lost to the background model is still a detection)
+# (no farther than DETECT_RANGE_M from the base: the lab's far corner is 7.3 m from a camera; a person
+# farther away is more than 4 s of walking (1.6 m/s) from the arm's reach, and a larger room needs no more)
+DETECT_RANGE_M = 7.5
+MAX_ROOM_M = 100.0              # room_size_m: a large hall; a larger room is a typo (1e6 m)
+SMALL_PERSON_HEIGHT_M = 0.9
+SMALL_PERSON_RADIUS_M = 0.15
+BLOB_AREA_MARGIN = 0.5
+
 
 class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -43,7 +68,7 @@ class Strict(BaseModel):
 
 class RobotConfig(Strict):
     model: StrictStr = "pa10"
-    reaction_time_s: NonNeg = 0.10
+    reaction_time_s: Annotated[Number, Field(ge=0, le=MAX_REACTION_TIME_S)] = 0.10
     stopping_time_s: NonNeg = 0.30
     stopping_distance_m: NonNeg = 0.20
     position_uncertainty_m: NonNeg = 0.02
@@ -113,7 +138,7 @@ Zone = Annotated[Union[CylinderZone, BoxZone], Field(discriminator="shape")]
 
 
 class SsmConfig(Strict):
-    human_speed_mps: NonNeg = 1.6
+    human_speed_mps: Annotated[Number, Field(ge=0, le=MAX_HUMAN_SPEED_MPS)] = 1.6
     intrusion_distance_m: NonNeg = 0.10
     warning_margin_m: NonNeg = 1.0
 
@@ -126,7 +151,7 @@ class InteractionConfig(Strict):
 
 class RestartConfig(Strict):
     after_stop: Literal["auto", "manual"] = "auto"
-    hysteresis_m: NonNeg = 0.10
+    hysteresis_m: Annotated[Number, Field(ge=0, le=MAX_HYSTERESIS_M)] = 0.10
     release_dwell_s: NonNeg = 1.0
 
 
@@ -136,7 +161,7 @@ class HealthConfig(Strict):
     min_cameras: Annotated[StrictInt, Field(ge=1)] = 1
     max_pose_error_m: Pos = 0.05
     encoder_timeout_s: Pos = 0.10
-    max_cycle_s: Pos = 0.10
+    max_cycle_s: Annotated[Number, Field(ge=MIN_MAX_CYCLE_S)] = 0.10
     startup_settle_s: NonNeg = 0.5     # every input healthy this long before STARTUP is left
     max_pose_check_age_s: NonNeg = 2.0  # no pose estimate for longer (after one): STOP pose_unverified; 0: off
 
@@ -150,12 +175,24 @@ class PerceptionConfig(Strict):
     sigma_floor: Pos = 4.0
     roi_min_incidence_deg: Annotated[Number, Field(ge=0, le=180)] = 0
     roi_max_incidence_deg: Annotated[Number, Field(gt=0, le=180)] = 92.5
-    frame_rate_hz: Pos = 15
+    frame_rate_hz: Annotated[Number, Field(gt=0, le=MAX_FRAME_RATE_HZ)] = 15
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        if self.roi_min_incidence_deg >= self.roi_max_incidence_deg:
+            raise ValueError(f"perception.roi_min_incidence_deg: {self.roi_min_incidence_deg:g} must be below "
+                             f"perception.roi_max_incidence_deg ({self.roi_max_incidence_deg:g}): the region of interest "
+                             "would be empty")
+        if self.k_sigma * self.sigma_floor > MAX_K_SIGMA_FLOOR:
+            raise ValueError(f"perception.k_sigma: {self.k_sigma:g} x perception.sigma_floor {self.sigma_floor:g} is "
+                             f"above {MAX_K_SIGMA_FLOOR:g} (half the 8-bit range): no person would differ from the "
+                             "background by that much")
+        return self
 
 
 class TrackingConfig(Strict):
     max_accel_mps2: Pos = 3.0
-    gate_mahalanobis: Pos = 4.0
+    gate_mahalanobis: Annotated[Number, Field(gt=0, le=MAX_GATE_MAHALANOBIS)] = 4.0
     confirm_hits: Annotated[StrictInt, Field(ge=1)] = 3
     person_height_m: Pos = 1.75
     person_radius_m: Pos = 0.25
@@ -182,12 +219,12 @@ class CoverageConfig(Strict):
     """Unseen space (safetyd.unseen_space): floor no ready camera keeps in view counts as possibly occupied."""
     enabled: StrictBool = True
     cell_m: Annotated[Number, Field(ge=0.05, le=0.5)] = 0.15
-    watch_radius_m: Pos = 3.5
+    watch_radius_m: Annotated[Number, Field(gt=0, le=MAX_WATCH_RADIUS_M)] = 3.5
     min_clear_points: Annotated[StrictInt, Field(ge=1, le=3)] = 2
 
 
 class ServiceConfig(Strict):
-    cycle_hz: Pos = 30
+    cycle_hz: Annotated[Number, Field(gt=0, le=MAX_CYCLE_HZ)] = 30
     bind: StrictStr = "127.0.0.1"
     port: Annotated[StrictInt, Field(ge=0, le=65535)] = 9815
     event_log: StrictStr = "safetyd-events.jsonl"
@@ -207,7 +244,7 @@ class ZoneConfig(Strict):
     tracking: TrackingConfig = TrackingConfig()
     coverage: CoverageConfig = CoverageConfig()
     service: ServiceConfig = ServiceConfig()
-    room_size_m: Vec3 = [10, 10, 3]
+    room_size_m: Annotated[list[Annotated[Number, Field(gt=0, le=MAX_ROOM_M)]], Field(min_length=3, max_length=3)] = [10, 10, 3]
 
     @field_validator("cameras")
     @classmethod
@@ -230,7 +267,7 @@ class ZoneConfig(Strict):
         return zones
 
     @model_validator(mode="after")
-    def _cameras_in_room(self):
+    def _cameras_in_room(self, info):
         sx, sy, sz = self.room_size_m
         for i, c in enumerate(self.cameras):
             x, y, z = c.position_m
@@ -238,17 +275,128 @@ class ZoneConfig(Strict):
                 raise ValueError(f"cameras[{i}].position_m ({c.name}): {c.position_m} is outside the room {self.room_size_m}")
         if self.health.min_cameras > len(self.cameras):
             raise ValueError(f"health.min_cameras: {self.health.min_cameras} but only {len(self.cameras)} cameras are configured")
+        for i, c in enumerate(self.cameras):
+            w, h = c.image_size
+            if c.radius_px > MAX_RADIUS_PX_PER_DIAGONAL * math.hypot(w, h):
+                raise ValueError(f"cameras[{i}].radius_px ({c.name}): {c.radius_px:g} is larger than the {w}x{h} image's "
+                                 f"diagonal ({math.hypot(w, h):.0f} px): the image would be a sliver of the lens")
+        self._timings_agree(_given_in(info))
+        self._cameras_see_the_floor()
         t = self.tracking
         if t.short_height_m != 0 and not 0.5 <= t.short_height_m < t.person_height_m:
             raise ValueError(f"tracking.short_height_m: {t.short_height_m} must be 0 (off) or at least 0.5 and below "
                              f"tracking.person_height_m ({t.person_height_m})")
         return self
 
+    def _timings_agree(self, given):
+        """Periods that contradict each other: the daemon would wait in STARTUP, or stop, for good.  The error
+        is located at the first of the keys involved that the file gives."""
+        frame = 1.0 / self.perception.frame_rate_hz
+        cycle = 1.0 / self.service.cycle_hz
+        need = frame + cycle        # a frame is up to one frame period old when the next comes, seen a cycle later
+        for key in ("frame_timeout_s", "freeze_s"):
+            v = getattr(self.health, key)
+            if v <= need:
+                at = next((k for k in (f"health.{key}", "perception.frame_rate_hz", "service.cycle_hz") if given(k)),
+                          f"health.{key}")
+                what = "" if at == f"health.{key}" else f"health.{key} "
+                raise ValueError(f"{at}: {what}{v:g} s is not longer than one frame period (1/perception.frame_rate_hz "
+                                 f"= {frame:.3g} s) plus one cycle (1/service.cycle_hz = {cycle:.3g} s): every camera "
+                                 "would always look stale or frozen")
+        if self.service.dead_man_s < 2 * cycle:
+            at = next((k for k in ("service.dead_man_s", "service.cycle_hz") if given(k)), "service.dead_man_s")
+            what = "" if at == "service.dead_man_s" else "service.dead_man_s "
+            raise ValueError(f"{at}: {what}{self.service.dead_man_s:g} s is shorter than two cycles "
+                             f"(1/service.cycle_hz = {cycle:.3g} s): the arm would be stopped between any two commands")
+
+    def _cameras_see_the_floor(self):
+        """Each camera must see some of a person standing anywhere on the room's floor, and a small person at the room's far corners must make
+        a blob larger than perception.min_blob_area_px (else people are invisible: full speed beside them)."""
+        import numpy as np
+
+        from safetyd.camera.fisheye import FisheyeCamera
+
+        sx, sy, _ = self.room_size_m
+        roi_max = math.radians(self.perception.roi_max_incidence_deg)
+        gx, gy = np.meshgrid(np.linspace(-sx / 2, sx / 2, 41), np.linspace(-sy / 2, sy / 2, 41))
+        h = self.tracking.person_height_m      # a standing person anywhere in the room: some of them in view
+        floor = np.concatenate([np.stack([gx.ravel(), gy.ravel(), np.full(gx.size, f * h)], axis=1)
+                                for f in (0.1, 0.5, 0.9)])
+        cams = [FisheyeCamera.from_config(c) for c in self.cameras]
+        for i, (c, cam) in enumerate(zip(self.cameras, cams)):
+            if not _visible(cam, roi_max, floor).any():
+                raise ValueError(f"cameras[{i}].rpy_deg ({c.name}): with rpy_deg {c.rpy_deg} and fov_deg {c.fov_deg:g} "
+                                 f"this camera sees nobody standing anywhere on the room's floor ({sx:g} x {sy:g} m)")
+        corners = [(a * sx / 2, b * sy / 2) for a in (-1, 1) for b in (-1, 1)]
+        far = math.hypot(sx / 2, sy / 2)
+        corners = [(x * min(1.0, DETECT_RANGE_M / far), y * min(1.0, DETECT_RANGE_M / far)) for x, y in corners]
+        best = [max(person_blob_area_px(cam, roi_max, xy) for cam in cams) for xy in corners]
+        seen = [a for a in best if a > 0]
+        if seen:
+            bound = BLOB_AREA_MARGIN * min(seen)
+            why = (f"half the blob of a {SMALL_PERSON_HEIGHT_M:g} m tall person at the room's farthest corner "
+                   f"(or {DETECT_RANGE_M:g} m away: {min(seen):.0f} px)")
+        else:      # no camera sees a corner (a small field of view): a fixed share of the smallest lens circle
+            bound = 1e-3 * min(math.pi * cam.radius_px ** 2 for cam in cams)
+            why = "0.1 % of the lens circle"
+        if self.perception.min_blob_area_px > bound:
+            raise ValueError(f"perception.min_blob_area_px: {self.perception.min_blob_area_px:g} is above {bound:.0f} px, "
+                             f"{why}: such a person would never be detected")
+
     def camera(self, name: str) -> CameraConfig:
         for c in self.cameras:
             if c.name == name:
                 return c
         raise KeyError(name)
+
+
+def _given_in(info):
+    """given("health.freeze_s"): whether the document being validated sets that key (for locating an error
+    that involves several keys at the one the user wrote)."""
+    doc = (info.context or {}).get("doc") if info is not None and info.context else None
+
+    def given(dotted_key: str) -> bool:
+        data = doc.data if doc is not None else None
+        for part in dotted_key.split("."):
+            if not isinstance(data, dict) or part not in data:
+                return False
+            data = data[part]
+        return True
+    return given
+
+
+def _visible(cam, roi_max: float, p_B):
+    """Which base-frame points (N, 3) the camera images: inside its field of view, the region of interest
+    and the image."""
+    import numpy as np
+
+    theta, alpha = cam.bearing_base(p_B)
+    px = cam.bearing_to_pixel(theta, alpha)
+    return ((alpha <= min(cam.max_incidence, roi_max)) & (px[:, 0] >= 0) & (px[:, 0] < cam.width)
+            & (px[:, 1] >= 0) & (px[:, 1] < cam.height))
+
+
+def person_blob_area_px(cam, roi_max: float, xy, height_m: float = SMALL_PERSON_HEIGHT_M,
+                        radius_m: float = SMALL_PERSON_RADIUS_M, n: int = 16) -> float:
+    """Pixel area of a person (a flat 2 radius_m x height_m board facing the camera) standing at xy: the
+    board's grid projected, the cells imaged summed (0: not seen)."""
+    import numpy as np
+
+    c = cam.position_B
+    d = np.asarray(xy, float) - c[:2]
+    dist = float(np.hypot(*d))
+    u = d / dist if dist > 1e-9 else np.array([1.0, 0.0])
+    perp = np.array([-u[1], u[0]])
+    S, Z = np.meshgrid(np.linspace(-radius_m, radius_m, n + 1), np.linspace(0.0, height_m, 2 * n + 1))
+    P = np.stack([xy[0] + S * perp[0], xy[1] + S * perp[1], Z], -1).reshape(-1, 3)
+    theta, alpha = cam.bearing_base(P)
+    px = cam.bearing_to_pixel(theta, alpha).reshape(Z.shape + (2,))
+    ok = _visible(cam, roi_max, P).reshape(Z.shape)
+    a = px[:-1, 1:] - px[:-1, :-1]
+    b = px[1:, :-1] - px[:-1, :-1]
+    cell = np.abs(a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0])
+    vis = ok[:-1, :-1] & ok[1:, :-1] & ok[:-1, 1:] & ok[1:, 1:]
+    return float(cell[vis].sum())
 
 
 class LoadedZones:

@@ -107,6 +107,20 @@ def coverage_cases(cfg: ZoneConfig, q_deg=None) -> list[CoverageCase]:
     return out
 
 
+def blind_cameras(cfg: ZoneConfig, q_deg=None) -> list[int]:
+    """Indices of the cameras that see none of the watched floor (by the unseen-space test: a standing
+    person's axis in clear view past the arm at q_deg), each on its own: such a camera never helps."""
+    arm = ArmModel.load(cfg.robot.model)
+    cams = [FisheyeCamera.from_config(c) for c in cfg.cameras]
+    q = np.radians(np.zeros(arm.n) if q_deg is None else np.asarray(q_deg, float).ravel())
+    links = arm.link_states(q, np.zeros(len(q)))
+    cov, tr = cfg.coverage, cfg.tracking
+    u = UnseenSpace(cams, tr.person_height_m, tr.person_radius_m, tr.coast_reach_speed_mps,
+                    watch_radius_m=cov.watch_radius_m, cell_m=cov.cell_m, min_clear_points=cov.min_clear_points)
+    seen = u.seen_by_each(links, [c.name for c in cams])
+    return [i for i in range(len(cams)) if not seen[i].any()]
+
+
 def describe(case: CoverageCase, watch_radius_m: float) -> str:
     if not math.isfinite(case.nearest_m):
         seen = f"{case.name}: every place within {watch_radius_m:g} m is seen"

@@ -89,6 +89,15 @@ class Arm(Strict):
                                   custom_error_message="a task is sweep, idle, pick_place or a list of joint waypoints")
                     ] = "sweep"
 
+    @field_validator("task")
+    @classmethod
+    def _times_increase(cls, task):
+        if isinstance(task, list):
+            for i in range(1, len(task)):
+                if task[i].t <= task[i - 1].t:
+                    raise ValueError(f"task[{i}].t: waypoint times must increase ({task[i].t:g} after {task[i - 1].t:g})")
+        return task
+
 
 class Room(Strict):
     size_m: Vec3 = [10, 10, 3]

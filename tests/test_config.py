@@ -166,3 +166,111 @@ def test_a_urdf_without_the_mark_the_pose_check_needs_is_refused_at_robot_model(
     assert bad.read_text() != pa10
     issues = _issues(tmp_path, "robot:\n  model: " + str(bad) + "\n" + GOOD)
     assert len(issues) == 1 and ":2:3: robot.model: cannot use arm model" in issues[0] and why in issues[0], issues
+
+
+# --- bounds (docs/zones.md "Bounds"): a review (2026-12-22) found values check accepted that then hung,
+# overflowed, latched FAULT, or made people invisible at run time
+
+
+def test_min_blob_area_is_bounded_by_a_small_person_at_the_far_corner(tmp_path):
+    """SAFETY: min_blob_area_px 1e9 made every person invisible (track_recall 0, full speed at 0.9 m).
+    The bound: half the blob of a 0.9 m person at the room's farthest corner (82 px for the lab)."""
+    from safetyd.config import BLOB_AREA_MARGIN, person_blob_area_px
+    from safetyd.camera.fisheye import FisheyeCamera
+    import math
+    issues = _issues(tmp_path, GOOD + "perception:\n  min_blob_area_px: 1000000000\n")
+    assert issues == [f"{tmp_path / 'z.yaml'}:8:3: perception.min_blob_area_px: 1e+09 is above 74 px, half the blob "
+                      "of a 0.9 m tall person at the room's farthest corner (or 7.5 m away: 148 px): such a person "
+                      "would never be detected"], issues
+    assert load_zones(_write(tmp_path, GOOD + "perception:\n  min_blob_area_px: 74\n")).perception.min_blob_area_px == 74
+    cfg = load_zones("zones/lab.yaml")
+    cam = FisheyeCamera.from_config(cfg.cameras[0])           # left, x = -0.35: its far corner is (5, +-5)
+    far = person_blob_area_px(cam, math.radians(92.5), (5, 5))
+    near = person_blob_area_px(cam, math.radians(92.5), (-5, 5))
+    assert 140 < far < near and BLOB_AREA_MARGIN * far > cfg.perception.min_blob_area_px
+
+
+@pytest.mark.parametrize("section, key, value, message", [
+    ("ssm", "human_speed_mps", "1e308", "Input should be less than or equal to 12.5"),
+    ("robot", "reaction_time_s", "1e300", "Input should be less than or equal to 2"),
+    ("restart", "hysteresis_m", "1000", "Input should be less than or equal to 1"),
+    ("tracking", "gate_mahalanobis", "1e308", "Input should be less than or equal to 10"),
+    ("coverage", "watch_radius_m", "1e6", "Input should be less than or equal to 20"),
+    ("service", "cycle_hz", "1e6", "Input should be less than or equal to 1000"),
+    ("perception", "frame_rate_hz", "1e5", "Input should be less than or equal to 120"),
+    ("health", "max_cycle_s", "1e-6", "Input should be greater than or equal to 0.02"),
+    ("perception", "k_sigma", "1e6", "1e+06 x perception.sigma_floor 4 is above 127.5 (half the 8-bit range): no "
+     "person would differ from the background by that much"),
+])
+def test_upper_bounds_are_refused_at_the_key(tmp_path, section, key, value, message):
+    issues = _issues(tmp_path, GOOD + f"{section}:\n  {key}: {value}\n")
+    assert issues == [f"{tmp_path / 'z.yaml'}:8:3: {section}.{key}: {message}"], issues
+
+
+def test_huge_integer_is_a_located_refusal_not_an_overflow(tmp_path):
+    issues = _issues(tmp_path, GOOD + "ssm:\n  human_speed_mps: 1" + "0" * 400 + "\n")
+    assert issues == [f"{tmp_path / 'z.yaml'}:8:3: ssm.human_speed_mps: expected a finite number, got an integer of "
+                      "401 digits"], issues
+
+
+def test_radius_px_larger_than_the_image_diagonal_is_refused(tmp_path):
+    issues = _issues(tmp_path, GOOD.replace("position_m: [-0.35, 0.0, 0.45]",
+                                            "position_m: [-0.35, 0.0, 0.45]\n    radius_px: 1e9"))
+    assert issues == [f"{tmp_path / 'z.yaml'}:5:5: cameras[0].radius_px: 1e+09 is larger than the 640x480 "
+                      "image's diagonal (800 px): the image would be a sliver of the lens"], issues
+
+
+def test_inverted_region_of_interest_is_refused(tmp_path):
+    issues = _issues(tmp_path, GOOD + "perception:\n  roi_min_incidence_deg: 90\n  roi_max_incidence_deg: 10\n")
+    assert issues == [f"{tmp_path / 'z.yaml'}:8:3: perception.roi_min_incidence_deg: 90 must be below "
+                      "perception.roi_max_incidence_deg (10): the region of interest would be empty"], issues
+
+
+def test_room_size_is_bounded(tmp_path):
+    issues = _issues(tmp_path, GOOD + "room_size_m: [1e6, 10, 3]\n")
+    assert issues == [f"{tmp_path / 'z.yaml'}:7:15: room_size_m[0]: Input should be less than or equal to 100"], issues
+
+
+# --- contradictions between keys: each valid alone, together the arm never works
+
+
+@pytest.mark.parametrize("extra, where, message", [
+    ("health:\n  frame_timeout_s: 0.01\n", "8:3: health.frame_timeout_s: 0.01 s",
+     "1/perception.frame_rate_hz = 0.0667 s"),
+    ("health:\n  freeze_s: 0.01\n", "8:3: health.freeze_s: 0.01 s", "1/perception.frame_rate_hz = 0.0667 s"),
+    ("perception:\n  frame_rate_hz: 0.01\n", "8:3: perception.frame_rate_hz: health.frame_timeout_s 0.2 s",
+     "1/perception.frame_rate_hz = 100 s"),
+    ("service:\n  cycle_hz: 0.01\n", "8:3: service.cycle_hz: health.frame_timeout_s 0.2 s", "1/service.cycle_hz = 100 s"),
+])
+def test_frame_timeouts_shorter_than_a_frame_period_are_refused(tmp_path, extra, where, message):
+    """health.frame_timeout_s or freeze_s 0.01 (shorter than the 1/15 s frame period), or a tiny frame or
+    cycle rate: accepted, then STARTUP for the whole run with no reason."""
+    issues = _issues(tmp_path, GOOD + extra)
+    assert len(issues) == 1 and issues[0].startswith(f"{tmp_path / 'z.yaml'}:{where} is not longer than one frame "
+                                                     "period"), issues
+    assert message in issues[0] and "every camera would always look stale or frozen" in issues[0]
+
+
+def test_dead_man_shorter_than_two_cycles_is_refused(tmp_path):
+    issues = _issues(tmp_path, GOOD + "service:\n  dead_man_s: 0.0001\n")
+    assert issues == [f"{tmp_path / 'z.yaml'}:8:3: service.dead_man_s: 0.0001 s is shorter than two cycles "
+                      "(1/service.cycle_hz = 0.0333 s): the arm would be stopped between any two commands"], issues
+
+
+def test_a_camera_that_sees_nobody_in_the_room_is_refused(tmp_path):
+    issues = _issues(tmp_path, GOOD.replace("position_m: [-0.35, 0.0, 0.45]",
+                                            "position_m: [-0.35, 0.0, 0.45]\n    fov_deg: 1"))
+    assert issues == [f"{tmp_path / 'z.yaml'}:3:5: cameras[0].rpy_deg: with rpy_deg [0, 0, 0] and fov_deg 1 "
+                      "this camera sees nobody standing anywhere on the room's floor (10 x 10 m)"], issues
+
+
+def test_check_fails_for_a_camera_that_sees_none_of_the_watched_floor(tmp_path):
+    """Both cameras looking down (rpy [180, 0, 0]): check exited 0 even with --coverage, which itself reported
+    the floor unseen; replay was STOP unseen_space the whole run."""
+    z = _write(tmp_path, GOOD.replace("position_m: [-0.35, 0.0, 0.45]",
+                                      "position_m: [-0.35, 0.0, 0.45]\n    rpy_deg: [180, 0, 0]"))
+    r = subprocess.run([sys.executable, "-m", "safetyd.cli", "check", str(z)], capture_output=True, text=True)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert r.stderr.strip() == (f"{z}:5:5: cameras[0].rpy_deg: camera 'left' sees none of the floor within "
+                                "coverage.watch_radius_m (3.5 m) of the base axis (rpy_deg [180.0, 0.0, 0.0], fov_deg "
+                                "185): a standing person there is never in its clear view")

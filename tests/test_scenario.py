@@ -100,3 +100,17 @@ def test_check_command_validates_scenarios_and_zones_together():
                        capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 0, r.stderr
     assert r.stdout.count(": ok") == len(LIBRARY) + 1
+
+
+@pytest.mark.parametrize("task, issue", [
+    ("[{t: 3, joints_deg: [0,10,0,0,0,0,0]}, {t: 1, joints_deg: [0,20,0,0,0,0,0]}]",
+     ":5:53: arm.task[1].t: waypoint times must increase (1 after 3)"),
+    ("[{t: 1, joints_deg: [0,10,0,0,0,0,0]}, {t: 1, joints_deg: [0,20,0,0,0,0,0]}]",
+     ":5:53: arm.task[1].t: waypoint times must increase (1 after 1)"),
+])
+def test_joint_waypoint_times_must_increase(tmp_path, task, issue):
+    """Joint waypoints out of order or repeated: check passed them, then replay crashed (internal error
+    ValueError from sim/arm.py)."""
+    issues = _issues(tmp_path, BASE.replace("{{", "{").replace("}}", "}").replace(
+        "duration_s: 5", "duration_s: 5\narm: {task: " + task + "}"))
+    assert len(issues) == 1 and issues[0].endswith(issue), issues

@@ -31,7 +31,18 @@ def check_file(path: str):
         load_scenario(path)
         return None
     from safetyd.config import load_zones
-    return load_zones(path)
+    cfg = load_zones(path)
+    from safetyd import coverage
+    from safetyd.errors import ConfigError as _CE
+    blind = coverage.blind_cameras(cfg)         # what --coverage reports as unseen, refused: the arm would
+    if blind:                                   # stop for unseen space for good or the camera be useless
+        w = cfg.coverage.watch_radius_m
+        raise _CE([doc.issue(("cameras", i, "rpy_deg"),
+                             f"camera {cfg.cameras[i].name!r} sees none of the floor within coverage.watch_radius_m "
+                             f"({w:g} m) of the base axis (rpy_deg {cfg.cameras[i].rpy_deg}, fov_deg "
+                             f"{cfg.cameras[i].fov_deg:g}): a standing person there is never in its clear view")
+                   for i in blind])
+    return cfg
 
 
 def run(args) -> int:
