@@ -23,6 +23,11 @@ from safetyd.errors import ConfigError, ConfigIssue
 
 Path_ = tuple[Any, ...]
 
+# a zone or scenario file is a few hundred values a few levels deep: far more is an alias bomb ("billion
+# laughs": 9 levels of 9 aliases are 387 million strings) or a recursive alias, refused before it fills memory
+MAX_NODES = 100_000
+MAX_DEPTH = 64
+
 
 class LocatedDocument:
     """A loaded YAML document: ``data`` as plain dicts/lists/scalars and
@@ -57,13 +62,28 @@ def dotted(path: Path_) -> str:
     return out or "(document)"
 
 
-def _plain(node: Any, path: Path_, loc: dict) -> Any:
+class _TooBig(Exception):
+    def __init__(self, path: Path_, why: str):
+        self.path, self.why = path, why
+
+
+def _plain(node: Any, path: Path_, loc: dict, budget: list | None = None) -> Any:
+    if budget is None:
+        budget = [MAX_NODES]
+    budget[0] -= 1
+    if budget[0] < 0:
+        raise _TooBig(path, f"more than {MAX_NODES} values once aliases are expanded (an alias bomb?)")
+    if len(path) > MAX_DEPTH:
+        raise _TooBig(path, f"nested more than {MAX_DEPTH} levels deep (a recursive alias?)")
     if isinstance(node, CommentedMap):
         out = {}
         for k, v in node.items():
-            line, col = node.lc.key(k)
-            loc[path + (k,)] = (line + 1, col + 1)
-            out[k] = _plain(v, path + (k,), loc)
+            try:
+                line, col = node.lc.key(k)
+                loc[path + (k,)] = (line + 1, col + 1)
+            except (KeyError, AttributeError, TypeError):       # (a key without a place: located at its parent)
+                pass
+            out[k] = _plain(v, path + (k,), loc, budget)
         return out
     if isinstance(node, CommentedSeq):
         out = []
@@ -73,7 +93,7 @@ def _plain(node: Any, path: Path_, loc: dict) -> Any:
                 loc[path + (i,)] = (line + 1, col + 1)
             except (KeyError, AttributeError, TypeError):
                 pass
-            out.append(_plain(v, path + (i,), loc))
+            out.append(_plain(v, path + (i,), loc, budget))
         return out
     # ruamel scalar subclasses (ScalarFloat, ...) to builtins
     if isinstance(node, bool):
@@ -105,6 +125,7 @@ def load_yaml(file: str | Path) -> LocatedDocument:
                                        f"not UTF-8 text: byte 0x{raw[e.start]:02x} ({e.reason})")]) from None
     yaml = YAML(typ="rt")
     yaml.allow_duplicate_keys = False
+    _refuse_merge_keys(name, text)
     try:
         root = yaml.load(text)
     except DuplicateKeyError as e:
@@ -119,10 +140,44 @@ def load_yaml(file: str | Path) -> LocatedDocument:
     except Exception as e:  # any other parser failure is still a bad file
         raise ConfigError([ConfigIssue(name, 1, 1, "(syntax)", f"YAML: {e}")]) from None
     loc: dict = {(): (1, 1)}
-    data = _plain(root, (), loc)
+    try:
+        data = _plain(root, (), loc)
+    except _TooBig as e:
+        # at the top-level key that holds it (deeper, the path runs through the aliases' targets)
+        raise ConfigError([LocatedDocument(name, None, loc).issue(e.path[:1], e.why)]) from None
     if data is None:
         raise ConfigError([ConfigIssue(name, 1, 1, "(document)", "file is empty")])
     return LocatedDocument(name, data, loc, hashlib.sha256(raw).hexdigest())
+
+
+def _refuse_merge_keys(name: str, text: str) -> None:
+    """Merge keys (``<<: *anchor``) are refused at the ``<<``: ruamel keeps no location for merged keys (every
+    error in one would be misplaced, and the loader crashed on them), and a zone file is short enough to
+    write out; anchors and plain aliases (``*anchor``) stay allowed."""
+    from ruamel.yaml.nodes import MappingNode, SequenceNode
+
+    try:
+        root = YAML(typ="rt").compose(text)
+    except Exception:       # noqa: BLE001 - a syntax error: load() reports it, located
+        return
+    seen: set[int] = set()
+    todo: list = [(root, ())]
+    while todo:
+        node, path = todo.pop()
+        if node is None or id(node) in seen:
+            continue
+        seen.add(id(node))
+        if isinstance(node, MappingNode):
+            for k, v in node.value:
+                if k.tag == "tag:yaml.org,2002:merge" or (getattr(k, "value", None) == "<<" and k.tag.endswith(":str")
+                                                          and k.style is None):
+                    m = k.start_mark
+                    raise ConfigError([ConfigIssue(name, m.line + 1, m.column + 1, dotted(path + ("<<",)),
+                                                   "merge keys (<<) are not supported: write the keys out "
+                                                   "(anchors and aliases are fine)")])
+                todo.append((v, path + (getattr(k, "value", "?"),)))
+        elif isinstance(node, SequenceNode):
+            todo.extend((v, path + (i,)) for i, v in enumerate(node.value))
 
 
 def _duplicate_path(text: str, key: str, mark) -> str:

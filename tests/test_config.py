@@ -274,3 +274,28 @@ def test_check_fails_for_a_camera_that_sees_none_of_the_watched_floor(tmp_path):
     assert r.stderr.strip() == (f"{z}:5:5: cameras[0].rpy_deg: camera 'left' sees none of the floor within "
                                 "coverage.watch_radius_m (3.5 m) of the base axis (rpy_deg [180.0, 0.0, 0.0], fov_deg "
                                 "185): a standing person there is never in its clear view")
+
+
+# --- the YAML loader
+
+
+def test_merge_keys_are_refused_at_the_merge(tmp_path):
+    """`- <<: *cam` crashed check/replay (internal error KeyError: ruamel keeps no location for merged keys)."""
+    text = GOOD.replace("zones:", "  - <<: *cam\n    name: right\nzones:").replace("  - name: left", "  - &cam\n    name: left")
+    issues = _issues(tmp_path, text)
+    assert issues == [f"{tmp_path / 'z.yaml'}:6:5: cameras[1].<<: merge keys (<<) are not supported: write the keys "
+                      "out (anchors and aliases are fine)"], issues
+    text = text.replace("  - <<: *cam\n    name: right\n", "  - *cam\n")      # a plain alias is fine (here: a duplicate, located at the anchor's key)
+    assert _issues(tmp_path, text) == [f"{tmp_path / 'z.yaml'}:4:5: cameras[1].name: camera name 'left' is used twice"]
+
+
+def test_an_alias_bomb_is_refused_fast_at_its_key(tmp_path):
+    """9 levels of 9 aliases (billion laughs): check ran 47 s, then MemoryError (exit 1)."""
+    import time
+    lines = ['a0: &a0 ["lol","lol","lol","lol","lol","lol","lol","lol","lol"]']
+    lines += [f"a{i}: &a{i} [" + ",".join([f"*a{i - 1}"] * 9) + "]" for i in range(1, 9)]
+    t0 = time.perf_counter()
+    issues = _issues(tmp_path, GOOD + "\n".join(lines) + "\n")
+    assert time.perf_counter() - t0 < 5
+    assert issues == [f"{tmp_path / 'z.yaml'}:12:1: a5: more than 100000 values once aliases are expanded "
+                      "(an alias bomb?)"], issues
