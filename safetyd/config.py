@@ -264,6 +264,9 @@ class ZoneConfig(Strict):
             if z.name in seen:
                 raise ValueError(f"zones[{i}].name: zone name {z.name!r} is used twice")
             seen.add(z.name)
+            if z.kind == "protective" and "speed_scale" in z.model_fields_set:     # it was silently ignored
+                raise ValueError(f"zones[{i}].speed_scale: a protective zone stops the arm; speed_scale is for "
+                                 "warning zones")
         return zones
 
     @model_validator(mode="after")

@@ -8,7 +8,9 @@ zone files, it is validated strictly and errors name ``file:line:col``.
 
 from __future__ import annotations
 
+import math
 import operator
+import re
 from pathlib import Path
 from typing import Annotated, Literal, Union
 
@@ -122,8 +124,6 @@ class Fault(Strict):
         if self.kind == "encoder_bias":
             if self.joint is None or self.value_deg is None:
                 raise ValueError("encoder_bias needs joint and value_deg")
-            if self.camera is not None:
-                raise ValueError("encoder_bias takes no camera")
         elif self.camera is None:
             raise ValueError(f"{self.kind} needs a camera")
         return self
@@ -133,6 +133,9 @@ class Cmd(Strict):
     t: NonNeg
     command: Literal["reset"]
 
+
+# the values a metric can take (default: 0 to infinity)
+METRIC_RANGE = {"full_speed_fraction": (0.0, 1.0), "track_recall": (0.0, 1.0)}
 
 OPS = {"ge": operator.ge, "gt": operator.gt, "le": operator.le, "lt": operator.lt, "eq": operator.eq}
 OP_SIGNS = {"ge": ">=", "gt": ">", "le": "<=", "lt": "<", "eq": "=="}
@@ -157,6 +160,14 @@ class MetricExpect(Strict):
     def _one_bound(self):
         if all(getattr(self, k) is None for k in ("ge", "gt", "le", "lt", "eq")):
             raise ValueError("give at least one of ge, gt, le, lt, eq")
+        # an expectation no value can meet fails every run whatever the daemon does: a mistake in the file
+        lo, hi = METRIC_RANGE.get(self.metric, (0.0, math.inf))
+        probe = [v for v in (lo, hi, self.ge, self.gt, self.le, self.lt, self.eq) if v is not None and math.isfinite(v)]
+        cands = sorted(set(probe)) if self.eq is None else [self.eq]
+        mids = [(a + b) / 2 for a, b in zip(cands, cands[1:])]
+        if not any(lo <= v <= hi and self.holds(v) for v in cands + mids):
+            raise ValueError(f"{self.describe()} can never hold ({self.metric} is "
+                             + (f"between {lo:g} and {hi:g})" if math.isfinite(hi) else f"at least {lo:g})"))
         return self
 
     def describe(self) -> str:
@@ -249,10 +260,17 @@ class Scenario(Strict):
         """What is timed must happen inside the run: a fault, light change, command or state expectation
         after its end would never be applied or checked, and the run would still pass."""
         end = self.duration_s
+        for i, f in enumerate(self.faults):          # keys of another kind of fault were silently ignored
+            for key in ("camera",) if f.kind == "encoder_bias" else ("joint", "value_deg"):
+                if getattr(f, key) is not None:
+                    raise ValueError(f"faults[{i}].{key}: {f.kind} takes no {key}"
+                                     + ("" if key == "camera" else " (only encoder_bias does)"))
         for key in ("lighting", "faults", "commands"):
             for i, item in enumerate(getattr(self, key)):
-                if item.t > end:
-                    raise ValueError(f"{key}[{i}].t: {item.t:g} s is after the run's end (duration_s {end:g})")
+                if item.t >= end:       # at the end itself it would never take effect either
+                    where = "after" if item.t > end else "at"
+                    raise ValueError(f"{key}[{i}].t: {item.t:g} s is {where} the run's end (duration_s {end:g})"
+                                     + ("" if item.t > end else ": it would never take effect"))
         for i, e in enumerate(self.expect):
             if isinstance(e, StateAtExpect) and e.state_at > end:
                 raise ValueError(f"expect[{i}].state_at: {e.state_at:g} s is after the run's end (duration_s {end:g})")
@@ -269,14 +287,66 @@ class LoadedScenario:
         self.zones = zones
 
 
+def _path_enters(h: Human, sx: float, sy: float) -> bool:
+    """Some point of the person's path (its segments sampled every 5 cm) is inside the room."""
+    import numpy as np
+
+    xy = np.array([w.xy for w in h.path], float)
+    pts = [xy[:1]]
+    for a, b in zip(xy, xy[1:]):
+        n = max(2, int(np.hypot(*(b - a)) / 0.05) + 2)
+        pts.append(a + np.linspace(0, 1, n)[:, None] * (b - a))
+    p = np.concatenate(pts)
+    return bool(((np.abs(p[:, 0]) < sx / 2) & (np.abs(p[:, 1]) < sy / 2)).any())
+
+
+def _inside_the_arm(doc, sc: Scenario, zones: ZoneConfig) -> list[ConfigIssue]:
+    """A person whose first waypoint overlaps the arm's links (at the task's first pose, or zero for a named
+    task) on the floor plan: nobody can stand there, and the run's separation would be 0 from the start."""
+    import numpy as np
+
+    from safetyd.arm_model import ArmModel
+
+    arm = ArmModel.load(zones.robot.model)
+    q = np.radians(sc.arm.task[0].joints_deg) if isinstance(sc.arm.task, list) else np.zeros(arm.n)
+    if len(q) != arm.n:
+        return []
+    links = arm.link_states(q, np.zeros(arm.n))
+    out = []
+    for i, h in enumerate(sc.humans):
+        p = np.array(h.path[0].xy, float)
+        for ln in links:
+            if min(ln.a[2], ln.b[2]) - ln.radius > h.height_m:
+                continue                                   # above the person's head
+            a, b = np.asarray(ln.a[:2], float), np.asarray(ln.b[:2], float)
+            ab = b - a
+            t = 0.0 if ab @ ab < 1e-12 else float(np.clip((p - a) @ ab / (ab @ ab), 0, 1))
+            if np.hypot(*(a + t * ab - p)) < ln.radius + h.radius_m:
+                out.append(doc.issue(("humans", i, "path", 0, "xy"),
+                                     f"person {h.id!r} starts inside the arm (link {ln.name} at "
+                                     f"{np.hypot(*(a + t * ab - p)):.2f} m, less than its radius plus the person's)"))
+                break
+    return out
+
+
 def load_scenario(path: str | Path, zones_override: str | Path | None = None) -> LoadedScenario:
     """Load and validate a scenario and its zone file; cross-check them
     (fault cameras exist, cameras inside the room).  Raises ConfigError."""
     doc = load_yaml(path)
     sc: Scenario = validate(doc, Scenario)
     zpath = Path(zones_override) if zones_override else (Path(path).parent / sc.zones)
+    if not zones_override and not zpath.is_file():      # named at the scenario's zones: line, not at the missing file
+        why = "is a directory" if zpath.is_dir() else "no such file"
+        raise ConfigError([doc.issue(("zones",), f"cannot read zone file {str(zpath)!r}: {why}")])
     zones = load_zones(zpath)
     issues: list[ConfigIssue] = []
+    zx, zy, zz = zones.room_size_m
+    rx, ry, rz = sc.room.size_m
+    if rx > zx or ry > zy or rz > zz:     # the tracker drops detections outside the zone file's room
+        at = ("room", "size_m") if isinstance(doc.data.get("room"), dict) else ("zones",)
+        issues.append(doc.issue(at, f"room.size_m {sc.room.size_m} is larger than the zone file's room_size_m "
+                                f"{zones.room_size_m} ({zpath}): people in the difference would be dropped by the "
+                                "tracker, unseen"))
     names = {c.name for c in zones.cameras}
     for i, f in enumerate(sc.faults):
         if f.camera is not None and f.camera not in names:
@@ -290,6 +360,10 @@ def load_scenario(path: str | Path, zones_override: str | Path | None = None) ->
         for j, w in enumerate(h.path):
             if abs(w.xy[0]) > sx / 2 + 5 or abs(w.xy[1]) > sy / 2 + 5:
                 issues.append(doc.issue(("humans", i, "path", j, "xy"), f"waypoint {w.xy} is far outside the room"))
+        if not _path_enters(h, sx, sy):
+            issues.append(doc.issue(("humans", i, "path"), f"person {h.id!r} never enters the room ({sx:g} x {sy:g} m): "
+                                    "nothing would be measured"))
+    issues += _inside_the_arm(doc, sc, zones)
     if issues:
         raise ConfigError(issues)
     return LoadedScenario(str(path), sc, str(zpath), zones)

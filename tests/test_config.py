@@ -299,3 +299,10 @@ def test_an_alias_bomb_is_refused_fast_at_its_key(tmp_path):
     assert time.perf_counter() - t0 < 5
     assert issues == [f"{tmp_path / 'z.yaml'}:12:1: a5: more than 100000 values once aliases are expanded "
                       "(an alias bomb?)"], issues
+
+
+def test_speed_scale_on_a_protective_zone_is_refused(tmp_path):
+    """It was accepted and ignored (a protective zone stops the arm)."""
+    issues = _issues(tmp_path, GOOD.replace("radius_m: 0.5}", "radius_m: 0.5, speed_scale: 0.3}"))
+    assert issues == [f"{tmp_path / 'z.yaml'}:6:86: zones[0].speed_scale: a protective zone stops the arm; "
+                      "speed_scale is for warning zones"], issues
