@@ -134,6 +134,8 @@ class Cmd(Strict):
     command: Literal["reset"]
 
 
+NAME_RE = re.compile(r"[A-Za-z0-9_.-]{1,200}")
+
 # the values a metric can take (default: 0 to infinity)
 METRIC_RANGE = {"full_speed_fraction": (0.0, 1.0), "track_recall": (0.0, 1.0)}
 
@@ -244,6 +246,15 @@ class Scenario(Strict):
     faults: list[Fault] = []
     commands: list[Cmd] = []
     expect: list[Expectation] = []
+
+    @field_validator("name")
+    @classmethod
+    def _safe_name(cls, name: str) -> str:
+        """The name is a folder under replay's --out: a path separator, '..' or '' would write elsewhere."""
+        if not NAME_RE.fullmatch(name) or name in (".", ".."):
+            raise ValueError(f"name {name!r}: use letters, digits, '-', '_' and '.' only (not empty, not '.' or "
+                             "'..'): it names the scenario's output folder")
+        return name
 
     @field_validator("humans")
     @classmethod

@@ -444,3 +444,46 @@ def test_between_cycles_computes_the_true_separation_at_each_step_only_where_s_m
     assert never.min_sep == math.inf and held.min_sep == math.inf
     world.close()
     probe.close()
+
+
+# --- output folders and scenario names (review 2026-12-22): checked before anything runs
+
+_SCENARIO = str(Path(__file__).resolve().parent.parent / "scenarios" / "approach-side.yaml")
+
+
+@pytest.mark.parametrize("command", [["replay", "--quiet", _SCENARIO], ["demo", "--quiet"],
+                                     ["campaign", "--n", "1", "--seed", "1", "--duration", "3", "--quiet"]])
+@pytest.mark.parametrize("where, why", [("afile", "exists and is not a directory"), ("afile/sub", "Not a directory"),
+                                        ("/proc/safetyd-x", "No such file or directory")])
+def test_an_unusable_output_folder_is_one_line_and_exit_2(tmp_path, command, where, why):
+    """--out an existing file, a file on the way, /proc/x: internal error (FileExistsError, NotADirectoryError,
+    FileNotFoundError), exit 1, in replay, campaign and demo."""
+    (tmp_path / "afile").write_text("")
+    out = where if where.startswith("/") else str(tmp_path / where)
+    r = _cli(*command, "--out", out)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert r.stderr.strip() == f"{out}:1:1: --out: cannot use as the output folder: {why}"
+
+
+def test_two_scenarios_with_one_name_are_refused_before_running(tmp_path):
+    """replay s/base.yaml s/base.yaml: two PASS lines with one path, the second overwrote the first."""
+    r = _cli("replay", "--quiet", "--out", str(tmp_path / "o"), _SCENARIO, _SCENARIO)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip() == (f"{_SCENARIO}:2:1: name: scenario name 'approach-side' is also {_SCENARIO}'s: both "
+                                f"would write {tmp_path / 'o' / 'approach-side'}")
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("name", ["../../evil", "", "a/b", "..", "."])
+def test_a_scenario_name_that_is_not_a_safe_folder_name_is_refused(tmp_path, name):
+    from safetyd.errors import ConfigError
+    text = Path(_SCENARIO).read_text()
+    import re
+    p = tmp_path / "s.yaml"
+    p.write_text(re.sub(r"(?m)^name: .*$", f"name: {name!r}".replace("'", '"'), text).replace(
+        "zones: ../zones/", f"zones: {Path(_SCENARIO).parent.parent / 'zones'}/"))
+    with pytest.raises(ConfigError) as e:
+        load_scenario(p)
+    assert [str(i) for i in e.value.issues] == [
+        f"{p}:2:1: name: name {name!r}: use letters, digits, '-', '_' and '.' only (not empty, not '.' or '..'): it "
+        "names the scenario's output folder"]

@@ -70,6 +70,8 @@ def run(args) -> int:
         raise _bad("--full-speed-goal" if "full-speed" in str(e) else "--false-stops-goal", str(e)) from None
     zones = args.zones or _default_zones()
     load_zones(zones)                                  # bad zone file: exit 2 before anything runs
+    from safetyd.commands.replay import make_out_dir
+    make_out_dir(args.out, "--out")                    # and an unusable output folder
     jobs = args.jobs or os.cpu_count() or 1
     cmd = (f"safetyd campaign --n {args.n} --seed {args.seed} --fidelity {args.fidelity} --duration {args.duration:g}"
            + (f" --zones {args.zones}" if args.zones else "")

@@ -22,10 +22,11 @@ def run(args) -> int:
     from safetyd.report import fmt_value, write_report
     from safetyd.scenario import load_scenario
 
+    from safetyd.commands.replay import make_out_dir
+
     loaded = load_scenario(args.scenario)
+    out = make_out_dir(args.out, "--out")        # an unusable folder: exit 2 before the run
     sim = simulator.load()
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     d = loaded.scenario.duration_s
     snaps = [round(d * f, 1) for f in (0.3, 0.5, 0.7)]
     with progress_bar(f"demo: {loaded.scenario.name}", disable=args.quiet) as bar:

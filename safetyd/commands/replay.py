@@ -51,18 +51,29 @@ def run(args) -> int:
     if args.record:
         _check_record_path(args.record)
     loaded = [load_scenario(f, args.zones) for f in files]      # all inputs validated before anything runs
+    if len(loaded) + len(recordings) > 1:                       # each writes OUT/<name>: one name, one folder
+        first: dict[str, str] = {}
+        for ls in loaded:
+            name = ls.scenario.name
+            if name in first:
+                from safetyd.yamlfile import load_yaml
+                line, col = load_yaml(ls.path).where(("name",))
+                raise ConfigError([ConfigIssue(ls.path, line, col, "name", f"scenario name {name!r} is also "
+                                               f"{first[name]}'s: both would write {Path(args.out or 'safetyd-out') / name}")])
+            first[name] = ls.path
     for r in recordings:
         if not Path(r).is_file():
             raise ConfigError([ConfigIssue(r, 1, 1, "(file)", "cannot read: no such file")])
         with open(r, "rb") as fh:
             if fh.read(8) != b"\x89MCAP0\r\n":       # a truncated file fails later, when it is read
                 raise ConfigError([ConfigIssue(r, 1, 1, "(file)", "not an MCAP recording (no MCAP magic)")])
-    sim = simulator.load()
     out_root = Path(args.out or "safetyd-out")
+    outs = [out_root if len(loaded) + len(recordings) == 1 else out_root / ls.scenario.name for ls in loaded]
+    for out in outs:                    # every output folder made (or refused) before anything runs
+        make_out_dir(out, "--out")
+    sim = simulator.load()
     failed = 0
-    for ls in loaded:
-        out = out_root if len(loaded) + len(recordings) == 1 else out_root / ls.scenario.name
-        out.mkdir(parents=True, exist_ok=True)
+    for ls, out in zip(loaded, outs):
         recorder = None
         if args.record:
             from safetyd.recording import Recorder
@@ -89,6 +100,26 @@ def run(args) -> int:
         print(("PASS " if ok else "FAIL ") + f"{r}: {message}")
         failed += 0 if ok else 1
     return 1 if failed else 0
+
+
+def make_out_dir(path: str | Path, flag: str = "--out") -> Path:
+    """Create an output folder (and its parents) up front; a path that cannot be one (an existing file, a
+    file on the way, /proc, no permission) is bad input: one line naming it, exit 2, nothing run."""
+    import os
+
+    p = Path(path)
+    try:
+        if p.exists() and not p.is_dir():
+            raise NotADirectoryError(0, "exists and is not a directory")
+        p.mkdir(parents=True, exist_ok=True)
+        if not os.access(p, os.W_OK | os.X_OK):
+            raise PermissionError(0, "permission denied")
+        probe = p / ".safetyd-write-check"      # (as root, access() says yes even where writing fails)
+        probe.touch()
+        probe.unlink()
+    except OSError as e:
+        raise ConfigError([ConfigIssue(str(p), 1, 1, flag, f"cannot use as the output folder: {e.strerror or e}")]) from None
+    return p
 
 
 def _check_record_path(record: str) -> None:
