@@ -140,7 +140,37 @@ class ArmModel:
                 raise ValueError(f"{path}: link {c.link}: a collision shape needs a finite positive radius "
                                  "and finite ends")
         ArmModel._check_mark(path, order)
+        ArmModel._check_visuals(path, root_el)
         return ArmModel(order, capsules, root, str(path))
+
+    @staticmethod
+    def _check_visuals(path, root_el) -> None:
+        """Visual shapes are drawn by the pixel simulator (pybullet): one it cannot load (a capsule without
+        a radius, a NaN origin) failed the replay with an internal error, so it is refused here."""
+        def numbers(text, n):
+            try:
+                v = [float(x) for x in (text or "").split()]
+            except ValueError:
+                return None
+            return v if len(v) == n and all(math.isfinite(x) for x in v) else None
+
+        need = {"capsule": ("radius", "length"), "cylinder": ("radius", "length"), "sphere": ("radius",)}
+        for link in root_el.findall("link"):
+            for vis in link.findall("visual"):
+                o = vis.find("origin")
+                if o is not None and (numbers(o.get("xyz", "0 0 0"), 3) is None or numbers(o.get("rpy", "0 0 0"), 3) is None):
+                    raise ValueError(f"{path}: link {link.get('name')}: visual origin needs three finite numbers "
+                                     "each for xyz and rpy")
+                g = vis.find("geometry")
+                for shape in (list(g) if g is not None else []):
+                    ok = True
+                    if shape.tag in need:
+                        ok = all((v := numbers(shape.get(a), 1)) is not None and v[0] > 0 for a in need[shape.tag])
+                    elif shape.tag == "box":
+                        ok = (v := numbers(shape.get("size"), 3)) is not None and min(v) > 0
+                    if not ok:
+                        raise ValueError(f"{path}: link {link.get('name')}: visual {shape.tag} needs finite positive "
+                                         + ("size" if shape.tag == "box" else " and ".join(need[shape.tag])))
 
     @staticmethod
     def _check_mark(path, order) -> None:

@@ -306,3 +306,21 @@ def test_speed_scale_on_a_protective_zone_is_refused(tmp_path):
     issues = _issues(tmp_path, GOOD.replace("radius_m: 0.5}", "radius_m: 0.5, speed_scale: 0.3}"))
     assert issues == [f"{tmp_path / 'z.yaml'}:6:86: zones[0].speed_scale: a protective zone stops the arm; "
                       "speed_scale is for warning zones"], issues
+
+
+@pytest.mark.parametrize("broken, why", [
+    (('<visual><origin xyz="0 0 0.1585"/><geometry><capsule radius="0.085"',
+      '<visual><origin xyz="0 0 0.1585"/><geometry><capsule'), "link s1: visual capsule needs finite positive radius and length"),
+    (('<visual><origin xyz="0 0 0.20"/>', '<visual><origin xyz="nan 0 0.20"/>'),
+     "link base: visual origin needs three finite numbers each for xyz and rpy"),
+])
+def test_a_urdf_visual_shape_the_renderer_cannot_load_is_refused_at_robot_model(tmp_path, broken, why):
+    """A visual capsule without a radius passed check; the pixels replay then failed with an internal
+    error (pybullet: Cannot load URDF file)."""
+    from importlib import resources
+    pa10 = (resources.files("safetyd") / "models" / "pa10.urdf").read_text()
+    assert broken[0] in pa10
+    urdf = tmp_path / "v.urdf"
+    urdf.write_text(pa10.replace(broken[0], broken[1], 1))
+    issues = _issues(tmp_path, "robot:\n  model: " + str(urdf) + "\n" + GOOD)
+    assert issues == [f"{tmp_path / 'z.yaml'}:2:3: robot.model: cannot use arm model '{urdf}': {urdf}: {why}"], issues
