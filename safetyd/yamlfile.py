@@ -63,8 +63,10 @@ def dotted(path: Path_) -> str:
 
 
 class _TooBig(Exception):
-    def __init__(self, path: Path_, why: str):
-        self.path, self.why = path, why
+    """A document the loader refuses as it converts it (too big, too deep, a key that is not a name)."""
+
+    def __init__(self, path: Path_, why: str, exact: bool = False):
+        self.path, self.why, self.exact = path, why, exact
 
 
 def _plain(node: Any, path: Path_, loc: dict, budget: list | None = None) -> Any:
@@ -78,6 +80,15 @@ def _plain(node: Any, path: Path_, loc: dict, budget: list | None = None) -> Any
     if isinstance(node, CommentedMap):
         out = {}
         for k, v in node.items():
+            if not isinstance(k, str):           # 1:, ~:, ? [a, b]: every key of these files is a name
+                try:
+                    line, col = node.lc.key(k)
+                    loc[path + ("(key)",)] = (line + 1, col + 1)
+                except (KeyError, AttributeError, TypeError):
+                    pass
+                shown = "null" if k is None else repr(k) if not isinstance(k, (list, tuple, dict)) else "a list or mapping"
+                raise _TooBig(path + ("(key)",), f"a key must be a name (such as human_speed_mps), not {shown}",
+                              exact=True)
             try:
                 line, col = node.lc.key(k)
                 loc[path + (k,)] = (line + 1, col + 1)
@@ -144,7 +155,8 @@ def load_yaml(file: str | Path) -> LocatedDocument:
         data = _plain(root, (), loc)
     except _TooBig as e:
         # at the top-level key that holds it (deeper, the path runs through the aliases' targets)
-        raise ConfigError([LocatedDocument(name, None, loc).issue(e.path[:1], e.why)]) from None
+        at = e.path if e.exact else e.path[:1]
+        raise ConfigError([LocatedDocument(name, None, loc).issue(at, e.why)]) from None
     if data is None:
         raise ConfigError([ConfigIssue(name, 1, 1, "(document)", "file is empty")])
     return LocatedDocument(name, data, loc, hashlib.sha256(raw).hexdigest())
@@ -228,6 +240,11 @@ def validate(doc: LocatedDocument, model: type):
             msg = err["msg"]
             if err["type"] == "extra_forbidden":
                 msg = "unknown key"
+            elif err["type"] in ("model_type", "model_attributes_type", "dict_type"):     # not "instance of ZoneConfig"
+                got = err.get("input")
+                kind = ("a list" if isinstance(got, list) else "nothing" if got is None
+                        else repr(got) if not isinstance(got, dict) else "a mapping")
+                msg = f"expected a mapping of keys (key: value lines), got {kind}"
             elif err["type"] == "missing":
                 msg = "required key is missing"
             if msg.startswith("Value error, "):

@@ -324,3 +324,15 @@ def test_a_urdf_visual_shape_the_renderer_cannot_load_is_refused_at_robot_model(
     urdf.write_text(pa10.replace(broken[0], broken[1], 1))
     issues = _issues(tmp_path, "robot:\n  model: " + str(urdf) + "\n" + GOOD)
     assert issues == [f"{tmp_path / 'z.yaml'}:2:3: robot.model: cannot use arm model '{urdf}': {urdf}: {why}"], issues
+
+
+@pytest.mark.parametrize("text, issue", [
+    ("- 1\n- 2\n", "1:1: (document): expected a mapping of keys (key: value lines), got a list"),
+    ("42\n", "1:1: (document): expected a mapping of keys (key: value lines), got 42"),
+    (GOOD + "1: 2\n", "7:1: (key): a key must be a name (such as human_speed_mps), not 1"),
+    (GOOD + "~: 2\n", "7:1: (key): a key must be a name (such as human_speed_mps), not null"),
+])
+def test_a_document_that_is_not_a_mapping_and_keys_that_are_not_names_are_worded_for_people(tmp_path, text, issue):
+    """They were reported as "Input should be a valid dictionary or instance of ZoneConfig" and
+    "[1]: Keys should be strings" (the key shown as a list index)."""
+    assert _issues(tmp_path, text) == [f"{tmp_path / 'z.yaml'}:{issue}"]
