@@ -51,15 +51,16 @@ MAX_CYCLE_HZ = 1000.0           # a 1 ms cycle is below one cycle's own run time
 MAX_FRAME_RATE_HZ = 120.0       # the fastest fisheye cameras of this class; more only multiplies the work
 MIN_MAX_CYCLE_S = 0.02          # health.max_cycle_s: the median cycle takes ~10-20 ms (docs/performance.md)
 # min_blob_area_px: the smallest person the cameras must see (the campaign's shortest, a child or someone
-# crouching: 0.9 m tall, 0.3 m wide) at the room's farthest floor corner must make a blob at least twice
-# as large (half of them hidden or lost to the background model is still a detection)
+# crouching: 0.9 m tall, 0.3 m wide) at the room's farthest floor corner must make a larger blob in the
+# camera that sees that corner best. The worst case is the margin: 3 m from the base, where a detection
+# decides a stop, the same person's blob is 3.5-5x larger (lab: 537-806 px against 148-164 at a corner)
 # (no farther than DETECT_RANGE_M from the base: the lab's far corner is 7.3 m from a camera; a person
 # farther away is more than 4 s of walking (1.6 m/s) from the arm's reach, and a larger room needs no more)
 DETECT_RANGE_M = 7.5
 MAX_ROOM_M = 100.0              # room_size_m: a large hall; a larger room is a typo (1e6 m)
 SMALL_PERSON_HEIGHT_M = 0.9
 SMALL_PERSON_RADIUS_M = 0.15
-BLOB_AREA_MARGIN = 0.5
+BLOB_AREA_MARGIN = 1.0
 
 
 class Strict(BaseModel):
@@ -337,8 +338,8 @@ class ZoneConfig(Strict):
         seen = [a for a in best if a > 0]
         if seen:
             bound = BLOB_AREA_MARGIN * min(seen)
-            why = (f"half the blob of a {SMALL_PERSON_HEIGHT_M:g} m tall person at the room's farthest corner "
-                   f"(or {DETECT_RANGE_M:g} m away: {min(seen):.0f} px)")
+            why = (f"the blob of a {SMALL_PERSON_HEIGHT_M:g} m tall person at the room's farthest corner "
+                   f"(or {DETECT_RANGE_M:g} m away)")
         else:      # no camera sees a corner (a small field of view): a fixed share of the smallest lens circle
             bound = 1e-3 * min(math.pi * cam.radius_px ** 2 for cam in cams)
             why = "0.1 % of the lens circle"

@@ -174,15 +174,16 @@ def test_a_urdf_without_the_mark_the_pose_check_needs_is_refused_at_robot_model(
 
 def test_min_blob_area_is_bounded_by_a_small_person_at_the_far_corner(tmp_path):
     """SAFETY: min_blob_area_px 1e9 made every person invisible (track_recall 0, full speed at 0.9 m).
-    The bound: half the blob of a 0.9 m person at the room's farthest corner (82 px for the lab)."""
+    The bound: the blob of a 0.9 m person at the room's farthest corner (82 px for the lab)."""
     from safetyd.config import BLOB_AREA_MARGIN, person_blob_area_px
     from safetyd.camera.fisheye import FisheyeCamera
     import math
     issues = _issues(tmp_path, GOOD + "perception:\n  min_blob_area_px: 1000000000\n")
-    assert issues == [f"{tmp_path / 'z.yaml'}:8:3: perception.min_blob_area_px: 1e+09 is above 74 px, half the blob "
-                      "of a 0.9 m tall person at the room's farthest corner (or 7.5 m away: 148 px): such a person "
+    assert issues == [f"{tmp_path / 'z.yaml'}:8:3: perception.min_blob_area_px: 1e+09 is above 148 px, the blob "
+                      "of a 0.9 m tall person at the room's farthest corner (or 7.5 m away): such a person "
                       "would never be detected"], issues
-    assert load_zones(_write(tmp_path, GOOD + "perception:\n  min_blob_area_px: 74\n")).perception.min_blob_area_px == 74
+    assert load_zones(_write(tmp_path, GOOD + "perception:\n  min_blob_area_px: 148\n")).perception.min_blob_area_px == 148
+    assert len(_issues(tmp_path, GOOD + "perception:\n  min_blob_area_px: 149\n")) == 1
     cfg = load_zones("zones/lab.yaml")
     cam = FisheyeCamera.from_config(cfg.cameras[0])           # left, x = -0.35: its far corner is (5, +-5)
     far = person_blob_area_px(cam, math.radians(92.5), (5, 5))
