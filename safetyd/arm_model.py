@@ -77,6 +77,18 @@ def urdf_path(model: str) -> Path:
     return Path(str(resources.files("safetyd") / "models" / f"{model}.urdf"))
 
 
+def _revolute_joints_moving(link: str, joints) -> set[str]:
+    """Names of the revolute joints between the root and ``link`` (joints: the model's, any order)."""
+    parent_of = {j.child: j for j in joints}
+    moving = set()
+    while link in parent_of:
+        j = parent_of[link]
+        if j.kind == "revolute":
+            moving.add(j.name)
+        link = j.parent
+    return moving
+
+
 class ArmModel:
     """Forward kinematics, capsules and Jacobians of a serial arm.
 
@@ -180,14 +192,8 @@ class ArmModel:
         would stay stopped (``pose_unverified``) for good: refused here."""
         parent = {jt.child: jt for jt in order}
 
-        def moved_by(link: str) -> list[str]:
-            names = []
-            while link in parent:
-                jt = parent[link]
-                if jt.kind == "revolute":
-                    names.append(jt.name)
-                link = jt.parent
-            return names
+        def moved_by(link: str) -> set[str]:
+            return _revolute_joints_moving(link, order)
 
         if "tool" not in parent:
             raise ValueError(f"{path}: no link 'tool' (the end-effector frame the pose cross-check estimates, "
@@ -307,15 +313,7 @@ class ArmModel:
 
     def _chain_of(self, link: str) -> set[str]:
         """Names of the revolute joints that move ``link``."""
-        parent_of = {j.child: j for j in self._joints}
-        moving = set()
-        cur = link
-        while cur in parent_of:
-            j = parent_of[cur]
-            if j.kind == "revolute":
-                moving.add(j.name)
-            cur = j.parent
-        return moving
+        return _revolute_joints_moving(link, self._joints)
 
     def jacobian(self, q, link: str, p_L=(0.0, 0.0, 0.0)) -> FloatArray:
         """(6, n) geometric Jacobian of point p_L on ``link``: rows (v, w) in
