@@ -49,7 +49,7 @@ MAX_GATE_MAHALANOBIS = 10.0     # P(true pair outside) = exp(-g^2/2) is 2e-22 at
 MAX_WATCH_RADIUS_M = 20.0       # 12 s of walking at 1.6 m/s; at cell_m 0.05 already 640 000 cells
 MAX_CYCLE_HZ = 1000.0           # a 1 ms cycle is below one cycle's own run time (docs/performance.md)
 MAX_FRAME_RATE_HZ = 120.0       # the fastest fisheye cameras of this class; more only multiplies the work
-MIN_MAX_CYCLE_S = 0.02          # health.max_cycle_s: the median cycle takes ~10-20 ms (docs/performance.md)
+MIN_MAX_CYCLE_S = 0.02          # health.max_cycle_s: a 2-camera pixel cycle's p99 is ~20 ms (docs/performance.md)
 # min_blob_area_px: the smallest person the cameras must see (the campaign's shortest, a child or someone
 # crouching: 0.9 m tall, 0.3 m wide) at the room's farthest floor corner must make a larger blob in the
 # camera that sees that corner best. The worst case is the margin: 3 m from the base, where a detection
@@ -297,16 +297,16 @@ class ZoneConfig(Strict):
         is located at the first of the keys involved that the file gives."""
         frame = 1.0 / self.perception.frame_rate_hz
         cycle = 1.0 / self.service.cycle_hz
-        need = frame + cycle        # a frame is up to one frame period old when the next comes, seen a cycle later
+        # a cycle reads each camera's newest frame, younger than one frame period while the camera streams on
+        # time (measured: at most 0.100 s at 10 Hz frames and 10 Hz cycles); health faults on age > timeout
         for key in ("frame_timeout_s", "freeze_s"):
             v = getattr(self.health, key)
-            if v <= need:
-                at = next((k for k in (f"health.{key}", "perception.frame_rate_hz", "service.cycle_hz") if given(k)),
-                          f"health.{key}")
+            if v < frame:
+                at = next((k for k in (f"health.{key}", "perception.frame_rate_hz") if given(k)), f"health.{key}")
                 what = "" if at == f"health.{key}" else f"health.{key} "
-                raise ValueError(f"{at}: {what}{v:g} s is not longer than one frame period (1/perception.frame_rate_hz "
-                                 f"= {frame:.3g} s) plus one cycle (1/service.cycle_hz = {cycle:.3g} s): every camera "
-                                 "would always look stale or frozen")
+                raise ValueError(f"{at}: {what}{v:g} s is shorter than one frame period (1/perception.frame_rate_hz "
+                                 f"= {frame:.3g} s): a camera streaming on time would look stale or frozen "
+                                 "between its frames")
         if self.service.dead_man_s < 2 * cycle:
             at = next((k for k in ("service.dead_man_s", "service.cycle_hz") if given(k)), "service.dead_man_s")
             what = "" if at == "service.dead_man_s" else "service.dead_man_s "

@@ -166,6 +166,8 @@ class MetricExpect(Strict):
         lo, hi = METRIC_RANGE.get(self.metric, (0.0, math.inf))
         probe = [v for v in (lo, hi, self.ge, self.gt, self.le, self.lt, self.eq) if v is not None and math.isfinite(v)]
         cands = sorted(set(probe)) if self.eq is None else [self.eq]
+        if self.eq is None and not math.isfinite(hi):
+            cands.append(cands[-1] + 1.0)               # above every finite bound: what a lone gt/ge needs
         mids = [(a + b) / 2 for a, b in zip(cands, cands[1:])]
         if not any(lo <= v <= hi and self.holds(v) for v in cands + mids):
             raise ValueError(f"{self.describe()} can never hold ({self.metric} is "
@@ -352,12 +354,13 @@ def load_scenario(path: str | Path, zones_override: str | Path | None = None) ->
     zones = load_zones(zpath)
     issues: list[ConfigIssue] = []
     zx, zy, zz = zones.room_size_m
-    rx, ry, rz = sc.room.size_m
-    if rx > zx or ry > zy or rz > zz:     # the tracker drops detections outside the zone file's room
-        at = ("room", "size_m") if isinstance(doc.data.get("room"), dict) else ("zones",)
-        issues.append(doc.issue(at, f"room.size_m {sc.room.size_m} is larger than the zone file's room_size_m "
-                                f"{zones.room_size_m} ({zpath}): people in the difference would be dropped by the "
-                                "tracker, unseen"))
+    rx, ry, _ = sc.room.size_m
+    if rx > zx or ry > zy:     # the tracker drops detections outside the zone file's floor (x, y only)
+        given = isinstance(doc.data.get("room"), dict)
+        at = ("room", "size_m") if given else ("zones",)
+        issues.append(doc.issue(at, f"room.size_m {sc.room.size_m}{'' if given else ' (the default)'} is larger in x or "
+                                f"y than the zone file's room_size_m {zones.room_size_m} ({zpath}): people in the "
+                                "difference would be dropped by the tracker, unseen"))
     names = {c.name for c in zones.cameras}
     for i, f in enumerate(sc.faults):
         if f.camera is not None and f.camera not in names:

@@ -241,15 +241,27 @@ def test_room_size_is_bounded(tmp_path):
     ("health:\n  freeze_s: 0.01\n", "8:3: health.freeze_s: 0.01 s", "1/perception.frame_rate_hz = 0.0667 s"),
     ("perception:\n  frame_rate_hz: 0.01\n", "8:3: perception.frame_rate_hz: health.frame_timeout_s 0.2 s",
      "1/perception.frame_rate_hz = 100 s"),
-    ("service:\n  cycle_hz: 0.01\n", "8:3: service.cycle_hz: health.frame_timeout_s 0.2 s", "1/service.cycle_hz = 100 s"),
 ])
 def test_frame_timeouts_shorter_than_a_frame_period_are_refused(tmp_path, extra, where, message):
-    """health.frame_timeout_s or freeze_s 0.01 (shorter than the 1/15 s frame period), or a tiny frame or
-    cycle rate: accepted, then STARTUP for the whole run with no reason."""
+    """health.frame_timeout_s or freeze_s 0.01 (shorter than the 1/15 s frame period), or a tiny frame
+    rate: accepted, then STARTUP for the whole run with no reason."""
     issues = _issues(tmp_path, GOOD + extra)
-    assert len(issues) == 1 and issues[0].startswith(f"{tmp_path / 'z.yaml'}:{where} is not longer than one frame "
+    assert len(issues) == 1 and issues[0].startswith(f"{tmp_path / 'z.yaml'}:{where} is shorter than one frame "
                                                      "period"), issues
-    assert message in issues[0] and "every camera would always look stale or frozen" in issues[0]
+    assert message in issues[0] and "would look stale or frozen between its frames" in issues[0]
+
+
+def test_frame_timeouts_of_one_frame_period_and_slow_cycles_are_accepted(tmp_path):
+    """Review: 10 Hz frames and 10 Hz cycles with the default frame_timeout_s 0.2 (and 0.15) were refused
+    (the rule asked for more than a frame period plus a cycle); replayed with the check bypassed they ran
+    with no stale or frozen camera (largest frame age 0.100 s)."""
+    for extra in ("perception:\n  frame_rate_hz: 10\nservice:\n  cycle_hz: 10\n",
+                  "perception:\n  frame_rate_hz: 10\nservice:\n  cycle_hz: 10\nhealth:\n  frame_timeout_s: 0.15\n"
+                  "  freeze_s: 0.15\n",
+                  "health:\n  frame_timeout_s: 0.0667\n"):
+        assert load_zones(_write(tmp_path, GOOD + extra)).health.frame_timeout_s >= 0.0667, extra
+    slow = _issues(tmp_path, GOOD + "service:\n  cycle_hz: 0.01\n")        # a tiny cycle rate: the dead-man's rule
+    assert len(slow) == 1 and ":8:3: service.cycle_hz: service.dead_man_s" in slow[0], slow
 
 
 def test_dead_man_shorter_than_two_cycles_is_refused(tmp_path):
@@ -275,6 +287,22 @@ def test_check_fails_for_a_camera_that_sees_none_of_the_watched_floor(tmp_path):
     assert r.stderr.strip() == (f"{z}:5:5: cameras[0].rpy_deg: camera 'left' sees none of the floor within "
                                 "coverage.watch_radius_m (3.5 m) of the base axis (rpy_deg [180.0, 0.0, 0.0], fov_deg "
                                 "185): a standing person there is never in its clear view")
+
+
+
+def test_check_only_warns_for_one_camera_blind_to_the_watched_floor_among_others(tmp_path):
+    """Review: a third camera watching a corner (down-looking, 90 deg) made check exit 2, with coverage on or
+    off, while replay with the same file passed with the lab's figures: refused only when every camera is
+    blind to the floor near the arm, else a warning."""
+    third = ("  - name: corner\n    position_m: [-4.5, 4.5, 2.8]\n    rpy_deg: [180, 0, 0]\n    fov_deg: 90\n")
+    lab = Path("zones/lab.yaml").read_text()
+    assert "\nssm:" in lab
+    for extra in ("", "coverage:\n  enabled: false\n"):
+        z = _write(tmp_path, lab.replace("\nssm:", "\n" + third + "ssm:", 1) + extra)
+        r = subprocess.run([sys.executable, "-m", "safetyd.cli", "check", str(z)], capture_output=True, text=True)
+        assert r.returncode == 0, r.stdout + r.stderr
+        assert r.stdout.strip() == f"{z}: ok"
+        assert r.stderr.startswith(f"warning: {z}:") and "camera 'corner' sees none of the floor" in r.stderr, r.stderr
 
 
 # --- the YAML loader

@@ -131,11 +131,17 @@ def test_a_scenario_room_larger_than_the_zone_files_room_is_refused(tmp_path):
     z = tmp_path / "small.yaml"
     z.write_text(Path(LAB).read_text() + "room_size_m: [3.2, 3.2, 3]\n")
     issues, p = _located(tmp_path, BASE, str(z))
-    assert issues == [f"{p}:3:1: zones: room.size_m [10, 10, 3] is larger than the zone file's room_size_m "
-                      f"[3.2, 3.2, 3.0] ({z}): people in the difference would be dropped by the tracker, unseen"], issues
+    assert issues == [f"{p}:3:1: zones: room.size_m [10, 10, 3] (the default) is larger in x or y than the zone "
+                      f"file's room_size_m [3.2, 3.2, 3.0] ({z}): people in the difference would be dropped by the "
+                      "tracker, unseen"], issues
     issues, p = _located(tmp_path, BASE.replace("duration_s: 5", "duration_s: 5\nroom: {size_m: [12, 10, 3]}"))
     assert len(issues) == 1 and issues[0].startswith(f"{p}:5:8: room.size_m: room.size_m [12.0, 10.0, 3.0] is "
-                                                     "larger than the zone file's room_size_m [10, 10, 3]"), issues
+                                                     "larger in x or y than the zone file's room_size_m [10, 10, 3]"), issues
+    low = tmp_path / "low.yaml"                          # a lower ceiling drops nobody: the tracker works on the floor
+    low.write_text(Path(LAB).read_text() + "room_size_m: [10, 10, 2.8]\n")
+    ok = tmp_path / "ok.yaml"
+    ok.write_text(BASE.replace("{zones}", str(low)).replace("{{", "{").replace("}}", "}"))
+    assert load_scenario(ok).zones.room_size_m == [10.0, 10.0, 2.8]
 
 
 def test_a_person_who_never_enters_the_room_is_refused(tmp_path):
@@ -165,7 +171,9 @@ def test_an_expectation_that_can_never_hold_is_refused(tmp_path, expect, issue):
 
 
 @pytest.mark.parametrize("expect", ["{metric: false_stops, ge: 1, le: 1}", "{metric: full_speed_fraction, ge: 1}",
-                                    "{metric: min_separation_m, gt: 0.5, lt: 0.6}", "{metric: track_recall, eq: 1}"])
+                                    "{metric: min_separation_m, gt: 0.5, lt: 0.6}", "{metric: track_recall, eq: 1}",
+                                    "{metric: min_separation_m, gt: 1.0}", "{metric: cycle_p99_ms, gt: 0}",
+                                    "{metric: min_separation_while_moving_m, gt: 0.5}"])
 def test_expectations_that_can_hold_still_pass(tmp_path, expect):
     p = tmp_path / "s.yaml"
     p.write_text(BASE.replace("{zones}", LAB).replace("{{", "{").replace("}}", "}").replace(

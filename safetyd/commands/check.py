@@ -34,14 +34,20 @@ def check_file(path: str):
     cfg = load_zones(path)
     from safetyd import coverage
     from safetyd.errors import ConfigError as _CE
-    blind = coverage.blind_cameras(cfg)         # what --coverage reports as unseen, refused: the arm would
-    if blind:                                   # stop for unseen space for good or the camera be useless
-        w = cfg.coverage.watch_radius_m
-        raise _CE([doc.issue(("cameras", i, "rpy_deg"),
-                             f"camera {cfg.cameras[i].name!r} sees none of the floor within coverage.watch_radius_m "
-                             f"({w:g} m) of the base axis (rpy_deg {cfg.cameras[i].rpy_deg}, fov_deg "
-                             f"{cfg.cameras[i].fov_deg:g}): a standing person there is never in its clear view")
-                   for i in blind])
+    # a camera that sees none of the floor near the arm (what --coverage reports as unseen): when every camera
+    # is such, nobody near the arm is ever seen (with the unseen space on, the arm stays stopped for good; off,
+    # it would run blind): refused; one such camera among others may still serve (a corner camera): a warning
+    blind = coverage.blind_cameras(cfg)
+    w = cfg.coverage.watch_radius_m
+    issues = [doc.issue(("cameras", i, "rpy_deg"),
+                        f"camera {cfg.cameras[i].name!r} sees none of the floor within coverage.watch_radius_m "
+                        f"({w:g} m) of the base axis (rpy_deg {cfg.cameras[i].rpy_deg}, fov_deg "
+                        f"{cfg.cameras[i].fov_deg:g}): a standing person there is never in its clear view")
+              for i in blind]
+    if blind and len(blind) == len(cfg.cameras):
+        raise _CE(issues)
+    for issue in issues:
+        print(f"warning: {issue} (other cameras see that floor)", file=sys.stderr)
     return cfg
 
 
