@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable
@@ -143,11 +144,12 @@ class EventLog:
                 n = os.write(self._fd, view)
                 view = view[n:]
             self._fsync(self._fd)
-        except BaseException:
+        except BaseException as e:
             try:
                 os.ftruncate(self._fd, size)
             except OSError:
                 pass                    # what is left is cut off when the log is next opened
+            _echo_unwritten(self.path, data, e)
             raise
         return data.count(b"\n")
 
@@ -195,3 +197,14 @@ def read_log(path: str | Path) -> ReadResult:
 def read_events(path: str | Path) -> list[dict]:
     """The events of a log, tolerating a torn last line."""
     return read_log(path).events
+
+
+def _echo_unwritten(path: str, data: bytes, error: BaseException) -> None:
+    """The lines a failed write took back, on stderr (the journal under systemd): a full disk must not
+    lose what the events said (the caller holds the arm and stops; this is their only record)."""
+    try:
+        sys.stderr.write(f"event log {path}: not written ({type(error).__name__}: {error}); the events were:\n"
+                         + data.decode("utf-8", "replace"))
+        sys.stderr.flush()
+    except Exception:               # noqa: BLE001 - stderr itself gone: nothing more to do
+        pass

@@ -103,6 +103,24 @@ def test_a_torn_last_line_is_cut_off_when_the_log_is_opened_again(tmp_path):
     assert [e["terms"]["seq"] for e in r.events] == [1, 2, 4] and not r.torn_tail
 
 
+def test_events_that_cannot_be_written_are_echoed_to_stderr(tmp_path, capsys):
+    """A full disk: the events taken back are the run's only record of why it stopped (review 16, service
+    finding 9): they go to stderr, the journal under systemd, whole."""
+    def full(fd):
+        raise OSError(28, "No space left on device")
+    with EventLog(tmp_path / "events.jsonl") as log:
+        log.write(ev(1))
+        capsys.readouterr()
+        log._fsync = full
+        with pytest.raises(OSError):
+            log.write_all([ev(2), ev(3)])
+    err = capsys.readouterr().err
+    head, *lines = err.splitlines()
+    assert head == (f"event log {tmp_path / 'events.jsonl'}: not written (OSError: [Errno 28] No space left on "
+                    "device); the events were:")
+    assert [json.loads(line)["terms"]["seq"] for line in lines] == [2, 3]
+
+
 def test_a_batch_that_cannot_be_written_whole_is_taken_back(tmp_path):
     """A full disk mid-batch: the events of a batch whose command was never sent (the caller holds the
     arm instead) are not left half on disk, and the next write appends to a clean file."""
