@@ -98,9 +98,10 @@ class FakeDaemon:
     def request_reset(self) -> None:
         self.resets.append(self.steps)
 
-    def shutdown(self) -> Event:
+    def shutdown(self, detail: str | None = None) -> Event:
         self.shutdowns += 1
-        return Event(self.clock.now(), "transition", self.sup_state.state.name, "STOP", Reason.SHUTDOWN.value)
+        return Event(self.clock.now(), "transition", self.sup_state.state.name, "STOP", Reason.SHUTDOWN.value,
+                     detail=detail or "")
 
     def log_start(self, detail: str) -> Event:
         self.started = detail
@@ -404,7 +405,7 @@ def test_an_event_log_that_cannot_take_the_start_event_stops_the_run_before_any_
 
     def unwritable(detail):
         raise OSError(28, "No space left on device")
-    def unloggable_stop():                     # the shutdown's own event cannot be written either
+    def unloggable_stop(detail=None):          # the shutdown's own event cannot be written either
         h.daemon.shutdowns += 1
         raise OSError(28, "No space left on device")
     h.daemon.log_start = unwritable
@@ -455,7 +456,7 @@ def test_after_the_stop_the_status_last_event_is_the_event_the_log_ends_with(tmp
     h.daemon.clock = SimpleNamespace(now=lambda: next(ticks) * 0.001)      # every reading later
     written = []
     shutdown = h.daemon.shutdown
-    h.daemon.shutdown = lambda: written.append(shutdown()) or written[-1]
+    h.daemon.shutdown = lambda detail=None: written.append(shutdown(detail)) or written[-1]
     h.runner.run()
     assert h.runner.status_document()["last_event"] == written[0].to_json_dict()
 

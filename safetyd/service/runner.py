@@ -597,7 +597,7 @@ class Runner:
         t_stop = d.clock.now()
         try:
             # logged, then HOLD; HOLD even when the log cannot be written
-            stop = d.shutdown() if detail is None else d.shutdown(detail=detail)
+            stop = d.shutdown(detail=detail)
         except Exception as e:        # noqa: BLE001 - the arm is held below all the same
             self.log.error(f"{why}: the shutdown stop could not be logged ({type(e).__name__}: {e}); "
                            "the arm is held all the same")
